@@ -1,0 +1,315 @@
+"""Point evaluation: ``evaluate(node, points)`` → field values, one small function per node type.
+
+Points are processed in chunks of ``CHUNK`` so memory stays bounded for any number of points
+(MEASUREMENTS.md: chunks of 2^16–2^18 beat whole arrays). The dtype of ``points`` is kept
+(float64 by default; float32 is allowed by callers that measured it to be exact enough).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import singledispatch
+
+import numpy as np
+
+from sdf import nodes as n
+from sdf.curves import closest_distance
+from sdf.kernels import kernel_value
+
+CHUNK = 1 << 17
+TAU = 2.0 * math.pi
+
+
+def evaluate(node: n.Node, points, dtype=None, chunk: int = CHUNK) -> np.ndarray:
+    """Field values of ``node`` at ``points`` (N, 3) → (N,); f < 0 inside.
+
+    >>> from sdf.nodes import Sphere
+    >>> evaluate(Sphere(radius=1.0), [[2.0, 0.0, 0.0]])
+    array([1.])
+    """
+    pts = np.asarray(points, dtype=dtype or np.result_type(np.asarray(points).dtype, np.float64))
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points must have shape (N, 3), got {pts.shape}")
+    out = np.empty(len(pts), dtype=pts.dtype)
+    for start in range(0, len(pts), chunk):
+        out[start : start + chunk] = field(node, pts[start : start + chunk])
+    return out
+
+
+def _vec(v, p: np.ndarray) -> np.ndarray:
+    return np.asarray(v, dtype=p.dtype)
+
+
+def _length(v: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.einsum("ij,ij->i", v, v))
+
+
+@singledispatch
+def field(node: n.Node, p: np.ndarray) -> np.ndarray:
+    """Field of one node on one chunk of points (no chunking here)."""
+    raise TypeError(f"no evaluator for node type {type(node).__name__}")
+
+
+# --- primitives -------------------------------------------------------------------------------
+
+
+@field.register
+def _sphere(node: n.Sphere, p):
+    return _length(p - _vec(node.center, p)) - node.radius
+
+
+@field.register
+def _ellipsoid(node: n.Ellipsoid, p):
+    q = (p - _vec(node.center, p)) / _vec(node.radii, p)
+    return min(node.radii) * (_length(q) - 1.0)
+
+
+@field.register
+def _box(node: n.Box, p):
+    q = np.abs(p - _vec(node.center, p)) - (_vec(node.size, p) * 0.5 - node.rounding)
+    outside = _length(np.maximum(q, 0.0))
+    return outside + np.minimum(q.max(axis=1), 0.0) - node.rounding
+
+
+@field.register
+def _cylinder(node: n.Cylinder, p):
+    q = p - _vec(node.center, p)
+    dx = np.hypot(q[:, 0], q[:, 1]) - node.radius
+    dz = np.abs(q[:, 2]) - node.height * 0.5
+    return np.minimum(np.maximum(dx, dz), 0.0) + np.hypot(np.maximum(dx, 0.0), np.maximum(dz, 0.0))
+
+
+@field.register
+def _cone(node: n.Cone, p):
+    # Exact capped cone (Quilez) with bottom radius r and top radius 0, in the (ρ, z) half-plane.
+    q = p - _vec(node.center, p)
+    rho, z = np.hypot(q[:, 0], q[:, 1]), q[:, 2]
+    h, r = node.height * 0.5, node.radius
+    cap_r = np.where(z < 0.0, r, 0.0)
+    ca_x, ca_y = rho - np.minimum(rho, cap_r), np.abs(z) - h
+    k2x, k2y = -r, 2.0 * h
+    t = np.clip(((-rho) * k2x + (h - z) * k2y) / (k2x * k2x + k2y * k2y), 0.0, 1.0)
+    cb_x, cb_y = rho + k2x * t, z - h + k2y * t
+    sign = np.where((cb_x < 0.0) & (ca_y < 0.0), -1.0, 1.0)
+    return sign * np.sqrt(np.minimum(ca_x * ca_x + ca_y * ca_y, cb_x * cb_x + cb_y * cb_y))
+
+
+@field.register
+def _capsule(node: n.Capsule, p):
+    a, ba = _vec(node.a, p), _vec(node.b, p) - _vec(node.a, p)
+    pa = p - a
+    length2 = float(ba @ ba)
+    h = np.clip((pa @ ba) / length2, 0.0, 1.0) if length2 > 0 else np.zeros(len(p), p.dtype)
+    return _length(pa - h[:, None] * ba) - node.radius
+
+
+@field.register
+def _torus(node: n.Torus, p):
+    q = p - _vec(node.center, p)
+    return np.hypot(np.hypot(q[:, 0], q[:, 1]) - node.major_radius, q[:, 2]) - node.minor_radius
+
+
+@field.register
+def _plane(node: n.Plane, p):
+    return p @ _vec(node.normal, p) - node.offset
+
+
+def superellipsoid_gauge(q: np.ndarray, e1: float, e2: float) -> np.ndarray:
+    """G = F^(e1/2) for the scaled point q: homogeneous of degree 1, G = 1 on the surface.
+
+    Computed on q divided by its largest component so that q^(2/e) cannot overflow.
+    """
+    a = np.abs(q)
+    m = np.maximum(a.max(axis=1), np.finfo(q.dtype).tiny)
+    a = a / m[:, None]
+    xy = (a[:, 0] ** (2.0 / e2) + a[:, 1] ** (2.0 / e2)) ** (e2 / e1)
+    return m * (xy + a[:, 2] ** (2.0 / e1)) ** (e1 / 2.0)
+
+
+@field.register
+def _superellipsoid(node: n.Superellipsoid, p):
+    q = (p - _vec(node.center, p)) / _vec(node.radii, p)
+    return node.scale * (superellipsoid_gauge(q, *node.exponents) - 1.0)
+
+
+# --- lattices ---------------------------------------------------------------------------------
+
+# Mean |∇g| over the level set g = 0 (unit period 2π); max |∇g| is √3 for all three.
+LATTICE_GRADIENT = {n.Gyroid: 1.529, n.SchwarzP: 1.312, n.Diamond: 1.493}
+
+
+def lattice_function(node: n.Lattice, x, y, z):
+    """The triply periodic function g of the lattice at angles x, y, z (radians)."""
+    if isinstance(node, n.Gyroid):
+        return np.sin(x) * np.cos(y) + np.sin(y) * np.cos(z) + np.sin(z) * np.cos(x)
+    if isinstance(node, n.SchwarzP):
+        return np.cos(x) + np.cos(y) + np.cos(z)
+    sx, sy, sz, cx, cy, cz = np.sin(x), np.sin(y), np.sin(z), np.cos(x), np.cos(y), np.cos(z)
+    return sx * sy * sz + sx * cy * cz + cx * sy * cz + cx * cy * sz
+
+
+@field.register
+def _lattice(node: n.Lattice, p):
+    w = TAU / node.period
+    g = lattice_function(node, w * p[:, 0], w * p[:, 1], w * p[:, 2])
+    f = (g - node.offset) / (LATTICE_GRADIENT[type(node)] * w)
+    return np.abs(f) - node.thickness * 0.5 if node.thickness > 0 else f
+
+
+# --- skeletons and blends ---------------------------------------------------------------------
+
+
+@field.register
+def _skeleton(node: n.Skeleton, p):
+    distance, radius = closest_distance(node.polyline, node.radii, p)
+    return distance - radius
+
+
+def potential(child: n.Node, p: np.ndarray, blend: n.Blend) -> np.ndarray:
+    """The child's potential in ``blend``: its kernel, scaled so that it alone keeps its surface."""
+    if isinstance(child, n.Skeleton):
+        distance, radius = closest_distance(child.polyline, child.radii, p)
+        u = distance / (child.falloff * radius)
+        level = blend.iso / float(kernel_value(child.kernel, np.float64(1.0 / child.falloff)))
+        return (child.weight * level) * kernel_value(child.kernel, u)
+    u = (field(child, p) + blend.reach) / (2.0 * blend.reach)
+    level = blend.iso / float(kernel_value(blend.kernel, np.float64(0.5)))
+    return level * kernel_value(blend.kernel, u)
+
+
+@field.register
+def _blend(node: n.Blend, p):
+    total = np.zeros(len(p), p.dtype)
+    for child in node.children:
+        total += potential(child, p, node)
+    return (node.iso - total) * node.scale
+
+
+# --- operators --------------------------------------------------------------------------------
+
+
+def smooth_min(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
+    """Polynomial (quadratic) smooth minimum; at most k/4 below min(a, b)."""
+    h = np.maximum(k - np.abs(a - b), 0.0) / k
+    return np.minimum(a, b) - h * h * (k * 0.25)
+
+
+def reduce_min(values: list[np.ndarray], k: float) -> np.ndarray:
+    """Minimum of several fields, sharp (k = 0) or smooth as a balanced tree of smooth minima.
+
+    The smooth result is clamped to min − k so that the blend never reaches further than k
+    however many children meet at a point.
+    """
+    if k <= 0:
+        out = values[0]
+        for v in values[1:]:
+            out = np.minimum(out, v)
+        return out
+    sharp = reduce_min(values, 0.0)
+    while len(values) > 1:
+        pairs = [smooth_min(a, b, k) for a, b in zip(values[::2], values[1::2])]
+        values = pairs + ([values[-1]] if len(values) % 2 else [])
+    return np.maximum(values[0], sharp - k)
+
+
+@field.register
+def _union(node: n.Union, p):
+    return reduce_min([field(c, p) for c in node.children], node.smooth)
+
+
+@field.register
+def _intersection(node: n.Intersection, p):
+    return -reduce_min([-field(c, p) for c in node.children], node.smooth)
+
+
+@field.register
+def _difference(node: n.Difference, p):
+    first, rest = node.children[0], node.children[1:]
+    return -reduce_min([-field(first, p)] + [field(c, p) for c in rest], node.smooth)
+
+
+@field.register
+def _complement(node: n.Complement, p):
+    return -field(node.child, p)
+
+
+@field.register
+def _morph(node: n.Morph, p):
+    a, b = node.children
+    return (1.0 - node.t) * field(a, p) + node.t * field(b, p)
+
+
+@field.register
+def _shell(node: n.Shell, p):
+    return np.abs(field(node.child, p)) - node.thickness * 0.5
+
+
+@field.register
+def _offset(node: n.Offset, p):
+    return field(node.child, p) - node.distance
+
+
+# --- warps ------------------------------------------------------------------------------------
+
+
+@field.register
+def _transform(node: n.Transform, p):
+    q = ((p - _vec(node.translate, p)) @ _vec(node.rotation, p)) / _vec(node.scale, p)
+    return min(node.scale) * field(node.child, q)
+
+
+def _rotate_pair(u, v, angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return c * u + s * v, c * v - s * u
+
+
+@field.register
+def _twist(node: n.Twist, p):
+    x, y = _rotate_pair(p[:, 0], p[:, 1], math.radians(node.rate) * p[:, 2])
+    return field(node.child, np.stack([x, y, p[:, 2]], axis=1)) / node.lipschitz
+
+
+@field.register
+def _bend(node: n.Bend, p):
+    x, z = _rotate_pair(p[:, 0], p[:, 2], math.radians(node.rate) * p[:, 0])
+    return field(node.child, np.stack([x, p[:, 1], z], axis=1)) / node.lipschitz
+
+
+TAPER_MIN_SCALE = 0.05  # the cross-section scale is clamped here so the map stays invertible
+
+
+def taper_scale(node: n.Taper, z):
+    return np.maximum(1.0 + node.rate * z, TAPER_MIN_SCALE)
+
+
+@field.register
+def _taper(node: n.Taper, p):
+    s = taper_scale(node, p[:, 2])
+    q = np.stack([p[:, 0] / s, p[:, 1] / s, p[:, 2]], axis=1)
+    return field(node.child, q) / node.lipschitz
+
+
+AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
+
+
+@field.register
+def _mirror(node: n.Mirror, p):
+    q = p.copy()
+    for axis in node.axes:
+        i = AXIS_INDEX[axis]
+        q[:, i] = np.abs(q[:, i])
+    return field(node.child, q)
+
+
+def repeat_cell(node: n.Repeat, p: np.ndarray) -> np.ndarray:
+    """Index of the copy that owns each point (N, 3), as offsets from the centre copy."""
+    spacing = _vec(node.spacing, p)
+    if node.count is None:
+        return np.round(p / spacing)
+    half = (_vec(node.count, p) - 1.0) * 0.5
+    return np.clip(np.round(p / spacing + half), 0.0, 2.0 * half) - half
+
+
+@field.register
+def _repeat(node: n.Repeat, p):
+    return field(node.child, p - _vec(node.spacing, p) * repeat_cell(node, p))

@@ -1,0 +1,45 @@
+"""Blending kernels of the BlobTree: profiles k(u) on u ∈ [0, 1] with k(0) = 1 and k(1) = 0.
+
+``u`` is the distance from the skeleton divided by the kernel's support. Each kernel also states
+``MAX_SLOPE[name] ≥ max |k'(u)|``, which bounds the slope of a blend's field.
+"""
+
+import numpy as np
+
+_BLINN_B = 4.0
+_BLINN_FLOOR = float(np.exp(-_BLINN_B))
+
+
+def _wyvill(u):
+    s = 1.0 - u * u
+    return s * s * s
+
+
+def _soft_object(u):
+    u2 = u * u
+    return 1.0 + u2 * (-22.0 / 9.0 + u2 * (17.0 / 9.0 - u2 * 4.0 / 9.0))
+
+
+def _metaball(u):
+    return np.where(u < 1.0 / 3.0, 1.0 - 3.0 * u * u, 1.5 * (1.0 - u) ** 2)
+
+
+def _blinn(u):
+    return (np.exp(-_BLINN_B * u * u) - _BLINN_FLOOR) / (1.0 - _BLINN_FLOOR)
+
+
+KERNELS = {"wyvill": _wyvill, "blinn": _blinn, "metaball": _metaball, "soft_object": _soft_object}
+
+
+def kernel_value(name: str, u: np.ndarray) -> np.ndarray:
+    """k(u) with u clipped to [0, 1] (zero beyond the support)."""
+    return KERNELS[name](np.clip(u, 0.0, 1.0))
+
+
+def _max_slope(name: str) -> float:
+    u = np.linspace(0.0, 1.0, 20001)
+    slope = np.abs(np.diff(KERNELS[name](u))) / (u[1] - u[0])
+    return float(slope.max()) * 1.01  # the sampled maximum, with a margin for the sampling
+
+
+MAX_SLOPE = {name: _max_slope(name) for name in KERNELS}

@@ -1,0 +1,54 @@
+"""Dense meshing: every grid sample is evaluated, slab by slab, then extracted in blocks."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sdf import nodes as n
+from sdf.evaluate import evaluate
+from sdf.mesh.extract import extract_block, nudge_zeros, weld
+from sdf.mesh.grid import Grid
+
+SLAB_POINTS = 1 << 20  # samples evaluated per call (bounded memory for the points array)
+BLOCK_CELLS = 64  # cells per block edge for extraction
+
+
+def sample_grid(node: n.Node, grid: Grid, dtype=np.float64, progress=None) -> np.ndarray:
+    """The padded grid of field values, pad layer at the outside value, zeros nudged."""
+    axes = grid.axes()
+    values = np.full(grid.padded_shape, grid.pad_value, dtype=dtype)
+    nx, ny, nz = grid.samples
+    xs, ys = np.meshgrid(axes[0][1:-1], axes[1][1:-1], indexing="ij")
+    plane = np.stack([xs.ravel(), ys.ravel()], axis=1)
+    per_slab = max(1, SLAB_POINTS // (nx * ny))
+    for k0 in range(0, nz, per_slab):
+        k1 = min(nz, k0 + per_slab)
+        zs = axes[2][1 + k0 : 1 + k1]
+        points = np.empty((len(plane) * len(zs), 3), dtype=dtype)
+        points[:, :2] = np.tile(plane, (len(zs), 1))
+        points[:, 2] = np.repeat(zs, len(plane))
+        slab = evaluate(node, points, dtype=dtype).reshape(len(zs), nx, ny)
+        values[1:-1, 1:-1, 1 + k0 : 1 + k1] = np.moveaxis(slab, 0, -1)
+        if progress:
+            progress(0.8 * k1 / nz)
+    return nudge_zeros(values, grid)
+
+
+def block_starts(shape: tuple[int, int, int], cells: int):
+    """Start indices of blocks of ``cells`` cells covering a padded grid (blocks share a face)."""
+    ranges = [range(0, max(s - 1, 1), cells) for s in shape]
+    return [(i, j, k) for i in ranges[0] for j in ranges[1] for k in ranges[2]]
+
+
+def mesh_dense(node: n.Node, grid: Grid, dtype=np.float64, progress=None):
+    """Vertices and faces of the zero set over ``grid`` with every sample evaluated."""
+    values = sample_grid(node, grid, dtype, progress)
+    axes = grid.axes()
+    starts = block_starts(values.shape, BLOCK_CELLS)
+    blocks = []
+    for count, (i, j, k) in enumerate(starts, 1):
+        block = values[i : i + BLOCK_CELLS + 1, j : j + BLOCK_CELLS + 1, k : k + BLOCK_CELLS + 1]
+        blocks.append(extract_block(block, (i, j, k), grid, axes))
+        if progress:
+            progress(0.8 + 0.2 * count / len(starts))
+    return weld(blocks)

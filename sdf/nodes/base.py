@@ -1,0 +1,58 @@
+"""The common base of every node and the operator sugar (``a | b``, ``a & b``, ``a - b``, ``~a``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from sdf.meshes import Mesh
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True, eq=False)
+class Node:
+    """Base of all nodes: a scalar field over R^3, negative inside."""
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """Field values at ``points`` (N, 3): f < 0 inside, f > 0 outside."""
+        from sdf.evaluate import evaluate
+
+        return evaluate(self, points)
+
+    def children_nodes(self) -> tuple[Node, ...]:
+        """The direct child nodes, in order (empty for primitives)."""
+        if hasattr(self, "children"):
+            return tuple(self.children)
+        if hasattr(self, "child"):
+            return (self.child,)
+        return ()
+
+    def mesh(self, resolution: int = 128, bounds=None, method: str = "auto", **options) -> Mesh:
+        """Polygonize this node; see :func:`sdf.mesh`."""
+        from sdf.mesh import mesh
+
+        return mesh(self, resolution=resolution, bounds=bounds, method=method, **options)
+
+    def __or__(self, other: Node) -> Node:
+        from sdf.nodes.operators import Union
+
+        return Union(children=(self, other))
+
+    def __and__(self, other: Node) -> Node:
+        from sdf.nodes.operators import Intersection
+
+        return Intersection(children=(self, other))
+
+    def __sub__(self, other: Node) -> Node:
+        from sdf.nodes.operators import Difference
+
+        return Difference(children=(self, other))
+
+    def __invert__(self) -> Node:
+        from sdf.nodes.operators import Complement
+
+        return Complement(child=self)

@@ -1,0 +1,426 @@
+"""The JSON scene language: one pydantic model per node type, discriminated on ``type``.
+
+``load(scene)`` validates a dict, JSON text or file and returns the immutable node tree. Every
+problem is reported at once, with a JSON Pointer to the offending value. Depth and node count
+are checked by an iterative walk *before* pydantic sees the data, so a 10,000-deep tree is a
+clean error rather than a RecursionError.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import numpy as np
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    TypeAdapter,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from sdf import nodes as n
+from sdf.errors import SceneError, pointer
+from sdf.scene_nodes import build_node
+
+MAX_NODES = 10_000
+MAX_DEPTH = 128
+
+Vec3 = tuple[float, float, float]
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+PositiveVec3 = tuple[Positive, Positive, Positive]
+ORIGIN = (0.0, 0.0, 0.0)
+
+
+def _parse_color(value):
+    if isinstance(value, str):
+        if not re.fullmatch(r"#[0-9a-fA-F]{6}", value):
+            raise ValueError(f"color must be '#rrggbb' or [r, g, b] in 0..1, got {value!r}")
+        return tuple(int(value[i : i + 2], 16) / 255.0 for i in (1, 3, 5))
+    return value
+
+
+def _scalar_to_vec3(value):
+    return (value, value, value) if isinstance(value, (int, float)) and not isinstance(value, bool) else value
+
+
+Color = Annotated[
+    tuple[Annotated[float, Field(ge=0, le=1)], Annotated[float, Field(ge=0, le=1)],
+          Annotated[float, Field(ge=0, le=1)]],
+    BeforeValidator(_parse_color),
+]
+
+
+class NodeModel(BaseModel):
+    """Keys every node may carry."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+    name: str | None = Field(None, description="a label echoed in reports")
+    color: Color | None = Field(None, description="[r, g, b] in 0..1, or '#rrggbb'")
+
+
+# --- primitives -------------------------------------------------------------------------------
+
+
+class Sphere(NodeModel):
+    type: Literal["sphere"]
+    radius: Positive
+    center: Vec3 = ORIGIN
+
+
+class Ellipsoid(NodeModel):
+    type: Literal["ellipsoid"]
+    radii: PositiveVec3
+    center: Vec3 = ORIGIN
+
+
+class Box(NodeModel):
+    type: Literal["box"]
+    size: PositiveVec3 = Field(description="full edge lengths [sx, sy, sz]")
+    center: Vec3 = ORIGIN
+    rounding: NonNegative = Field(0.0, description="edge radius, at most half the smallest edge")
+
+    @model_validator(mode="after")
+    def _rounding_fits(self):
+        if self.rounding > min(self.size) / 2:
+            raise ValueError(f"rounding {self.rounding} is more than half the smallest edge "
+                             f"({min(self.size) / 2}); use at most that")
+        return self
+
+
+class Cylinder(NodeModel):
+    type: Literal["cylinder"]
+    radius: Positive
+    height: Positive
+    center: Vec3 = ORIGIN
+
+
+class Cone(NodeModel):
+    type: Literal["cone"]
+    radius: Positive = Field(description="base radius; the base is at z = center − height/2")
+    height: Positive
+    center: Vec3 = ORIGIN
+
+
+class Capsule(NodeModel):
+    type: Literal["capsule"]
+    a: Vec3
+    b: Vec3
+    radius: Positive
+
+
+class Torus(NodeModel):
+    type: Literal["torus"]
+    major_radius: Positive
+    minor_radius: Positive
+    center: Vec3 = ORIGIN
+
+
+class Plane(NodeModel):
+    type: Literal["plane"]
+    normal: Vec3 = Field(description="need not be unit; inside is dot(n̂, p) < offset")
+    offset: float = 0.0
+
+    @field_validator("normal")
+    @classmethod
+    def _nonzero(cls, v):
+        if not any(v):
+            raise ValueError("normal must not be the zero vector")
+        return v
+
+
+Exponent = Annotated[float, Field(ge=0.05, le=4)]
+
+
+class Superellipsoid(NodeModel):
+    type: Literal["superellipsoid"]
+    radii: PositiveVec3
+    exponents: tuple[Exponent, Exponent] = Field(description="[e1 north-south, e2 east-west]")
+    center: Vec3 = ORIGIN
+
+
+class _Lattice(NodeModel):
+    period: Positive = Field(description="length of one cell")
+    thickness: NonNegative = Field(0.0, description="0: the network g < offset; > 0: a sheet")
+    offset: float = 0.0
+
+
+class Gyroid(_Lattice):
+    type: Literal["gyroid"]
+
+
+class SchwarzP(_Lattice):
+    type: Literal["schwarz_p"]
+
+
+class Diamond(_Lattice):
+    type: Literal["diamond"]
+
+
+# --- skeletons and blends ---------------------------------------------------------------------
+
+POINT_COUNTS = {"point": (1, 1), "segment": (2, 2), "polyline": (2, None), "bezier": (2, None),
+                "catmull_rom": (2, None)}
+Kernel = Literal["wyvill", "blinn", "metaball", "soft_object"]
+
+
+class Skeleton(NodeModel):
+    type: Literal["skeleton"]
+    shape: Literal["point", "segment", "polyline", "bezier", "catmull_rom"]
+    points: list[Vec3] = Field(min_length=1, max_length=4096)
+    radius: Positive | list[Positive] = Field(description="one value, or one per point")
+    kernel: Kernel = "wyvill"
+    falloff: float = Field(2.0, gt=1, le=16, description="kernel support as a multiple of radius")
+    weight: float = Field(1.0, description="potential weight in a blend; negative carves")
+
+    @model_validator(mode="after")
+    def _counts(self):
+        low, high = POINT_COUNTS[self.shape]
+        count = len(self.points)
+        if count < low or (high is not None and count > high):
+            want = f"exactly {low}" if low == high else f"at least {low}"
+            raise ValueError(f"shape {self.shape!r} needs {want} point(s), got {count}")
+        if isinstance(self.radius, list) and len(self.radius) != count:
+            raise ValueError(f"radius has {len(self.radius)} values but there are {count} points; "
+                             "give one radius, or one per point")
+        return self
+
+
+class Blend(NodeModel):
+    type: Literal["blend"]
+    children: list[SceneNode] = Field(min_length=1)
+    iso: float = Field(0.5, gt=0, description="level of the summed potential that is the surface")
+    kernel: Kernel = Field("wyvill", description="kernel for children that are not skeletons")
+    reach: Positive = Field(0.25, description="how far a non-skeleton child's potential reaches")
+
+
+# --- operators --------------------------------------------------------------------------------
+
+
+class Union_(NodeModel):
+    type: Literal["union"]
+    children: list[SceneNode] = Field(min_length=2)
+    smooth: NonNegative = 0.0
+
+
+class Intersection(NodeModel):
+    type: Literal["intersection"]
+    children: list[SceneNode] = Field(min_length=2)
+    smooth: NonNegative = 0.0
+
+
+class Difference(NodeModel):
+    type: Literal["difference"]
+    children: list[SceneNode] = Field(min_length=2, description="the first minus all the rest")
+    smooth: NonNegative = 0.0
+
+
+class Complement(NodeModel):
+    type: Literal["complement"]
+    child: SceneNode
+
+
+class Morph(NodeModel):
+    type: Literal["morph"]
+    children: list[SceneNode] = Field(min_length=2, max_length=2)
+    t: float = Field(0.5, ge=0, le=1)
+
+
+class Shell(NodeModel):
+    type: Literal["shell"]
+    child: SceneNode
+    thickness: Positive
+
+
+class Offset(NodeModel):
+    type: Literal["offset"]
+    child: SceneNode
+    distance: float
+
+
+class Rotation(BaseModel):
+    """Either ``axis`` and ``angle`` (degrees), or ``euler`` [x, y, z] in degrees (x, then y, then z)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+    axis: Vec3 | None = None
+    angle: float | None = None
+    euler: Vec3 | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self):
+        axis_form = self.axis is not None or self.angle is not None
+        if axis_form == (self.euler is not None):
+            raise ValueError('give either {"axis": [x, y, z], "angle": degrees} or {"euler": [x, y, z]}')
+        if axis_form and (self.axis is None or self.angle is None):
+            raise ValueError("axis and angle go together: give both")
+        if self.axis is not None and not any(self.axis):
+            raise ValueError("axis must not be the zero vector")
+        return self
+
+
+class Transform(NodeModel):
+    type: Literal["transform"]
+    child: SceneNode
+    translate: Vec3 = ORIGIN
+    rotate: Rotation | None = None
+    scale: Annotated[PositiveVec3, BeforeValidator(_scalar_to_vec3)] = (1.0, 1.0, 1.0)
+
+
+class Twist(NodeModel):
+    type: Literal["twist"]
+    child: SceneNode
+    rate: float = Field(description="degrees per unit length along z")
+
+
+class Bend(NodeModel):
+    type: Literal["bend"]
+    child: SceneNode
+    rate: float = Field(description="degrees per unit length along x, bending in the xz-plane")
+
+
+class Taper(NodeModel):
+    type: Literal["taper"]
+    child: SceneNode
+    rate: float = Field(description="scale change per unit length along z")
+
+
+class Mirror(NodeModel):
+    type: Literal["mirror"]
+    child: SceneNode
+    axes: list[Literal["x", "y", "z"]] = Field(min_length=1, max_length=3)
+
+    @field_validator("axes")
+    @classmethod
+    def _unique(cls, v):
+        if len(set(v)) != len(v):
+            raise ValueError(f"axes must not repeat, got {v}")
+        return v
+
+
+class Repeat(NodeModel):
+    type: Literal["repeat"]
+    child: SceneNode
+    spacing: PositiveVec3
+    count: tuple[Annotated[int, Field(ge=1)], Annotated[int, Field(ge=1)],
+                 Annotated[int, Field(ge=1)]] | None = None
+
+
+MODELS: dict[str, type[NodeModel]] = {
+    m.model_fields["type"].annotation.__args__[0]: m
+    for m in (Sphere, Ellipsoid, Box, Cylinder, Cone, Capsule, Torus, Plane, Superellipsoid,
+              Gyroid, SchwarzP, Diamond, Skeleton, Blend, Union_, Intersection, Difference,
+              Complement, Morph, Shell, Offset, Transform, Twist, Bend, Taper, Mirror, Repeat)
+}
+SceneNode = Annotated[Union[tuple(MODELS.values())], Field(discriminator="type")]
+for _model in MODELS.values():
+    _model.model_rebuild()
+SCENE_ADAPTER = TypeAdapter(SceneNode)
+NODE_TYPES = tuple(MODELS)
+
+
+# --- loading ----------------------------------------------------------------------------------
+
+
+def _read(scene) -> Any:
+    if isinstance(scene, (dict, list)):
+        return scene
+    if isinstance(scene, Path) or (isinstance(scene, str) and not scene.lstrip().startswith(("{", "["))):
+        try:
+            scene = Path(scene).read_text()
+        except OSError as exc:
+            raise SceneError.single([], f"cannot read scene file {str(scene)!r}: {exc.strerror}",
+                                    "file_error") from None
+    try:
+        return json.loads(scene)
+    except RecursionError:
+        raise SceneError.single([], "the JSON is nested too deeply to parse", "too_deep") from None
+    except json.JSONDecodeError as exc:
+        raise SceneError.single([], f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
+                                "json_invalid") from None
+
+
+def check_size(raw: Any, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH) -> tuple[int, int]:
+    """Counts nodes and depth by an iterative walk; raises SceneError past either limit."""
+    stack, count, deepest = [(raw, 1, ())], 0, 0
+    while stack:
+        obj, depth, path = stack.pop()
+        if not isinstance(obj, dict):
+            continue
+        if depth > max_depth:
+            raise SceneError.single(path, f"the scene is nested deeper than the limit of {max_depth} "
+                                    "levels (max_depth)", "too_deep")
+        count += 1
+        deepest = max(deepest, depth)
+        if count > max_nodes:
+            raise SceneError.single([], f"the scene has more than the limit of {max_nodes} nodes "
+                                    "(max_nodes)", "too_many_nodes")
+        if isinstance(obj.get("child"), dict):
+            stack.append((obj["child"], depth + 1, path + ("child",)))
+        if isinstance(obj.get("children"), list):
+            for i, c in enumerate(obj["children"]):
+                stack.append((c, depth + 1, path + ("children", i)))
+    return count, deepest
+
+
+def _data_path(raw: Any, loc: tuple) -> list:
+    """Drops the tags pydantic inserts for discriminated unions, keeping real keys and indices."""
+    out, here = [], raw
+    for part in loc:
+        if isinstance(here, dict) and isinstance(part, str) and part not in here and part in MODELS:
+            continue
+        if isinstance(here, dict) and part in here:
+            here = here[part]
+        elif isinstance(here, list) and isinstance(part, int) and part < len(here):
+            here = here[part]
+        else:
+            here = None
+        out.append(part)
+    return out
+
+
+def _message(error: dict) -> str:
+    kind, msg = error["type"], error["msg"]
+    if kind == "union_tag_invalid":
+        return (f"unknown node type {error['input'].get('type')!r}; valid types are "
+                + ", ".join(NODE_TYPES))
+    if kind == "union_tag_not_found":
+        return "a node needs a \"type\"; valid types are " + ", ".join(NODE_TYPES)
+    if kind == "extra_forbidden":
+        return "unknown key; check its spelling against the node's keys in the catalogue"
+    if kind == "missing":
+        return "this key is required"
+    msg = msg.removeprefix("Value error, ")
+    if "input" in error and not isinstance(error["input"], (dict, list)):
+        msg += f" (got {error['input']!r})"
+    return msg
+
+
+def validate(raw: Any, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH) -> NodeModel:
+    """Validates raw JSON data into the scene models; raises SceneError listing every problem."""
+    check_size(raw, max_nodes, max_depth)
+    try:
+        return SCENE_ADAPTER.validate_python(raw)
+    except ValidationError as exc:
+        errors = [{"pointer": pointer(_data_path(raw, e["loc"])), "message": _message(e), "kind": e["type"]}
+                  for e in exc.errors(include_url=False)]
+        raise SceneError(errors) from None
+    except RecursionError:
+        raise SceneError.single([], "the scene is nested too deeply", "too_deep") from None
+
+
+def load(scene, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH) -> n.Node:
+    """Parses and validates a scene (dict, JSON text or path) into an immutable node tree.
+
+    >>> load({"type": "sphere", "radius": 1})
+    Sphere(radius=1.0, center=(0.0, 0.0, 0.0))
+    """
+    if isinstance(scene, n.Node):
+        return scene
+    return build_node(validate(_read(scene), max_nodes, max_depth))

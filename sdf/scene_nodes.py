@@ -1,0 +1,102 @@
+"""Builds the immutable node tree from validated scene models.
+
+Derived values that every evaluation would otherwise recompute are fixed here once: rotation
+matrices, unit plane normals, sampled skeleton curves, the superellipsoid's and the blend's field
+scales, and the stretch that warps divide by.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from sdf import nodes as n
+from sdf.curves import radius_slope, sample_skeleton
+from sdf.slope import blend_scale, stretch
+
+_SIMPLE = {
+    "sphere": n.Sphere, "ellipsoid": n.Ellipsoid, "box": n.Box, "cylinder": n.Cylinder,
+    "cone": n.Cone, "capsule": n.Capsule, "torus": n.Torus, "gyroid": n.Gyroid,
+    "schwarz_p": n.SchwarzP, "diamond": n.Diamond, "union": n.Union,
+    "intersection": n.Intersection, "difference": n.Difference, "complement": n.Complement,
+    "morph": n.Morph, "shell": n.Shell, "offset": n.Offset, "twist": n.Twist, "bend": n.Bend,
+    "taper": n.Taper, "mirror": n.Mirror, "repeat": n.Repeat, "blend": n.Blend,
+}
+_UNIT_DIRECTIONS = 20_000
+
+
+def _keys(model) -> dict:
+    """The model's own keys, minus labels, with children already built."""
+    out = {}
+    for key in type(model).model_fields:
+        if key in ("type", "name", "color"):
+            continue
+        value = getattr(model, key)
+        if key == "children":
+            value = tuple(build_node(c) for c in value)
+        elif key == "child":
+            value = build_node(value)
+        elif isinstance(value, list):
+            value = tuple(value)
+        out[key] = value
+    return out
+
+
+def _fibonacci_directions(count: int) -> np.ndarray:
+    i = np.arange(count) + 0.5
+    z = 1 - 2 * i / count
+    phi = np.pi * (1 + 5**0.5) * i
+    r = np.sqrt(1 - z * z)
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def superellipsoid_scale(radii, exponents) -> float:
+    """min(radii) × the unit shape's in-radius (1 / max G over unit directions), with a margin."""
+    from sdf.evaluate import superellipsoid_gauge
+
+    gauge = superellipsoid_gauge(_fibonacci_directions(_UNIT_DIRECTIONS), *exponents)
+    return 0.99 * min(radii) / float(gauge.max())
+
+
+def build_node(model) -> n.Node:
+    """The node for one validated model (recursively for its children)."""
+    kind = model.type
+    keys = _keys(model)
+    if kind == "plane":
+        normal = np.asarray(keys["normal"], dtype=np.float64)
+        return n.Plane(normal=tuple(normal / np.linalg.norm(normal)), offset=keys["offset"])
+    if kind == "superellipsoid":
+        return n.Superellipsoid(**keys, scale=superellipsoid_scale(keys["radii"], keys["exponents"]))
+    if kind == "skeleton":
+        line, radii = sample_skeleton(keys["shape"], keys["points"], keys["radius"])
+        return n.Skeleton(**keys, polyline=line, radii=radii, radius_slope=radius_slope(line, radii))
+    if kind == "transform":
+        rotation = rotation_matrix(keys.pop("rotate"))
+        return n.Transform(**keys, rotation=tuple(map(tuple, rotation.tolist())))
+    node = _SIMPLE[kind](**keys)
+    if kind == "blend":
+        return dataclasses.replace(node, scale=blend_scale(node))
+    if kind in ("twist", "bend", "taper"):
+        return dataclasses.replace(node, lipschitz=stretch(node))
+    return node
+
+
+def rotation_matrix(rotation: Rotation | None) -> np.ndarray:
+    """3×3 matrix mapping child axes to world axes (Rodrigues for axis-angle; Rz·Ry·Rx for euler)."""
+    if rotation is None:
+        return np.eye(3)
+    if rotation.euler is not None:
+        rx, ry, rz = np.radians(rotation.euler)
+        cx, sx, cy, sy, cz, sz = np.cos(rx), np.sin(rx), np.cos(ry), np.sin(ry), np.cos(rz), np.sin(rz)
+        mx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+        my = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+        mz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+        return mz @ my @ mx
+    axis = np.asarray(rotation.axis, dtype=np.float64)
+    x, y, z = axis / np.linalg.norm(axis)
+    a = np.radians(rotation.angle)
+    c, s, t = np.cos(a), np.sin(a), 1 - np.cos(a)
+    return np.array([[t * x * x + c, t * x * y - s * z, t * x * z + s * y],
+                     [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
+                     [t * x * z - s * y, t * y * z + s * x, t * z * z + c]])

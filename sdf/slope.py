@@ -1,0 +1,115 @@
+"""Slope (Lipschitz) bounds: ``lipschitz(node)`` ≥ |∇f| over the region that matters.
+
+Exact distances have slope 1. Warps that are not isometries measure their map's largest stretch
+over the child's bounds with a margin (``stretch``), and divide by it, so the bound carries over.
+``math.inf`` means no bound is known (pruning must then rely on interval bounds alone).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import singledispatch
+
+import numpy as np
+
+from sdf import nodes as n
+from sdf.bounds import bounds, radial_extent
+from sdf.kernels import MAX_SLOPE, kernel_value
+
+REGION_MARGIN = 0.25  # the stretch is measured over the child's bounds grown by this fraction
+
+
+@singledispatch
+def lipschitz(node: n.Node) -> float:
+    """An upper bound of |∇f| (inf when unknown)."""
+    raise TypeError(f"no slope bound for node type {type(node).__name__}")
+
+
+@lipschitz.register
+def _exact(node: n.Sphere | n.Box | n.Cylinder | n.Cone | n.Capsule | n.Torus | n.Plane | n.Ellipsoid):
+    return 1.0
+
+
+@lipschitz.register
+def _superellipsoid(node: n.Superellipsoid):
+    return 1.0 if max(node.exponents) <= 2.0 else math.inf
+
+
+@lipschitz.register
+def _lattice(node: n.Lattice):
+    from sdf.evaluate import LATTICE_GRADIENT
+
+    return math.sqrt(3.0) / LATTICE_GRADIENT[type(node)]
+
+
+@lipschitz.register
+def _skeleton(node: n.Skeleton):
+    return 1.0 + node.radius_slope
+
+
+def potential_slope(child: n.Node, blend: n.Blend) -> float:
+    """Bound of |∇(potential)| of one blend child, before the blend's scale."""
+    if isinstance(child, n.Skeleton):
+        level = blend.iso / float(kernel_value(child.kernel, np.float64(1.0 / child.falloff)))
+        r_min = float(child.radii.min())
+        grad_u = (1.0 + child.falloff * child.radius_slope) / (child.falloff * r_min)
+        return abs(child.weight) * level * MAX_SLOPE[child.kernel] * grad_u
+    level = blend.iso / float(kernel_value(blend.kernel, np.float64(0.5)))
+    return level * MAX_SLOPE[blend.kernel] * lipschitz(child) / (2.0 * blend.reach)
+
+
+def blend_scale(blend: n.Blend) -> float:
+    """The blend's field scale: a lone child's potential gets slope at most 1."""
+    slopes = [potential_slope(c, blend) for c in blend.children]
+    return 1.0 / max(slopes) if all(math.isfinite(s) for s in slopes) else 1.0
+
+
+@lipschitz.register
+def _blend(node: n.Blend):
+    return node.scale * sum(potential_slope(c, node) for c in node.children)
+
+
+@lipschitz.register
+def _booleans(node: n.Union | n.Intersection | n.Difference):
+    return max(lipschitz(c) for c in node.children)
+
+
+@lipschitz.register
+def _pass_through(node: n.Complement | n.Shell | n.Offset | n.Transform | n.Mirror | n.Repeat):
+    return lipschitz(node.child)
+
+
+@lipschitz.register
+def _morph(node: n.Morph):
+    a, b = node.children
+    return (1.0 - node.t) * lipschitz(a) + node.t * lipschitz(b)
+
+
+@lipschitz.register
+def _warp(node: n.Twist | n.Bend | n.Taper):
+    return lipschitz(node.child) if bounds(node.child) is not None else math.inf
+
+
+def _region(child: n.Node):
+    box = bounds(child)
+    if box is None:
+        return None
+    margin = REGION_MARGIN * float(np.max(box[1] - box[0])) + 1e-9
+    return box[0] - margin, box[1] + margin
+
+
+def stretch(node: n.Twist | n.Bend | n.Taper) -> float:
+    """Largest stretch ‖J‖ of the warp's map over the child's region (1 if it is unbounded)."""
+    region = _region(node.child)
+    if region is None:
+        return 1.0
+    if isinstance(node, n.Twist):
+        c = abs(math.radians(node.rate)) * radial_extent(region, (0, 1))
+        return math.sqrt(1.0 + c * c / 2.0 + c * math.sqrt(1.0 + c * c / 4.0))
+    if isinstance(node, n.Bend):
+        return 1.0 + abs(math.radians(node.rate)) * radial_extent(region, (0, 2))
+    from sdf.evaluate import TAPER_MIN_SCALE
+
+    ends = 1.0 + node.rate * np.array([region[0][2], region[1][2]])
+    s_min = max(float(ends.min()), TAPER_MIN_SCALE)
+    return max(1.0, 1.0 / s_min) + abs(node.rate) * radial_extent(region, (0, 1)) / s_min
