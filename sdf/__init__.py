@@ -6,10 +6,17 @@
 -1.0
 """
 
+from sdf.bounds import bounds
 from sdf.errors import SceneError
 from sdf.evaluate import evaluate
-from sdf.scene import load, validate
-from sdf.bounds import bounds
+from sdf.export import EXPORTERS, MEDIA_TYPES, export
+from sdf.gradient import gradient
+from sdf.mesh import mesh
+from sdf.meshes import Mesh
 from sdf.nodes import Node
+from sdf.scene import NODE_TYPES, load, validate
 
-__all__ = ["Node", "SceneError", "bounds", "evaluate", "load", "validate"]
+__all__ = [
+    "EXPORTERS", "MEDIA_TYPES", "Mesh", "NODE_TYPES", "Node", "SceneError", "bounds", "evaluate",
+    "export", "gradient", "load", "mesh", "validate",
+]

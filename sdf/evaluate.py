@@ -188,28 +188,24 @@ def _blend(node: n.Blend, p):
 # --- operators --------------------------------------------------------------------------------
 
 
-def smooth_min(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
-    """Polynomial (quadratic) smooth minimum; at most k/4 below min(a, b)."""
-    h = np.maximum(k - np.abs(a - b), 0.0) / k
-    return np.minimum(a, b) - h * h * (k * 0.25)
-
-
 def reduce_min(values: list[np.ndarray], k: float) -> np.ndarray:
-    """Minimum of several fields, sharp (k = 0) or smooth as a balanced tree of smooth minima.
+    """Minimum of several fields: sharp (k = 0) or the n-ary polynomial smooth minimum.
 
-    The smooth result is clamped to min − k so that the blend never reaches further than k
-    however many children meet at a point.
+    With m = min and hᵢ = max(k − (aᵢ − m), 0)/k, the smooth minimum is m − k/4·(Σ hᵢ² − 1),
+    which is the classic quadratic smooth-min for two children. It is clamped to m − k so the
+    blend never reaches further than k. A child with aᵢ ≥ m + k adds exactly 0, so a pruned
+    child list (sdf.prune) gives bit-identical values as long as the order is kept.
     """
-    if k <= 0:
-        out = values[0]
-        for v in values[1:]:
-            out = np.minimum(out, v)
-        return out
-    sharp = reduce_min(values, 0.0)
-    while len(values) > 1:
-        pairs = [smooth_min(a, b, k) for a, b in zip(values[::2], values[1::2])]
-        values = pairs + ([values[-1]] if len(values) % 2 else [])
-    return np.maximum(values[0], sharp - k)
+    m = values[0]
+    for v in values[1:]:
+        m = np.minimum(m, v)
+    if k <= 0 or len(values) == 1:
+        return m
+    total = np.zeros_like(m)
+    for v in values:
+        h = np.maximum(k - (v - m), 0.0) / k
+        total += h * h
+    return np.maximum(m - (k * 0.25) * (total - 1.0), m - k)
 
 
 @field.register

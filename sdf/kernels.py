@@ -32,8 +32,8 @@ KERNELS = {"wyvill": _wyvill, "blinn": _blinn, "metaball": _metaball, "soft_obje
 
 
 def kernel_value(name: str, u: np.ndarray) -> np.ndarray:
-    """k(u) with u clipped to [0, 1] (zero beyond the support)."""
-    return KERNELS[name](np.clip(u, 0.0, 1.0))
+    """k(u) with u clipped to [0, 1]; exactly zero from u = 1 on (pruning relies on it)."""
+    return np.where(u >= 1.0, 0.0, KERNELS[name](np.clip(u, 0.0, 1.0)))
 
 
 def _max_slope(name: str) -> float:

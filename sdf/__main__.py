@@ -1,0 +1,105 @@
+"""The command line: ``python -m sdf mesh|validate|bench``.
+
+``mesh`` accepts a bare scene or a ``/v1/mesh`` request body (its bounds and resolution are the
+defaults, flags override them) and shows a progress bar on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+import sdf
+from sdf.mesh import METHODS
+
+
+def _read_request(path: str) -> dict:
+    text = sys.stdin.read() if path == "-" else Path(path).read_text()
+    data = json.loads(text)
+    if isinstance(data, dict) and "scene" in data and "type" not in data:
+        return data
+    return {"scene": data}
+
+
+def _mesh(args) -> int:
+    request = _read_request(args.scene)
+    fmt = args.format or (Path(args.output).suffix.lstrip(".").lower() if args.output else "glb")
+    if fmt not in sdf.EXPORTERS:
+        raise ValueError(f"unknown format {fmt!r}; use one of {', '.join(sdf.EXPORTERS)}")
+    node = sdf.load(request["scene"])
+    resolution = args.resolution or request.get("resolution", 128)
+    started = time.perf_counter()
+    with tqdm(total=100, unit="%", disable=args.quiet, file=sys.stderr,
+              bar_format="{l_bar}{bar}| {elapsed}<{remaining}") as bar:
+        def progress(fraction: float) -> None:
+            bar.update(round(100 * fraction) - bar.n)
+
+        mesh = sdf.mesh(node, resolution=resolution, bounds=request.get("bounds"),
+                        method=args.method, progress=progress)
+        progress(1.0)
+    data = mesh.export(fmt)
+    if args.output:
+        Path(args.output).write_bytes(data)
+    else:
+        sys.stdout.buffer.write(data)
+    if not args.quiet:
+        print(f"{len(mesh.vertices)} vertices, {len(mesh.faces)} triangles, volume {mesh.volume:.6g}, "
+              f"{time.perf_counter() - started:.2f} s", file=sys.stderr)
+    return 0
+
+
+def _validate(args) -> int:
+    request = _read_request(args.scene)
+    node = sdf.load(request["scene"])
+    box = sdf.bounds(node)
+    count, depth = sdf.scene.check_size(request["scene"])
+    print(json.dumps({"valid": True, "node_count": count, "depth": depth,
+                      "bounds": None if box is None else {"min": box[0].tolist(), "max": box[1].tolist()}}))
+    return 0
+
+
+def _bench(args) -> int:
+    from sdf.bench import main as bench_main
+
+    return bench_main(args.rest)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m sdf", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    m = sub.add_parser("mesh", help="polygonize a scene and write a mesh file")
+    m.add_argument("scene", help="scene or /v1/mesh request JSON file ('-' for stdin)")
+    m.add_argument("-o", "--output", help="output file; its extension picks the format")
+    m.add_argument("-f", "--format", choices=sorted(sdf.EXPORTERS), help="format (default: from -o, else glb)")
+    m.add_argument("-r", "--resolution", type=int, help="cells along the longest side (default 128)")
+    m.add_argument("-m", "--method", choices=METHODS, default="auto")
+    m.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
+    m.set_defaults(run=_mesh)
+    v = sub.add_parser("validate", help="validate a scene and print its node count, depth and bounds")
+    v.add_argument("scene")
+    v.set_defaults(run=_validate)
+    b = sub.add_parser("bench", help="benchmark the meshers on the benchmark scenes", add_help=False)
+    b.add_argument("rest", nargs=argparse.REMAINDER)
+    b.set_defaults(run=_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except sdf.SceneError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    except (OSError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,234 @@
+"""Mesh exporters: pure ``(mesh) -> bytes`` functions keyed by format name.
+
+glTF and GLB are Y-up by their specification, so they map scene (x, y, z) to
+glTF (x, z, -y), a proper rotation that keeps the winding counter-clockwise.
+The other formats keep scene axes.
+
+Examples
+--------
+>>> from sdf.meshes import Mesh
+>>> sorted(EXPORTERS) == sorted(MEDIA_TYPES)
+True
+>>> export(Mesh.empty(), "off")
+b'OFF\\n0 0 0\\n'
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import struct
+from collections.abc import Callable
+
+import numpy as np
+
+from sdf.meshes import Mesh
+
+__all__ = ["EXPORTERS", "MEDIA_TYPES", "export"]
+
+GENERATOR = "sdf-service"
+
+# glTF constants
+_ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
+_FLOAT, _UNSIGNED_SHORT, _UNSIGNED_INT = 5126, 5123, 5125
+_TRIANGLES = 4
+
+
+def _to_gltf_axes(a: np.ndarray) -> np.ndarray:
+    """Scene (x, y, z) -> glTF (x, z, -y), as float32."""
+    out = np.empty(a.shape, np.float32)
+    out[:, 0] = a[:, 0]
+    out[:, 1] = a[:, 2]
+    out[:, 2] = -a[:, 1]
+    return out
+
+
+def _unit_float32(n: np.ndarray) -> np.ndarray:
+    """Renormalise float32 normals so they are unit length in float32."""
+    length = np.sqrt(np.einsum("ij,ij->i", n, n, dtype=np.float32))
+    bad = ~(length > 0)
+    length[bad] = 1.0
+    n = n / length[:, None]
+    n[bad] = (0.0, 1.0, 0.0)
+    return n.astype(np.float32, copy=False)
+
+
+def _column_extreme(a: np.ndarray, reduce) -> list[float]:
+    # per column: a strided reduction along axis 0 is ~20x slower on (V, 3)
+    return [float(reduce(a[:, k])) for k in range(a.shape[1])]
+
+
+def _pad4(data: bytes, fill: bytes) -> bytes:
+    return data + fill * (-len(data) % 4)
+
+
+def _gltf_parts(mesh: Mesh) -> tuple[dict, bytes]:
+    """The glTF JSON document and its binary buffer."""
+    doc: dict = {
+        "asset": {"version": "2.0", "generator": GENERATOR},
+        "scene": 0,
+        "scenes": [{}],
+    }
+    if len(mesh.faces) == 0:
+        return doc, b""  # zero-count accessors are invalid: a scene with no meshes
+    positions = _to_gltf_axes(mesh.vertices)
+    normals = _unit_float32(_to_gltf_axes(mesh.normals))
+    wide = len(mesh.vertices) > 65535
+    indices = mesh.faces.astype(np.uint32 if wide else np.uint16).ravel()
+    blobs = [positions.tobytes(), normals.tobytes(), indices.tobytes()]
+    views, offset = [], 0
+    for blob, target in zip(blobs, (_ARRAY_BUFFER, _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER)):
+        views.append({"buffer": 0, "byteOffset": offset, "byteLength": len(blob), "target": target})
+        offset += len(blob) + (-len(blob) % 4)
+    binary = b"".join(_pad4(b, b"\0") for b in blobs)
+    nv = len(positions)
+    doc["scenes"] = [{"nodes": [0]}]
+    doc["nodes"] = [{"mesh": 0}]
+    doc["meshes"] = [{"primitives": [{
+        "attributes": {"POSITION": 0, "NORMAL": 1}, "indices": 2, "mode": _TRIANGLES}]}]
+    doc["accessors"] = [
+        {"bufferView": 0, "componentType": _FLOAT, "count": nv, "type": "VEC3",
+         "min": _column_extreme(positions, np.min),
+         "max": _column_extreme(positions, np.max)},
+        {"bufferView": 1, "componentType": _FLOAT, "count": nv, "type": "VEC3"},
+        {"bufferView": 2, "componentType": _UNSIGNED_INT if wide else _UNSIGNED_SHORT,
+         "count": len(indices), "type": "SCALAR"},
+    ]
+    doc["bufferViews"] = views
+    doc["buffers"] = [{"byteLength": len(binary)}]
+    return doc, binary
+
+
+def export_glb(mesh: Mesh) -> bytes:
+    """Binary glTF 2.0 (one JSON chunk, one BIN chunk)."""
+    doc, binary = _gltf_parts(mesh)
+    chunk_json = _pad4(json.dumps(doc, separators=(",", ":")).encode(), b" ")
+    chunks = [struct.pack("<II", len(chunk_json), 0x4E4F534A), chunk_json]
+    if binary:
+        chunks += [struct.pack("<II", len(binary), 0x004E4942), binary]
+    body = b"".join(chunks)
+    return struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body
+
+
+def export_gltf(mesh: Mesh) -> bytes:
+    """glTF 2.0 JSON with the buffer embedded as a base64 data URI."""
+    doc, binary = _gltf_parts(mesh)
+    if not binary:
+        return json.dumps(doc, separators=(",", ":")).encode()
+    prefix = "data:application/octet-stream;base64,"
+    doc["buffers"][0]["uri"] = prefix
+    text = json.dumps(doc, separators=(",", ":")).encode()
+    # splice the base64 text in after serialising: json.dumps would scan it for escapes
+    head, tail = text.split(f'"{prefix}"'.encode())
+    return b"".join([head, f'"{prefix}'.encode(), base64.b64encode(binary), b'"', tail])
+
+
+def _index_lines(prefix: str, faces: np.ndarray, tokens: list[str]) -> str:
+    """One line per face, ``prefix`` then the three tokens of its vertices.
+
+    Formatting each vertex's token once and gathering the strings is twice as fast
+    as formatting every face corner with ``%d``.
+    """
+    gathered = np.array(tokens, dtype=object)[faces].ravel() if len(faces) else ()
+    return f"{prefix} %s %s %s\n" * len(faces) % tuple(gathered)
+
+
+def _float_lines(prefix: str, values: np.ndarray, spec: str) -> str:
+    return f"{prefix}{spec} {spec} {spec}\n" * len(values) % tuple(values.ravel().tolist())
+
+
+def export_obj(mesh: Mesh) -> bytes:
+    """Wavefront OBJ with ``vn`` normals; faces ``f a//a b//b c//c`` (1-based)."""
+    nv, nf = len(mesh.vertices), len(mesh.faces)
+    header = f"# {GENERATOR}\n# vertices {nv} faces {nf}\n"
+    v = _float_lines("v ", mesh.vertices, "%.9g")
+    vn = _float_lines("vn ", mesh.normals, "%.6g")
+    f = _index_lines("f", mesh.faces, [f"{i}//{i}" for i in range(1, nv + 1)])
+    return (header + v + vn + f).encode()
+
+
+def export_stl(mesh: Mesh) -> bytes:
+    """Binary STL with unit facet normals from the (float64) triangle geometry."""
+    tri = mesh.vertices[mesh.faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.sqrt(np.einsum("ij,ij->i", n, n))
+    length[length == 0] = np.inf  # degenerate facets get a zero normal
+    n /= length[:, None]
+    record = np.dtype([("normal", "<f4", 3), ("tri", "<f4", (3, 3)), ("attr", "<u2")])
+    data = np.empty(len(tri), record)
+    data["normal"] = n
+    data["tri"] = tri
+    data["attr"] = 0
+    header = f"binary STL from {GENERATOR}".encode().ljust(80, b" ")
+    return header + struct.pack("<I", len(tri)) + data.tobytes()
+
+
+def export_ply(mesh: Mesh) -> bytes:
+    """Binary little-endian PLY with vertex normals."""
+    nv, nf = len(mesh.vertices), len(mesh.faces)
+    header = (
+        "ply\nformat binary_little_endian 1.0\n"
+        f"comment generated by {GENERATOR}\n"
+        f"element vertex {nv}\n"
+        "property float x\nproperty float y\nproperty float z\n"
+        "property float nx\nproperty float ny\nproperty float nz\n"
+        f"element face {nf}\n"
+        "property list uchar int vertex_indices\nend_header\n"
+    ).encode()
+    verts = np.empty((nv, 6), "<f4")
+    verts[:, :3] = mesh.vertices
+    verts[:, 3:] = mesh.normals
+    face = np.zeros(nf, np.dtype([("n", "u1"), ("idx", "<i4", 3)]))
+    face["n"] = 3
+    face["idx"] = mesh.faces
+    return header + verts.tobytes() + face.tobytes()
+
+
+def export_off(mesh: Mesh) -> bytes:
+    """Object File Format, text."""
+    nv, nf = len(mesh.vertices), len(mesh.faces)
+    v = _float_lines("", mesh.vertices, "%.9g")
+    f = _index_lines("3", mesh.faces, list(map(str, range(nv))))
+    return f"OFF\n{nv} {nf} 0\n{v}{f}".encode()
+
+
+EXPORTERS: dict[str, Callable[[Mesh], bytes]] = {
+    "glb": export_glb,
+    "gltf": export_gltf,
+    "obj": export_obj,
+    "stl": export_stl,
+    "ply": export_ply,
+    "off": export_off,
+}
+
+MEDIA_TYPES: dict[str, str] = {
+    "glb": "model/gltf-binary",
+    "gltf": "model/gltf+json",
+    "obj": "model/obj",
+    "stl": "model/stl",
+    "ply": "application/ply",
+    "off": "model/x-off",
+}
+
+
+def export(mesh: Mesh, fmt: str) -> bytes:
+    """Serialise ``mesh`` in format ``fmt``.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The mesh to write.
+    fmt : str
+        One of ``glb``, ``gltf``, ``obj``, ``stl``, ``ply``, ``off`` (case-insensitive).
+
+    Raises
+    ------
+    ValueError
+        If ``fmt`` is not a known format.
+    """
+    try:
+        exporter = EXPORTERS[fmt.lower()]
+    except (KeyError, AttributeError):
+        valid = ", ".join(EXPORTERS)
+        raise ValueError(f"unknown mesh format {fmt!r}: choose one of {valid}") from None
+    return exporter(mesh)

@@ -1,0 +1,207 @@
+"""The indexed triangle mesh that meshing returns, and its measures.
+
+A :class:`Mesh` holds scene coordinates (Z-up), faces wound counter-clockwise
+seen from outside, and unit outward vertex normals taken from the field
+gradient. Measures are computed lazily and cached.
+
+Examples
+--------
+>>> import numpy as np
+>>> v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+>>> f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+>>> tet = Mesh(v, f, v - v.mean(axis=0))
+>>> round(tet.volume * 6, 12), tet.euler_characteristic, tet.is_closed()
+(1.0, 2, True)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+__all__ = ["Mesh"]
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """An indexed triangle mesh.
+
+    Parameters
+    ----------
+    vertices : numpy.ndarray
+        (V, 3) float64 positions in scene coordinates (Z-up).
+    faces : numpy.ndarray
+        (F, 3) int64 vertex indices, counter-clockwise seen from outside.
+    normals : numpy.ndarray
+        (V, 3) float64 unit outward normals (from the field gradient).
+    """
+
+    vertices: np.ndarray  # (V, 3) float64, scene coordinates
+    faces: np.ndarray  # (F, 3) int64, CCW seen from outside
+    normals: np.ndarray  # (V, 3) float64, unit outward
+
+    def __post_init__(self) -> None:
+        vertices = np.ascontiguousarray(self.vertices, dtype=np.float64).reshape(-1, 3)
+        faces = np.ascontiguousarray(self.faces, dtype=np.int64).reshape(-1, 3)
+        normals = np.ascontiguousarray(self.normals, dtype=np.float64).reshape(-1, 3)
+        if normals.shape != vertices.shape:
+            raise ValueError(
+                f"normals must match vertices: got {normals.shape} for {vertices.shape}"
+            )
+        if faces.size and (faces.min() < 0 or faces.max() >= len(vertices)):
+            raise ValueError(f"face indices must lie in [0, {len(vertices)})")
+        object.__setattr__(self, "vertices", vertices)
+        object.__setattr__(self, "faces", faces)
+        object.__setattr__(self, "normals", normals)
+
+    @staticmethod
+    def empty() -> Mesh:
+        """A mesh with no vertices and no faces."""
+        return Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros((0, 3)))
+
+    def __repr__(self) -> str:
+        return f"Mesh(vertices={len(self.vertices)}, triangles={len(self.faces)})"
+
+    def export(self, fmt: str) -> bytes:
+        """Serialise to bytes in ``fmt`` (see :data:`sdf.export.EXPORTERS`)."""
+        from sdf.export import export
+
+        return export(self, fmt)
+
+    # -- measures ---------------------------------------------------------
+
+    @cached_property
+    def _corners(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        v = self.vertices
+        return v[self.faces[:, 0]], v[self.faces[:, 1]], v[self.faces[:, 2]]
+
+    @cached_property
+    def _face_areas(self) -> np.ndarray:
+        a, b, c = self._corners
+        return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+    @cached_property
+    def _edge_lengths(self) -> np.ndarray:
+        a, b, c = self._corners
+        return np.linalg.norm(np.stack([b - a, c - b, a - c]), axis=2).ravel()
+
+    @cached_property
+    def _undirected_edges(self) -> np.ndarray:
+        e = self.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+        return np.unique(np.sort(e, axis=1), axis=0)
+
+    @cached_property
+    def volume(self) -> float:
+        """Signed volume by the divergence theorem (positive when outward)."""
+        a, b, c = self._corners
+        return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+
+    @cached_property
+    def area(self) -> float:
+        """Total surface area."""
+        return float(self._face_areas.sum())
+
+    @cached_property
+    def edges(self) -> int:
+        """Number of unique undirected edges."""
+        return len(self._undirected_edges)
+
+    @cached_property
+    def euler_characteristic(self) -> int:
+        """V - E + F, counting unique undirected edges."""
+        return len(self.vertices) - self.edges + len(self.faces)
+
+    @cached_property
+    def components(self) -> int:
+        """Connected components over shared vertices (isolated vertices excluded)."""
+        if len(self.faces) == 0:
+            return 0
+        e = self._undirected_edges
+        n = len(self.vertices)
+        graph = coo_matrix((np.ones(len(e), np.int8), (e[:, 0], e[:, 1])), shape=(n, n))
+        _, labels = connected_components(graph, directed=False)
+        return len(np.unique(labels[self.faces[:, 0]]))
+
+    @cached_property
+    def genus(self) -> int:
+        """Total genus, components - euler/2 (meaningful for closed orientable meshes)."""
+        return self.components - self.euler_characteristic // 2
+
+    @cached_property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(min, max) corners of the axis-aligned bounding box; NaN when empty."""
+        if len(self.vertices) == 0:
+            return np.full(3, np.nan), np.full(3, np.nan)
+        v = self.vertices  # per column: a strided axis-0 reduction is far slower
+        lo = np.array([v[:, k].min() for k in range(3)])
+        return lo, np.array([v[:, k].max() for k in range(3)])
+
+    def is_closed(self) -> bool:
+        """True when each directed edge occurs exactly once and so does its reverse.
+
+        That is: watertight, consistently oriented and edge-manifold.
+        """
+        if len(self.faces) == 0:
+            return False
+        e = self.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+        n = np.int64(len(self.vertices))
+        fwd = e[:, 0] * n + e[:, 1]
+        rev = e[:, 1] * n + e[:, 0]
+        fwd_sorted = np.sort(fwd)
+        if np.any(fwd_sorted[1:] == fwd_sorted[:-1]):
+            return False  # a directed edge used twice
+        pos = np.searchsorted(fwd_sorted, rev)
+        pos = np.minimum(pos, len(fwd_sorted) - 1)
+        return bool(np.all(fwd_sorted[pos] == rev))
+
+    def degenerate_faces(self) -> int:
+        """Faces with a repeated index or (near) zero area.
+
+        Zero area is ``area <= 1e-14 * mean_edge_length**2``.
+        """
+        if len(self.faces) == 0:
+            return 0
+        f = self.faces
+        repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 2] == f[:, 0])
+        tiny = 1e-14 * float(self._edge_lengths.mean()) ** 2
+        return int(np.count_nonzero(repeated | (self._face_areas <= tiny)))
+
+    def to_manifold(self):
+        """The same mesh as a ``manifold3d.Manifold`` (float32 positions)."""
+        import manifold3d
+
+        mesh = manifold3d.Mesh(
+            vert_properties=np.ascontiguousarray(self.vertices, dtype=np.float32),
+            tri_verts=np.ascontiguousarray(self.faces, dtype=np.uint32),
+        )
+        return manifold3d.Manifold(mesh)
+
+    def check_manifold3d(self) -> None:
+        """Raise ``ValueError`` unless manifold3d accepts the mesh without error."""
+        import manifold3d
+
+        status = self.to_manifold().status()
+        if status != manifold3d.Error.NoError:
+            raise ValueError(f"manifold3d rejected the mesh: {status.name}")
+
+    def report(self) -> dict:
+        """Counts and measures as a JSON-ready dict (``bounds`` is None when empty)."""
+        lo, hi = self.bounds
+        lengths = self._edge_lengths
+        return {
+            "vertices": len(self.vertices),
+            "triangles": len(self.faces),
+            "volume": self.volume,
+            "area": self.area,
+            "euler_characteristic": self.euler_characteristic,
+            "genus": self.genus,
+            "components": self.components,
+            "bounds": {"min": lo.tolist(), "max": hi.tolist()} if len(self.vertices) else None,
+            "min_edge_length": float(lengths.min()) if lengths.size else 0.0,
+            "max_edge_length": float(lengths.max()) if lengths.size else 0.0,
+            "closed": self.is_closed(),
+        }
