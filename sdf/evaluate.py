@@ -8,12 +8,14 @@ Points are processed in chunks of ``CHUNK`` so memory stays bounded for any numb
 from __future__ import annotations
 
 import math
-from functools import singledispatch
+from functools import lru_cache, singledispatch
+from itertools import product
 
 import numpy as np
 
 from sdf import nodes as n
-from sdf.curves import closest_distance
+from sdf.batch import batched_values, capsules, spheres
+from sdf.curves import skeleton_distance, skeleton_ratio
 from sdf.kernels import kernel_value
 
 CHUNK = 1 << 17
@@ -31,9 +33,17 @@ def evaluate(node: n.Node, points, dtype=None, chunk: int = CHUNK) -> np.ndarray
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"points must have shape (N, 3), got {pts.shape}")
     out = np.empty(len(pts), dtype=pts.dtype)
+    chunk = max(1024, chunk // max(1, widest(node) // 8))  # batches are (children × chunk) arrays
     for start in range(0, len(pts), chunk):
         out[start : start + chunk] = field(node, pts[start : start + chunk])
     return out
+
+
+@lru_cache(maxsize=1024)
+def widest(node: n.Node) -> int:
+    """The largest number of children of any node in the tree (sizes the batches)."""
+    children = node.children_nodes()
+    return max([len(children)] + [widest(c) for c in children])
 
 
 def _vec(v, p: np.ndarray) -> np.ndarray:
@@ -55,7 +65,7 @@ def field(node: n.Node, p: np.ndarray) -> np.ndarray:
 
 @field.register
 def _sphere(node: n.Sphere, p):
-    return _length(p - _vec(node.center, p)) - node.radius
+    return spheres((node,), p)[0]
 
 
 @field.register
@@ -96,11 +106,7 @@ def _cone(node: n.Cone, p):
 
 @field.register
 def _capsule(node: n.Capsule, p):
-    a, ba = _vec(node.a, p), _vec(node.b, p) - _vec(node.a, p)
-    pa = p - a
-    length2 = float(ba @ ba)
-    h = np.clip((pa @ ba) / length2, 0.0, 1.0) if length2 > 0 else np.zeros(len(p), p.dtype)
-    return _length(pa - h[:, None] * ba) - node.radius
+    return capsules((node,), p)[0]
 
 
 @field.register
@@ -161,15 +167,13 @@ def _lattice(node: n.Lattice, p):
 
 @field.register
 def _skeleton(node: n.Skeleton, p):
-    distance, radius = closest_distance(node.polyline, node.radii, p)
-    return distance - radius
+    return skeleton_distance(node.polyline, node.radii, p)
 
 
 def potential(child: n.Node, p: np.ndarray, blend: n.Blend) -> np.ndarray:
     """The child's potential in ``blend``: its kernel, scaled so that it alone keeps its surface."""
     if isinstance(child, n.Skeleton):
-        distance, radius = closest_distance(child.polyline, child.radii, p)
-        u = distance / (child.falloff * radius)
+        u = skeleton_ratio(child.polyline, child.radii, p) / child.falloff
         level = blend.iso / float(kernel_value(child.kernel, np.float64(1.0 / child.falloff)))
         return (child.weight * level) * kernel_value(child.kernel, u)
     u = (field(child, p) + blend.reach) / (2.0 * blend.reach)
@@ -188,40 +192,42 @@ def _blend(node: n.Blend, p):
 # --- operators --------------------------------------------------------------------------------
 
 
-def reduce_min(values: list[np.ndarray], k: float) -> np.ndarray:
-    """Minimum of several fields: sharp (k = 0) or the n-ary polynomial smooth minimum.
+def reduce_min(values: np.ndarray, k: float) -> np.ndarray:
+    """Minimum over the rows of ``values`` (C, N): sharp (k = 0) or the n-ary smooth minimum.
 
     With m = min and hᵢ = max(k − (aᵢ − m), 0)/k, the smooth minimum is m − k/4·(Σ hᵢ² − 1),
     which is the classic quadratic smooth-min for two children. It is clamped to m − k so the
-    blend never reaches further than k. A child with aᵢ ≥ m + k adds exactly 0, so a pruned
-    child list (sdf.prune) gives bit-identical values as long as the order is kept.
+    blend never reaches further than k. A child with aᵢ ≥ m + k adds exactly 0 (and the sum over
+    rows is sequential), so a pruned child list (sdf.prune) gives bit-identical values.
     """
-    m = values[0]
-    for v in values[1:]:
-        m = np.minimum(m, v)
+    m = values.min(axis=0)
     if k <= 0 or len(values) == 1:
         return m
-    total = np.zeros_like(m)
-    for v in values:
-        h = np.maximum(k - (v - m), 0.0) / k
-        total += h * h
+    h = np.maximum(k - (values - m), 0.0) / k
+    total = (h * h).sum(axis=0)
     return np.maximum(m - (k * 0.25) * (total - 1.0), m - k)
 
 
-@field.register
-def _union(node: n.Union, p):
-    return reduce_min([field(c, p) for c in node.children], node.smooth)
+def child_values(node: n.Union | n.Intersection | n.Difference | n.Blend, p) -> np.ndarray:
+    """(C, N) values of the node's children (batched where their type allows)."""
+    return batched_values(node.children, p, field)
+
+
+def boolean_rows(node: n.Union | n.Intersection | n.Difference, values: np.ndarray) -> np.ndarray:
+    """Children's values as rows of a minimum: intersections and differences negate."""
+    if isinstance(node, n.Union):
+        return values
+    if isinstance(node, n.Intersection):
+        return -values
+    values = values.copy()
+    values[0] = -values[0]
+    return values
 
 
 @field.register
-def _intersection(node: n.Intersection, p):
-    return -reduce_min([-field(c, p) for c in node.children], node.smooth)
-
-
-@field.register
-def _difference(node: n.Difference, p):
-    first, rest = node.children[0], node.children[1:]
-    return -reduce_min([-field(first, p)] + [field(c, p) for c in rest], node.smooth)
+def _boolean(node: n.Union | n.Intersection | n.Difference, p):
+    result = reduce_min(boolean_rows(node, child_values(node, p)), node.smooth)
+    return result if isinstance(node, n.Union) else -result
 
 
 @field.register
@@ -308,4 +314,20 @@ def repeat_cell(node: n.Repeat, p: np.ndarray) -> np.ndarray:
 
 @field.register
 def _repeat(node: n.Repeat, p):
-    return field(node.child, p - _vec(node.spacing, p) * repeat_cell(node, p))
+    spacing, cell = _vec(node.spacing, p), repeat_cell(node, p)
+    if not any(node.neighbours):
+        return field(node.child, p - spacing * cell)
+    # The child overflows its cell: the union of the copies that can reach this cell.
+    low, high = (-np.inf, np.inf) if node.count is None else repeat_range(node, p)
+    out = None
+    for offset in product(*(range(-k, k + 1) for k in node.neighbours)):
+        copy = np.clip(cell + _vec(offset, p), low, high)
+        value = field(node.child, p - spacing * copy)
+        out = value if out is None else np.minimum(out, value)
+    return out
+
+
+def repeat_range(node: n.Repeat, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The first and last copy index per axis (as offsets from the centre copy)."""
+    half = (_vec(node.count, p) - 1.0) * 0.5
+    return -half, half

@@ -10,6 +10,7 @@ from sdf import nodes as n
 from sdf.gradient import normals as field_normals
 from sdf.mesh.dense import mesh_dense
 from sdf.mesh.grid import Grid, make_grid, mesh_bounds
+from sdf.mesh.sparse import SparseStats, mesh_sparse
 from sdf.meshes import Mesh
 
 METHODS = ("auto", "dense", "sparse")
@@ -33,12 +34,14 @@ def _check(resolution: int, method: str) -> None:
 
 
 def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto",
-         progress=None, dtype=np.float64) -> Mesh:
+         progress=None, dtype=np.float64, executor=None, stats: SparseStats | None = None) -> Mesh:
     """Polygonize ``node`` over ``bounds`` with ``resolution`` cells along the longest side.
 
     The mesh is closed (capped at the bounds), outward-oriented, welded, without degenerate
     triangles, with normals from the field gradient. ``progress`` is called with the fraction of
-    the work done.
+    the work done. ``"sparse"`` (and ``"auto"``) prunes by interval bounds and gives the same
+    mesh as ``"dense"``; its blocks run on ``executor`` (a thread pool of 2 by default), and
+    ``stats`` (a SparseStats) receives what the pruning saved.
 
     >>> from sdf.nodes import Sphere
     >>> m = mesh(Sphere(radius=1.0), resolution=32)
@@ -48,7 +51,10 @@ def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto",
     _check(resolution, method)
     lo, hi = mesh_bounds(node, int(resolution), bounds)
     grid = make_grid(lo, hi, int(resolution))
-    vertices, faces = mesh_dense(node, grid, dtype, progress)
+    if method == "dense":
+        vertices, faces = mesh_dense(node, grid, dtype, progress)
+    else:
+        vertices, faces = mesh_sparse(node, grid, dtype, progress, executor, stats)
     return finish(node, grid, vertices, faces)
 
 

@@ -32,12 +32,13 @@ def nudge_zeros(values: np.ndarray, grid: Grid) -> np.ndarray:
     return values
 
 
-def extract_block(values: np.ndarray, start: tuple[int, int, int], grid: Grid,
-                  axes: list[np.ndarray]) -> BlockSurface | None:
-    """Surface of one block of samples whose first sample has padded index ``start``."""
-    if values.min() >= 0 or values.max() <= 0:
-        return None
-    verts, faces, _, _ = marching_cubes(values, level=0.0, allow_degenerate=True)
+def edge_surface(verts: np.ndarray, faces: np.ndarray, samples, starts: np.ndarray, grid: Grid,
+                 axes: list[np.ndarray]) -> BlockSurface:
+    """Exact vertices and weld keys from marching-cubes output in block-local index units.
+
+    ``samples(index)`` returns the block values at local indices (V, 3) of each vertex's block;
+    ``starts`` (V, 3) is the padded global index of each vertex's block origin.
+    """
     frac = np.abs(verts - np.round(verts))
     axis = np.argmax(frac, axis=1)
     rows = np.arange(len(verts))
@@ -45,15 +46,52 @@ def extract_block(values: np.ndarray, start: tuple[int, int, int], grid: Grid,
     low[rows, axis] = np.floor(verts[rows, axis]).astype(np.int64)
     high = low.copy()
     high[rows, axis] += 1
-    v0 = values[low[:, 0], low[:, 1], low[:, 2]].astype(np.float64)
-    v1 = values[high[:, 0], high[:, 1], high[:, 2]].astype(np.float64)
+    v0 = samples(low).astype(np.float64)
+    v1 = samples(high).astype(np.float64)
     t = v0 / (v0 - v1)
-    g = low + np.asarray(start, dtype=np.int64)
+    g = low + starts
     positions = np.stack([axes[i][g[:, i]] for i in range(3)], axis=1)
     positions[rows, axis] += t * grid.step
     nx, ny, nz = grid.padded_shape
     keys = ((axis * nx + g[:, 0]) * ny + g[:, 1]) * nz + g[:, 2]
     return BlockSurface(keys=keys, positions=positions, faces=faces.astype(np.int64))
+
+
+def crosses(values: np.ndarray) -> bool:
+    """Does the block change sign (skimage raises on blocks without a crossing)?"""
+    return values.min() < 0 < values.max()
+
+
+def extract_block(values: np.ndarray, start: tuple[int, int, int], grid: Grid,
+                  axes: list[np.ndarray]) -> BlockSurface | None:
+    """Surface of one block of samples whose first sample has padded index ``start``."""
+    if not crosses(values):
+        return None
+    verts, faces, _, _ = marching_cubes(values, level=0.0, allow_degenerate=True)
+    starts = np.broadcast_to(np.asarray(start, dtype=np.int64), verts.shape)
+    return edge_surface(verts, faces, lambda i: values[i[:, 0], i[:, 1], i[:, 2]], starts, grid, axes)
+
+
+def extract_leaves(values: np.ndarray, sizes: np.ndarray, starts: np.ndarray, grid: Grid,
+                   axes: list[np.ndarray]) -> BlockSurface | None:
+    """Surface of many equal leaf blocks at once: values (K, B, B, B), real sizes (K, 3)."""
+    verts_all, faces_all, owner = [], [], []
+    offset = 0
+    for k in np.flatnonzero((values.min(axis=(1, 2, 3)) < 0) & (values.max(axis=(1, 2, 3)) > 0)):
+        sx, sy, sz = sizes[k]
+        block = values[k, :sx, :sy, :sz]
+        if not crosses(block):
+            continue
+        verts, faces, _, _ = marching_cubes(block, level=0.0, allow_degenerate=True)
+        verts_all.append(verts)
+        faces_all.append(faces + offset)
+        owner.append(np.full(len(verts), k))
+        offset += len(verts)
+    if not verts_all:
+        return None
+    leaf = np.concatenate(owner)
+    return edge_surface(np.concatenate(verts_all), np.concatenate(faces_all),
+                        lambda i: values[leaf, i[:, 0], i[:, 1], i[:, 2]], starts[leaf], grid, axes)
 
 
 def weld(blocks: list[BlockSurface]) -> tuple[np.ndarray, np.ndarray]:

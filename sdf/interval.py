@@ -1,0 +1,257 @@
+"""Sound interval bounds over many boxes at once: ``interval(node, center, half)`` → (lo, hi).
+
+Boxes are given by centres (M, 3) and half-extents (M, 3). For every point p of a box,
+lo ≤ f(p) ≤ hi. Exact distances use their slope: f(centre) ∓ |half|. Other nodes use interval
+arithmetic on their formula (monotone gauges, kernel ranges, boxes mapped through warps), never
+assuming a field is a distance unless its node guarantees it.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import singledispatch
+
+import numpy as np
+
+from sdf import nodes as n
+from sdf.batch import BATCH_EVALUATORS, batched_values
+from sdf.curves import closest_distance
+from sdf.evaluate import AXIS_INDEX, LATTICE_GRADIENT, TAPER_MIN_SCALE, field, superellipsoid_gauge
+from sdf.kernels import kernel_value
+
+Interval = tuple[np.ndarray, np.ndarray]
+
+
+def interval(node: n.Node, center: np.ndarray, half: np.ndarray) -> Interval:
+    """Bounds of ``node``'s field over each box (centre, half-extent)."""
+    return _interval(node, np.asarray(center, np.float64), np.asarray(half, np.float64))
+
+
+def _lipschitz_interval(node: n.Node, center, half, slope: float = 1.0) -> Interval:
+    value = field(node, center)
+    reach = slope * np.sqrt(np.einsum("ij,ij->i", half, half))
+    return value - reach, value + reach
+
+
+@singledispatch
+def _interval(node: n.Node, center, half) -> Interval:
+    raise TypeError(f"no interval evaluator for node type {type(node).__name__}")
+
+
+@_interval.register
+def _exact(node: n.Sphere | n.Box | n.Cylinder | n.Cone | n.Capsule | n.Torus | n.Plane | n.Ellipsoid,
+           center, half):
+    return _lipschitz_interval(node, center, half)
+
+
+@_interval.register
+def _lattice(node: n.Lattice, center, half):
+    return _lipschitz_interval(node, center, half, math.sqrt(3.0) / LATTICE_GRADIENT[type(node)])
+
+
+def _abs_range(lo, hi) -> Interval:
+    """Range of |x| for x in [lo, hi], elementwise."""
+    a_lo = np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
+    return a_lo, np.maximum(np.abs(lo), np.abs(hi))
+
+
+@_interval.register
+def _superellipsoid(node: n.Superellipsoid, center, half):
+    # G is increasing in every |q_i|: evaluate it at the nearest and farthest corner magnitudes.
+    radii = np.asarray(node.radii)
+    q = (center - np.asarray(node.center)) / radii
+    q_lo, q_hi = _abs_range(q - half / radii, q + half / radii)
+    g_lo = superellipsoid_gauge(q_lo, *node.exponents)
+    g_hi = superellipsoid_gauge(q_hi, *node.exponents)
+    return node.scale * (g_lo - 1.0), node.scale * (g_hi - 1.0)
+
+
+def _skeleton_distance(node: n.Skeleton, center, half) -> tuple[Interval, np.ndarray]:
+    distance, _ = closest_distance(node.polyline, node.radii, center)
+    reach = np.sqrt(np.einsum("ij,ij->i", half, half))  # distance to a set is 1-Lipschitz
+    return (np.maximum(distance - reach, 0.0), distance + reach), reach
+
+
+@_interval.register
+def _skeleton(node: n.Skeleton, center, half):
+    (d_lo, d_hi), _ = _skeleton_distance(node, center, half)
+    return d_lo - float(node.radii.max()), d_hi - float(node.radii.min())
+
+
+def potential_interval(child: n.Node, center, half, blend: n.Blend) -> Interval:
+    """Range of one child's potential in ``blend`` (kernels decrease in u)."""
+    if isinstance(child, n.Skeleton):
+        (d_lo, d_hi), _ = _skeleton_distance(child, center, half)
+        u_lo = d_lo / (child.falloff * float(child.radii.max()))
+        u_hi = d_hi / (child.falloff * float(child.radii.min()))
+        level = blend.iso / float(kernel_value(child.kernel, np.float64(1.0 / child.falloff)))
+        k_lo, k_hi = kernel_value(child.kernel, u_hi), kernel_value(child.kernel, u_lo)
+        a, b = child.weight * level * k_lo, child.weight * level * k_hi
+        return np.minimum(a, b), np.maximum(a, b)
+    f_lo, f_hi = _interval(child, center, half)
+    level = blend.iso / float(kernel_value(blend.kernel, np.float64(0.5)))
+    u_lo, u_hi = (f_lo + blend.reach) / (2 * blend.reach), (f_hi + blend.reach) / (2 * blend.reach)
+    return level * kernel_value(blend.kernel, u_hi), level * kernel_value(blend.kernel, u_lo)
+
+
+@_interval.register
+def _blend(node: n.Blend, center, half):
+    total_lo = np.zeros(len(center))
+    total_hi = np.zeros(len(center))
+    for child in node.children:
+        lo, hi = potential_interval(child, center, half, node)
+        total_lo += lo
+        total_hi += hi
+    return (node.iso - total_hi) * node.scale, (node.iso - total_lo) * node.scale
+
+
+def child_ranges(children: tuple[n.Node, ...], center, half) -> Interval:
+    """(C, M) ranges of each child over each box; batchable exact children in one pass."""
+    lo = np.empty((len(children), len(center)))
+    hi = np.empty_like(lo)
+    rows = [i for i, c in enumerate(children) if type(c) in BATCH_EVALUATORS]
+    if rows:
+        values = batched_values(tuple(children[i] for i in rows), center, field)
+        reach = np.sqrt(np.einsum("ij,ij->i", half, half))
+        lo[rows], hi[rows] = values - reach, values + reach
+    for i, c in enumerate(children):
+        if type(c) not in BATCH_EVALUATORS:
+            lo[i], hi[i] = _interval(c, center, half)
+    return lo, hi
+
+
+def boolean_ranges(node: n.Union | n.Intersection | n.Difference, center, half) -> Interval:
+    """Children's ranges as rows of a minimum: intersections and differences negate."""
+    lo, hi = child_ranges(node.children, center, half)
+    if isinstance(node, n.Union):
+        return lo, hi
+    if isinstance(node, n.Intersection):
+        return -hi, -lo
+    lo, hi = lo.copy(), hi.copy()
+    lo[0], hi[0] = -hi[0], -lo[0]
+    return lo, hi
+
+
+def min_interval(lo: np.ndarray, hi: np.ndarray, k: float) -> Interval:
+    """Range of the (smooth) minimum of rows with ranges (C, M)."""
+    lowest, highest = lo.min(axis=0), hi.min(axis=0)
+    if k > 0:
+        # hᵢ ≤ h̄ᵢ = clip((k − (loᵢ − hi))/k, 0, 1), so the smooth minimum sinks at most
+        # k/4·(Σ h̄ᵢ² − 1) below the sharp one (and never more than k).
+        bound = np.clip((k - (lo - highest)) / k, 0.0, 1.0)
+        total = (bound * bound).sum(axis=0)
+        lowest = lowest - np.minimum(0.25 * k * np.maximum(total - 1.0, 0.0), k)
+    return lowest, highest
+
+
+def _negate(i: Interval) -> Interval:
+    return -i[1], -i[0]
+
+
+@_interval.register
+def _boolean(node: n.Union | n.Intersection | n.Difference, center, half):
+    result = min_interval(*boolean_ranges(node, center, half), node.smooth)
+    return result if isinstance(node, n.Union) else _negate(result)
+
+
+@_interval.register
+def _complement(node: n.Complement, center, half):
+    return _negate(_interval(node.child, center, half))
+
+
+@_interval.register
+def _morph(node: n.Morph, center, half):
+    (a_lo, a_hi), (b_lo, b_hi) = (_interval(c, center, half) for c in node.children)
+    return (1 - node.t) * a_lo + node.t * b_lo, (1 - node.t) * a_hi + node.t * b_hi
+
+
+@_interval.register
+def _shell(node: n.Shell, center, half):
+    lo, hi = _abs_range(*_interval(node.child, center, half))
+    return lo - node.thickness * 0.5, hi - node.thickness * 0.5
+
+
+@_interval.register
+def _offset(node: n.Offset, center, half):
+    lo, hi = _interval(node.child, center, half)
+    return lo - node.distance, hi - node.distance
+
+
+@_interval.register
+def _transform(node: n.Transform, center, half):
+    # q = M (p − t) with M = S⁻¹ Rᵀ: the box maps into the box (M c', |M| h).
+    matrix = np.asarray(node.rotation).T / np.asarray(node.scale)[:, None]
+    q_center = (center - np.asarray(node.translate)) @ matrix.T
+    q_half = half @ np.abs(matrix).T
+    lo, hi = _interval(node.child, q_center, q_half)
+    s = min(node.scale)
+    return s * lo, s * hi
+
+
+def _rotated_box(u_c, v_c, u_h, v_h, angle_lo, angle_hi):
+    """Box containing (u, v) rotated by −θ for θ in [angle_lo, angle_hi] (as in evaluate)."""
+    mid, spread = (angle_lo + angle_hi) / 2, (angle_hi - angle_lo) / 2
+    c, s = np.cos(mid), np.sin(mid)
+    ru, rv = c * u_c + s * v_c, c * v_c - s * u_c
+    hu = np.abs(c) * u_h + np.abs(s) * v_h
+    hv = np.abs(s) * u_h + np.abs(c) * v_h
+    radius = np.hypot(np.abs(u_c) + u_h, np.abs(v_c) + v_h)
+    drift = radius * 2 * np.sin(np.minimum(spread, np.pi / 2))  # chord of the extra rotation
+    return ru, rv, hu + drift, hv + drift
+
+
+@_interval.register
+def _twist(node: n.Twist, center, half):
+    w = math.radians(node.rate)
+    a, b = w * (center[:, 2] - half[:, 2]), w * (center[:, 2] + half[:, 2])
+    x, y, hx, hy = _rotated_box(center[:, 0], center[:, 1], half[:, 0], half[:, 1],
+                                np.minimum(a, b), np.maximum(a, b))
+    lo, hi = _interval(node.child, np.stack([x, y, center[:, 2]], 1), np.stack([hx, hy, half[:, 2]], 1))
+    return lo / node.lipschitz, hi / node.lipschitz
+
+
+@_interval.register
+def _bend(node: n.Bend, center, half):
+    w = math.radians(node.rate)
+    a, b = w * (center[:, 0] - half[:, 0]), w * (center[:, 0] + half[:, 0])
+    x, z, hx, hz = _rotated_box(center[:, 0], center[:, 2], half[:, 0], half[:, 2],
+                                np.minimum(a, b), np.maximum(a, b))
+    lo, hi = _interval(node.child, np.stack([x, center[:, 1], z], 1), np.stack([hx, half[:, 1], hz], 1))
+    return lo / node.lipschitz, hi / node.lipschitz
+
+
+@_interval.register
+def _taper(node: n.Taper, center, half):
+    ends = 1.0 + node.rate * np.stack([center[:, 2] - half[:, 2], center[:, 2] + half[:, 2]])
+    s_lo = np.maximum(ends.min(axis=0), TAPER_MIN_SCALE)
+    s_hi = np.maximum(ends.max(axis=0), TAPER_MIN_SCALE)
+    lo_xy, hi_xy = center[:, :2] - half[:, :2], center[:, :2] + half[:, :2]
+    quotients = np.stack([lo_xy / s_lo[:, None], lo_xy / s_hi[:, None],
+                          hi_xy / s_lo[:, None], hi_xy / s_hi[:, None]])
+    q_lo, q_hi = quotients.min(axis=0), quotients.max(axis=0)
+    q_center = np.column_stack([(q_lo + q_hi) / 2, center[:, 2]])
+    q_half = np.column_stack([(q_hi - q_lo) / 2, half[:, 2]])
+    lo, hi = _interval(node.child, q_center, q_half)
+    return lo / node.lipschitz, hi / node.lipschitz
+
+
+@_interval.register
+def _mirror(node: n.Mirror, center, half):
+    q_center, q_half = center.copy(), half.copy()
+    for axis in node.axes:
+        i = AXIS_INDEX[axis]
+        a_lo, a_hi = _abs_range(center[:, i] - half[:, i], center[:, i] + half[:, i])
+        q_center[:, i], q_half[:, i] = (a_lo + a_hi) / 2, (a_hi - a_lo) / 2
+    return _interval(node.child, q_center, q_half)
+
+
+@_interval.register
+def _repeat(node: n.Repeat, center, half):
+    from sdf.evaluate import repeat_cell
+
+    spacing = np.asarray(node.spacing)
+    cell_lo, cell_hi = repeat_cell(node, center - half), repeat_cell(node, center + half)
+    # q = p − s·cell(p), cell non-decreasing in p: q lies in [lo − s·cell_hi, hi − s·cell_lo].
+    q_lo = center - half - spacing * cell_hi
+    q_hi = center + half - spacing * cell_lo
+    return _interval(node.child, (q_lo + q_hi) / 2, (q_hi - q_lo) / 2)
