@@ -61,19 +61,14 @@ def radius_slope(polyline: np.ndarray, radii: np.ndarray) -> float:
     return float(slope.max())
 
 
-def closest_distance(polyline: np.ndarray, radii: np.ndarray, points: np.ndarray):
-    """Distance from each point (N, 3) to the polyline, and the radius at the closest point.
-
-    The distance is to the whole polyline (the minimum over its segments), so a thick polyline
-    has no bulge at its joints.
-    """
+def _segment_measures(polyline: np.ndarray, radii: np.ndarray, points: np.ndarray):
+    """Yields, per segment, the distance from each point (N, 3) and the radius at its closest point."""
     dtype = points.dtype
     line = polyline.astype(dtype, copy=False)
     rad = radii.astype(dtype, copy=False)
     if len(line) == 1:
-        return np.sqrt(np.sum((points - line[0]) ** 2, axis=1)), np.full(len(points), rad[0], dtype)
-    best_d2 = np.full(len(points), np.inf, dtype)
-    best_r = np.empty(len(points), dtype)
+        yield np.sqrt(np.sum((points - line[0]) ** 2, axis=1)), rad[0]
+        return
     for a, b, ra, rb in zip(line[:-1], line[1:], rad[:-1], rad[1:]):
         ba = b - a
         length2 = float(ba @ ba)
@@ -83,8 +78,42 @@ def closest_distance(polyline: np.ndarray, radii: np.ndarray, points: np.ndarray
         else:
             h = np.zeros(len(points), dtype)
         d = pa - h[:, None] * ba
-        d2 = np.einsum("ij,ij->i", d, d)
-        closer = d2 < best_d2
-        best_d2 = np.where(closer, d2, best_d2)
-        best_r = np.where(closer, ra + (rb - ra) * h, best_r)
-    return np.sqrt(best_d2), best_r
+        yield np.sqrt(np.einsum("ij,ij->i", d, d)), ra + (rb - ra) * h
+
+
+def skeleton_distance(polyline: np.ndarray, radii: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """min over segments of (distance − radius at the closest point): the thick skeleton's field.
+
+    The minimum is over the whole polyline, so a thick polyline has no bulge at its joints; with
+    varying radii every segment keeps its own thickness (a thin segment never eats a thick one)
+    and the field stays continuous, with slope at most 1 + the radius slope.
+    """
+    best = np.full(len(points), np.inf, points.dtype)
+    for distance, radius in _segment_measures(polyline, radii, points):
+        best = np.minimum(best, distance - radius)
+    return best
+
+
+def skeleton_ratio(polyline: np.ndarray, radii: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """min over segments of distance / radius: 1 exactly on the thick skeleton's surface.
+
+    {ratio ≤ 1} is the same solid as {skeleton_distance ≤ 0}; kernels of a blend take this ratio.
+    """
+    best = np.full(len(points), np.inf, points.dtype)
+    for distance, radius in _segment_measures(polyline, radii, points):
+        best = np.minimum(best, distance / radius)
+    return best
+
+
+def closest_distance(polyline: np.ndarray, radii: np.ndarray, points: np.ndarray):
+    """Distance from each point (N, 3) to the whole polyline, and the radius at the closest point.
+
+    For bounds over boxes: min over segments of (d − r) lies in [d − max r, d − min r].
+    """
+    best_d = np.full(len(points), np.inf, points.dtype)
+    best_r = np.empty(len(points), points.dtype)
+    for distance, radius in _segment_measures(polyline, radii, points):
+        closer = distance < best_d
+        best_d = np.where(closer, distance, best_d)
+        best_r = np.where(closer, radius, best_r)
+    return best_d, best_r
