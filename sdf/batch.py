@@ -18,17 +18,20 @@ from sdf import nodes as n
 BATCHED = (n.Sphere, n.Capsule)
 
 
-@lru_cache(maxsize=512)
+@lru_cache(maxsize=65536)
+def _row(node: n.Sphere | n.Capsule) -> tuple[float, ...]:
+    """One child's parameters: centre and radius, or a, b − a, 1/|b − a|² and radius."""
+    if isinstance(node, n.Sphere):
+        return (*node.center, node.radius)
+    a, b = np.asarray(node.a, dtype=np.float64), np.asarray(node.b, dtype=np.float64)
+    ba = b - a
+    length2 = float(ba @ ba)
+    return (*a, *ba, 1.0 / length2 if length2 > 0 else 0.0, node.radius)
+
+
+@lru_cache(maxsize=4096)
 def _parameters(children: tuple[n.Node, ...]) -> np.ndarray:
-    if isinstance(children[0], n.Sphere):
-        return np.array([[*c.center, c.radius] for c in children], dtype=np.float64)
-    rows = []
-    for c in children:
-        a, b = np.asarray(c.a, dtype=np.float64), np.asarray(c.b, dtype=np.float64)
-        ba = b - a
-        length2 = float(ba @ ba)
-        rows.append([*a, *ba, 1.0 / length2 if length2 > 0 else 0.0, c.radius])
-    return np.array(rows)
+    return np.array([_row(c) for c in children], dtype=np.float64)
 
 
 def spheres(children: tuple[n.Sphere, ...], p: np.ndarray) -> np.ndarray:

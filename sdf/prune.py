@@ -13,20 +13,27 @@ import dataclasses
 import numpy as np
 
 from sdf import nodes as n
-from sdf.interval import boolean_ranges, potential_interval
+from sdf.interval import boolean_ranges, interval, min_interval, potential_interval
 
 MARGIN = 1e-9  # absolute slack on comparisons, far above rounding, far below any grid step
 
 
-def _keep_mask(node: n.Node, center: np.ndarray, half: np.ndarray) -> np.ndarray | None:
-    """(children, boxes) mask of the children that may affect each box, or None."""
+def assess(node: n.Node, center: np.ndarray, half: np.ndarray):
+    """Field bounds over each box and, for n-ary nodes, the (children, boxes) mask of the
+    children that may affect each box (None for other nodes) — from one set of child ranges."""
     if isinstance(node, n.Blend):
         ranges = [potential_interval(c, center, half, node) for c in node.children]
-        return np.array([(lo != 0) | (hi != 0) for lo, hi in ranges])
+        total_lo = np.sum([lo for lo, _ in ranges], axis=0)
+        total_hi = np.sum([hi for _, hi in ranges], axis=0)
+        mask = np.array([(lo != 0) | (hi != 0) for lo, hi in ranges])
+        return (node.iso - total_hi) * node.scale, (node.iso - total_lo) * node.scale, mask
     if isinstance(node, (n.Union, n.Intersection, n.Difference)):
         lo, hi = boolean_ranges(node, center, half)
-        return lo <= hi.min(axis=0) + node.smooth + MARGIN
-    return None
+        low, high = min_interval(lo, hi, node.smooth)
+        mask = lo <= hi.min(axis=0) + node.smooth + MARGIN
+        return (low, high, mask) if isinstance(node, n.Union) else (-high, -low, mask)
+    low, high = interval(node, center, half)
+    return low, high, None
 
 
 def _subset(node: n.Node, keep: tuple[bool, ...]) -> n.Node:
@@ -43,19 +50,20 @@ def _subset(node: n.Node, keep: tuple[bool, ...]) -> n.Node:
     return kept[0] if len(kept) == 1 else dataclasses.replace(node, children=kept)
 
 
-def prune(node: n.Node, center: np.ndarray, half: np.ndarray) -> list[tuple[n.Node, np.ndarray]]:
-    """Groups the boxes by the simplified node valid inside each: [(node, box indices), ...]."""
-    everything = np.arange(len(center))
-    mask = _keep_mask(node, center, half)
-    if mask is None or len(center) == 0:
-        return [(node, everything)]
+def prune(node: n.Node, mask: np.ndarray) -> list[tuple[n.Node, np.ndarray]]:
+    """Groups boxes by the simplified node valid inside each: [(node, box indices), ...].
+
+    ``mask`` is the (children, boxes) mask from :func:`assess`.
+    """
     if isinstance(node, n.Blend):
         mask[:, ~mask.any(axis=0)] = True  # a blend with nothing in reach: keep it as it is
-    patterns, inverse = np.unique(mask.T, axis=0, return_inverse=True)
+    packed = np.ascontiguousarray(np.packbits(mask, axis=0).T)  # one row of bytes per box
+    _, first, inverse = np.unique(packed.view(f"V{packed.shape[1]}").ravel(), return_index=True,
+                                  return_inverse=True)
     inverse = inverse.reshape(-1)
     groups = []
-    for g, pattern in enumerate(patterns):
-        keep = tuple(bool(k) for k in pattern)
+    for g, box in enumerate(first):
+        keep = tuple(bool(k) for k in mask[:, box])
         variant = node if all(keep) else _subset(node, keep)
         groups.append((variant, np.flatnonzero(inverse == g)))
     return groups

@@ -72,26 +72,14 @@ def extract_block(values: np.ndarray, start: tuple[int, int, int], grid: Grid,
     return edge_surface(verts, faces, lambda i: values[i[:, 0], i[:, 1], i[:, 2]], starts, grid, axes)
 
 
-def extract_leaves(values: np.ndarray, sizes: np.ndarray, starts: np.ndarray, grid: Grid,
+def extract_masked(values: np.ndarray, mask: np.ndarray, start: tuple[int, int, int], grid: Grid,
                    axes: list[np.ndarray]) -> BlockSurface | None:
-    """Surface of many equal leaf blocks at once: values (K, B, B, B), real sizes (K, 3)."""
-    verts_all, faces_all, owner = [], [], []
-    offset = 0
-    for k in np.flatnonzero((values.min(axis=(1, 2, 3)) < 0) & (values.max(axis=(1, 2, 3)) > 0)):
-        sx, sy, sz = sizes[k]
-        block = values[k, :sx, :sy, :sz]
-        if not crosses(block):
-            continue
-        verts, faces, _, _ = marching_cubes(block, level=0.0, allow_degenerate=True)
-        verts_all.append(verts)
-        faces_all.append(faces + offset)
-        owner.append(np.full(len(verts), k))
-        offset += len(verts)
-    if not verts_all:
+    """Surface of the cells of one block that ``mask`` selects (one marching-cubes call)."""
+    verts, faces, _, _ = marching_cubes(values, level=0.0, allow_degenerate=True, mask=mask)
+    if len(faces) == 0:
         return None
-    leaf = np.concatenate(owner)
-    return edge_surface(np.concatenate(verts_all), np.concatenate(faces_all),
-                        lambda i: values[leaf, i[:, 0], i[:, 1], i[:, 2]], starts[leaf], grid, axes)
+    starts = np.broadcast_to(np.asarray(start, dtype=np.int64), verts.shape)
+    return edge_surface(verts, faces, lambda i: values[i[:, 0], i[:, 1], i[:, 2]], starts, grid, axes)
 
 
 def weld(blocks: list[BlockSurface]) -> tuple[np.ndarray, np.ndarray]:

@@ -16,13 +16,11 @@ import numpy as np
 
 from sdf import nodes as n
 from sdf.evaluate import evaluate
-from sdf.interval import interval
-from sdf.mesh.extract import ZERO_BAND, BlockSurface, extract_leaves, nudge_zeros, weld
+from sdf.mesh.extract import ZERO_BAND, extract_masked, nudge_zeros, weld
 from sdf.mesh.grid import Grid
-from sdf.prune import MARGIN, primitive_count, prune
+from sdf.prune import MARGIN, assess, primitive_count, prune
 
 LEAF_CELLS = 8  # cells per leaf block edge: smaller prunes more, larger costs less per block
-TASK_POINTS = 1 << 17  # samples per executor task (chunk size of the evaluation)
 
 
 @dataclass
@@ -77,11 +75,15 @@ def find_leaves(node: n.Node, grid: Grid, stats: SparseStats) -> list[tuple[n.No
         for tree, block_starts in groups:
             center, half, pad = _box_of(block_starts, size, grid, axes)
             stats.interval_boxes += len(block_starts)
-            lo, hi = interval(tree, center, half)
+            lo, hi, mask = assess(tree, center, half)
             keep = _may_cross(lo, hi, pad, band)
             if keep.any():
-                for variant, idx in prune(tree, center[keep], half[keep]):
-                    kept_groups.append((variant, block_starts[keep][idx]))
+                kept = block_starts[keep]
+                if mask is None:
+                    kept_groups.append((tree, kept))
+                    continue
+                for variant, idx in prune(tree, mask[:, keep]):
+                    kept_groups.append((variant, kept[idx]))
         stats.levels.append(sum(len(s) for _, s in kept_groups))
         if size == LEAF_CELLS:
             return kept_groups
@@ -90,21 +92,42 @@ def find_leaves(node: n.Node, grid: Grid, stats: SparseStats) -> list[tuple[n.No
 
 
 _LOCAL = np.stack(np.meshgrid(*[np.arange(LEAF_CELLS + 1)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+REGION_CELLS = 64  # leaves are extracted together per region of this many cells: one masked
+                   # marching-cubes call per region instead of one per leaf (2–3× less overhead)
 
 
-def _task(tree: n.Node, starts: np.ndarray, grid: Grid, dtype) -> BlockSurface | None:
-    """Samples and extracts a batch of leaf blocks that share one pruned tree."""
-    axes = grid.axes()
+def _sample(tree: n.Node, starts: np.ndarray, grid: Grid, axes, dtype) -> np.ndarray:
+    """(K, B, B, B) samples of leaf blocks sharing one tree; the pad held at the outside value."""
     last = np.asarray(grid.padded_shape) - 1
-    index = np.minimum(starts[:, None, :] + _LOCAL[None, :, :], last)  # (K, B³, 3), clipped at the end
+    index = np.minimum(starts[:, None, :] + _LOCAL[None, :, :], last)  # clipped at the far end
     points = np.stack([axes[i][index[..., i]] for i in range(3)], axis=-1).reshape(-1, 3)
     values = evaluate(tree, points.astype(dtype, copy=False), dtype=dtype)
-    values = values.reshape(len(starts), *(LEAF_CELLS + 1,) * 3)
+    values = values.reshape(len(starts), *(LEAF_CELLS + 1,) * 3).astype(np.float64, copy=False)
     pad = np.any((index == 0) | (index == last), axis=-1).reshape(values.shape)
     values[pad] = grid.pad_value
-    nudge_zeros(values, grid)
-    sizes = np.minimum(starts + LEAF_CELLS, last) - starts + 1
-    return extract_leaves(values, sizes, starts, grid, axes)
+    return nudge_zeros(values, grid)
+
+
+def _region_task(origin: np.ndarray, trees: list, leaf_sets: list, grid: Grid, dtype):
+    """Samples the leaves of one region (grouped by pruned tree) and extracts them in one call."""
+    axes = grid.axes()
+    last = np.asarray(grid.padded_shape) - 1
+    shape = np.minimum(origin + REGION_CELLS, last) - origin + 1
+    volume = np.full(tuple(shape), grid.pad_value)
+    mask = np.zeros(tuple(shape), dtype=bool)
+    b = LEAF_CELLS
+    for tree, starts in zip(trees, leaf_sets):
+        values = _sample(tree, starts, grid, axes, dtype)
+        crossing = (values.min(axis=(1, 2, 3)) < 0) & (values.max(axis=(1, 2, 3)) > 0)
+        for s, v in zip(starts[crossing] - origin, values[crossing]):
+            size = np.minimum(shape - s, b + 1)
+            volume[s[0] : s[0] + size[0], s[1] : s[1] + size[1], s[2] : s[2] + size[2]] = \
+                v[: size[0], : size[1], : size[2]]
+            # skimage's mask is indexed by a cell's far corner: cell c is processed if mask[c + 1]
+            mask[s[0] + 1 : s[0] + b + 1, s[1] + 1 : s[1] + b + 1, s[2] + 1 : s[2] + b + 1] = True
+    if not mask.any():
+        return None
+    return extract_masked(volume, mask, tuple(origin), grid, axes)
 
 
 def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
@@ -112,19 +135,26 @@ def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
     """Vertices and faces of the zero set over ``grid``, evaluating only near the surface."""
     stats = stats if stats is not None else SparseStats()
     groups = find_leaves(node, grid, stats)
-    per_task = max(1, TASK_POINTS // (LEAF_CELLS + 1) ** 3)
-    tasks = [(tree, starts[i : i + per_task]) for tree, starts in groups
-             for i in range(0, len(starts), per_task)]
     samples_per_leaf = (LEAF_CELLS + 1) ** 3
-    for tree, starts in tasks:
+    regions: dict[tuple, tuple[list, list]] = {}
+    for tree, starts in groups:
         stats.leaves += len(starts)
         stats.samples += len(starts) * samples_per_leaf
         stats.primitive_evaluations += len(starts) * samples_per_leaf * primitive_count(tree)
+        keys = starts // REGION_CELLS
+        order = np.lexsort(keys.T[::-1])
+        keys, starts = keys[order], starts[order]
+        bounds = np.flatnonzero(np.any(np.diff(keys, axis=0) != 0, axis=1)) + 1
+        for chunk in np.split(starts, bounds):
+            trees, leaf_sets = regions.setdefault(tuple(chunk[0] // REGION_CELLS), ([], []))
+            trees.append(tree)
+            leaf_sets.append(chunk)
     stats.dense_primitive_evaluations = math.prod(grid.samples) * primitive_count(node)
     own = executor is None
     pool = executor or ThreadPoolExecutor(max_workers=2)
     try:
-        futures = [pool.submit(_task, tree, starts, grid, dtype) for tree, starts in tasks]
+        futures = [pool.submit(_region_task, np.asarray(key) * REGION_CELLS, trees, sets, grid, dtype)
+                   for key, (trees, sets) in regions.items()]
         blocks = []
         for done, future in enumerate(futures, 1):
             blocks.append(future.result())
