@@ -10,12 +10,19 @@ from sdf.evaluate import evaluate
 _OFFSETS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 
 
+CHUNK = 1 << 16  # points per batch of probes (6 probes each): bounded memory for any mesh
+
+
 def central_difference(node: n.Node, points: np.ndarray, eps: float) -> np.ndarray:
     """∇f by central differences with step ``eps`` (six evaluations a point)."""
     p = np.asarray(points, dtype=np.float64)
-    probes = (p[:, None, :] + eps * _OFFSETS[None, :, :]).reshape(-1, 3)
-    v = evaluate(node, probes).reshape(-1, 3, 2)
-    return (v[:, :, 0] - v[:, :, 1]) / (2.0 * eps)
+    out = np.empty_like(p)
+    for start in range(0, len(p), CHUNK):
+        chunk = p[start : start + CHUNK]
+        probes = (chunk[:, None, :] + eps * _OFFSETS[None, :, :]).reshape(-1, 3)
+        v = evaluate(node, probes).reshape(-1, 3, 2)
+        out[start : start + CHUNK] = (v[:, :, 0] - v[:, :, 1]) / (2.0 * eps)
+    return out
 
 
 def gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> np.ndarray:

@@ -9,7 +9,7 @@ import numpy as np
 from sdf import nodes as n
 from sdf.gradient import normals as field_normals
 from sdf.mesh.dense import mesh_dense
-from sdf.mesh.grid import Grid, make_grid, mesh_bounds
+from sdf.mesh.grid import make_grid, mesh_bounds
 from sdf.mesh.sparse import SparseStats, mesh_sparse
 from sdf.meshes import Mesh
 
@@ -23,7 +23,6 @@ class MeshSettings:
     resolution: int = 128  # cells along the longest side: detail against time and memory (O(n³) dense)
     method: str = "auto"  # auto | dense | sparse: auto picks the fastest that gives the same mesh
     dtype: type = np.float64  # sample precision; float32 is 2–6× faster, error up to ~3e-6
-    normal_step: float = 0.5  # central-difference step for normals, in grid cells
 
 
 def _check(resolution: int, method: str) -> None:
@@ -52,15 +51,11 @@ def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto",
     lo, hi = mesh_bounds(node, int(resolution), bounds)
     grid = make_grid(lo, hi, int(resolution))
     if method == "dense":
-        vertices, faces = mesh_dense(node, grid, dtype, progress)
+        vertices, faces, normals = mesh_dense(node, grid, dtype, progress)
     else:
-        vertices, faces = mesh_sparse(node, grid, dtype, progress, executor, stats)
-    return finish(node, grid, vertices, faces)
-
-
-def finish(node: n.Node, grid: Grid, vertices: np.ndarray, faces: np.ndarray) -> Mesh:
-    """Normals from the field gradient; the Mesh."""
+        vertices, faces, normals = mesh_sparse(node, grid, dtype, progress, executor, stats)
     if len(faces) == 0:
         return Mesh.empty()
-    normals = field_normals(node, vertices, MeshSettings.normal_step * grid.step)
+    if normals is None:
+        normals = field_normals(node, vertices, grid.normal_eps)
     return Mesh(vertices=vertices, faces=faces, normals=normals)

@@ -41,7 +41,8 @@ def block_starts(shape: tuple[int, int, int], cells: int):
 
 
 def mesh_dense(node: n.Node, grid: Grid, dtype=np.float64, progress=None):
-    """Vertices and faces of the zero set over ``grid`` with every sample evaluated."""
+    """Vertices and faces of the zero set over ``grid`` with every sample evaluated (normals None:
+    the caller takes them from the field)."""
     values = sample_grid(node, grid, dtype, progress)
     axes = grid.axes()
     starts = block_starts(values.shape, BLOCK_CELLS)

@@ -23,6 +23,8 @@ class BlockSurface:
     keys: np.ndarray  # (V,) int64 global edge keys
     positions: np.ndarray  # (V, 3) float64
     faces: np.ndarray  # (F, 3) int64, indices into this block's vertices
+    lows: np.ndarray  # (V, 3) padded global index of the lower sample of each vertex's edge
+    normals: np.ndarray | None = None  # (V, 3) when the block computed them
 
 
 def nudge_zeros(values: np.ndarray, grid: Grid) -> np.ndarray:
@@ -54,7 +56,7 @@ def edge_surface(verts: np.ndarray, faces: np.ndarray, samples, starts: np.ndarr
     positions[rows, axis] += t * grid.step
     nx, ny, nz = grid.padded_shape
     keys = ((axis * nx + g[:, 0]) * ny + g[:, 1]) * nz + g[:, 2]
-    return BlockSurface(keys=keys, positions=positions, faces=faces.astype(np.int64))
+    return BlockSurface(keys=keys, positions=positions, faces=faces.astype(np.int64), lows=g)
 
 
 def crosses(values: np.ndarray) -> bool:
@@ -82,16 +84,22 @@ def extract_masked(values: np.ndarray, mask: np.ndarray, start: tuple[int, int, 
     return edge_surface(verts, faces, lambda i: values[i[:, 0], i[:, 1], i[:, 2]], starts, grid, axes)
 
 
-def weld(blocks: list[BlockSurface]) -> tuple[np.ndarray, np.ndarray]:
-    """One indexed mesh from block surfaces: shared edge keys become one vertex."""
+def weld(blocks: list[BlockSurface]) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """One indexed mesh from block surfaces: shared edge keys become one vertex.
+
+    Returns vertices, faces and the blocks' normals (None unless every block computed them).
+    """
     blocks = [b for b in blocks if b is not None and len(b.faces)]
     if not blocks:
-        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), None
     keys = np.concatenate([b.keys for b in blocks])
-    positions = np.concatenate([b.positions for b in blocks])
     offsets = np.cumsum([0] + [len(b.keys) for b in blocks[:-1]])
     faces = np.concatenate([b.faces + o for b, o in zip(blocks, offsets)])
-    unique, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
     faces = inverse.reshape(-1)[faces]
     keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
-    return positions[first], faces[keep]
+    positions = np.concatenate([b.positions for b in blocks])[first]
+    normals = None
+    if all(b.normals is not None for b in blocks):
+        normals = np.concatenate([b.normals for b in blocks])[first]
+    return positions, faces[keep], normals

@@ -17,6 +17,7 @@ from sdf.bounds import bounds as node_bounds
 from sdf.errors import SceneError
 
 MARGIN_CELLS = 3  # default bounds: the scene's own bounds plus this many cells on each side
+NORMAL_STEP_CELLS = 0.5  # central-difference step of vertex normals, in cells (MEASUREMENTS.md)
 
 
 @dataclass(frozen=True)
@@ -32,6 +33,10 @@ class Grid:
     def axes(self) -> list[np.ndarray]:
         """Coordinates of every padded sample along x, y and z."""
         return [self.origin[i] + self.step * np.arange(-1, self.samples[i] + 1) for i in range(3)]
+
+    @property
+    def normal_eps(self) -> float:
+        return NORMAL_STEP_CELLS * self.step
 
     @property
     def pad_value(self) -> float:

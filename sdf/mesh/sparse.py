@@ -16,7 +16,8 @@ import numpy as np
 
 from sdf import nodes as n
 from sdf.evaluate import evaluate
-from sdf.mesh.extract import ZERO_BAND, extract_masked, nudge_zeros, weld
+from sdf.gradient import normals as field_normals
+from sdf.mesh.extract import ZERO_BAND, BlockSurface, extract_masked, nudge_zeros, weld
 from sdf.mesh.grid import Grid
 from sdf.prune import MARGIN, assess, primitive_count, prune
 
@@ -36,12 +37,15 @@ class SparseStats:
 
 
 def _box_of(starts: np.ndarray, size: int, grid: Grid, axes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """World centre and half-extent of the real samples of each block, and whether it has pad."""
+    """World centre and half-extent of each block, and whether it holds pad samples.
+
+    The box spans the block's whole index range grown by the normals' probe step, so the tree
+    pruned for it also gives the dense mesher's values at every normal probe of its vertices.
+    """
     n_real = np.asarray(grid.samples)
-    first = np.maximum(starts, 1)
-    last = np.minimum(starts + size, n_real)  # real sample indices run 1..n
-    lo = np.stack([axes[i][first[:, i]] for i in range(3)], axis=1)
-    hi = np.stack([axes[i][last[:, i]] for i in range(3)], axis=1)
+    last = np.minimum(starts + size, n_real + 1)
+    lo = np.stack([axes[i][starts[:, i]] for i in range(3)], axis=1) - grid.normal_eps
+    hi = np.stack([axes[i][last[:, i]] for i in range(3)], axis=1) + grid.normal_eps
     touches_pad = np.any((starts == 0) | (starts + size >= n_real + 1), axis=1)
     return (lo + hi) / 2, (hi - lo) / 2, touches_pad
 
@@ -127,12 +131,37 @@ def _region_task(origin: np.ndarray, trees: list, leaf_sets: list, grid: Grid, d
             mask[s[0] + 1 : s[0] + b + 1, s[1] + 1 : s[1] + b + 1, s[2] + 1 : s[2] + b + 1] = True
     if not mask.any():
         return None
-    return extract_masked(volume, mask, tuple(origin), grid, axes)
+    surface = extract_masked(volume, mask, tuple(origin), grid, axes)
+    if surface is not None:
+        surface.normals = _normals(surface, trees, leaf_sets, grid)
+    return surface
 
 
+def _normals(surface: BlockSurface, trees: list, leaf_sets: list, grid: Grid) -> np.ndarray:
+    """Vertex normals, each from the pruned tree of a leaf of this region that holds the vertex."""
+    dims = np.asarray(grid.padded_shape)
+
+    def key(starts):
+        return (starts[:, 0] * dims[1] + starts[:, 1]) * dims[2] + starts[:, 2]
+
+    leaf_keys = np.concatenate([key(s) for s in leaf_sets])
+    leaf_tree = np.concatenate([np.full(len(s), t) for t, s in enumerate(leaf_sets)])
+    order = np.argsort(leaf_keys)
+    leaf_keys, leaf_tree = leaf_keys[order], leaf_tree[order]
+    tree_of = np.full(len(surface.lows), -1)
+    for delta in np.ndindex(2, 2, 2):  # the vertex's edge lies in a cell of one of these leaves
+        wanted = key(((surface.lows - np.asarray(delta)).clip(0) // LEAF_CELLS) * LEAF_CELLS)
+        at = np.minimum(np.searchsorted(leaf_keys, wanted), len(leaf_keys) - 1)
+        found = (leaf_keys[at] == wanted) & (tree_of < 0)
+        tree_of[found] = leaf_tree[at[found]]
+    normals = np.empty_like(surface.positions)
+    for t in np.unique(tree_of):
+        rows = tree_of == t
+        normals[rows] = field_normals(trees[t], surface.positions[rows], grid.normal_eps)
+    return normals
 def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
                 executor: Executor | None = None, stats: SparseStats | None = None):
-    """Vertices and faces of the zero set over ``grid``, evaluating only near the surface."""
+    """Vertices, faces and normals of the zero set over ``grid``, evaluating only near it."""
     stats = stats if stats is not None else SparseStats()
     groups = find_leaves(node, grid, stats)
     samples_per_leaf = (LEAF_CELLS + 1) ** 3
