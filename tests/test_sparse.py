@@ -1,0 +1,141 @@
+"""The sparse mesher against the dense one, and the interval bounds and pruning it relies on."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import sdf
+from sdf.interval import interval
+from sdf.mesh.sparse import SparseStats
+from sdf.prune import assess, prune
+from trees import bounded_trees, property_settings
+
+BENCH = Path(__file__).resolve().parents[2] / "shared" / "bench"
+SCENES = sorted(BENCH.glob("*.json"))
+
+
+def canonical(mesh: sdf.Mesh):
+    """Vertices sorted, faces renumbered, rotated to start at their smallest index, sorted."""
+    order = np.lexsort(mesh.vertices.T[::-1])
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    faces = rank[mesh.faces]
+    roll = (np.arange(3)[None, :] + np.argmin(faces, axis=1)[:, None]) % 3
+    faces = np.take_along_axis(faces, roll, axis=1)
+    return mesh.vertices[order], faces[np.lexsort(faces.T[::-1])], mesh.normals[order]
+
+
+def assert_same_mesh(dense: sdf.Mesh, sparse: sdf.Mesh) -> None:
+    for name, a, b in zip(("vertices", "faces", "normals"), canonical(dense), canonical(sparse)):
+        assert a.shape == b.shape, f"{name}: dense {a.shape} vs sparse {b.shape}"
+        assert np.array_equal(a, b), f"{name} differ: max |Δ| = {np.abs(a - b).max()}"
+
+
+def assert_welded(mesh: sdf.Mesh) -> None:
+    assert len(np.unique(mesh.vertices, axis=0)) == len(mesh.vertices), "duplicate vertices"
+    assert mesh.is_closed(), "an edge is not shared by exactly two faces with opposite winding"
+    assert mesh.degenerate_faces() == 0
+
+
+@pytest.mark.parametrize("path", SCENES, ids=[p.stem for p in SCENES])
+def test_sparse_equals_dense_on_benchmark_scenes(path):
+    request = json.loads(path.read_text())
+    node = sdf.load(request["scene"])
+    dense = sdf.mesh(node, 48, request["bounds"], method="dense")
+    sparse = sdf.mesh(node, 48, request["bounds"], method="sparse")
+    assert_same_mesh(dense, sparse)
+    assert_welded(sparse)
+
+
+@settings(property_settings(60), derandomize=True)
+@given(bounded_trees(max_leaves=5), st.sampled_from([12, 17, 24]))
+def test_sparse_equals_dense_on_random_trees(scene, resolution):
+    node = sdf.load(scene)
+    dense = sdf.mesh(node, resolution, method="dense")
+    sparse = sdf.mesh(node, resolution, method="sparse")
+    assert_same_mesh(dense, sparse)
+    if len(sparse.faces):
+        assert_welded(sparse)
+
+
+def _boxes(rng: np.random.Generator, node: sdf.Node, count: int):
+    lo, hi = sdf.bounds(node)
+    span = hi - lo
+    center = rng.uniform(lo - 0.2 * span, hi + 0.2 * span, (count, 3))
+    half = rng.uniform(0, 0.25, (count, 1)) * span * rng.uniform(0.2, 1.0, (count, 3))
+    return center, half
+
+
+def _samples(rng, center, half, per_box: int) -> np.ndarray:
+    u = rng.uniform(-1, 1, (len(center), per_box, 3))
+    u[:, 0] = np.sign(u[:, 0])  # a corner of each box, where bounds are often tightest
+    return center[:, None, :] + u * half[:, None, :]
+
+
+@settings(property_settings(80), derandomize=True)
+@given(bounded_trees(max_leaves=6), st.integers(0, 2**31))
+def test_interval_bounds_contain_sampled_values(scene, seed):
+    node = sdf.load(scene)
+    rng = np.random.default_rng(seed)
+    center, half = _boxes(rng, node, 64)
+    lo, hi = interval(node, center, half)
+    points = _samples(rng, center, half, 24)
+    values = node(points.reshape(-1, 3)).reshape(len(center), -1)
+    slack = 1e-9 * (1 + np.abs(values))
+    assert np.all(values >= lo[:, None] - slack), "a sampled value lies below its interval"
+    assert np.all(values <= hi[:, None] + slack), "a sampled value lies above its interval"
+
+
+@settings(property_settings(60), derandomize=True)
+@given(bounded_trees(max_leaves=6), st.integers(0, 2**31))
+def test_pruned_trees_give_identical_values_inside_their_boxes(scene, seed):
+    node = sdf.load(scene)
+    rng = np.random.default_rng(seed)
+    center, half = _boxes(rng, node, 32)
+    _, _, mask = assess(node, center, half)
+    if mask is None:
+        return
+    points = _samples(rng, center, half, 16)
+    full = node(points.reshape(-1, 3)).reshape(len(center), -1)
+    for variant, boxes in prune(node, mask):
+        pruned = variant(points[boxes].reshape(-1, 3)).reshape(len(boxes), -1)
+        assert np.array_equal(pruned, full[boxes])
+
+
+def test_pruning_shortens_the_tree_of_many_primitives():
+    request = json.loads((BENCH / "S5_capsules.json").read_text())
+    stats = SparseStats()
+    sdf.mesh(sdf.load(request["scene"]), 128, request["bounds"], stats=stats)
+    per_sample = stats.primitive_evaluations / stats.samples
+    assert per_sample < 80, f"{per_sample:.1f} capsules per sample of 200: pruning is not working"
+    assert stats.primitive_evaluations < 0.1 * stats.dense_primitive_evaluations
+
+
+def test_progress_reaches_one_and_is_monotone():
+    seen = []
+    sdf.mesh(sdf.load({"type": "sphere", "radius": 1}), 40, progress=seen.append)
+    assert seen and seen[-1] == pytest.approx(1.0)
+    assert all(a <= b for a, b in zip(seen, seen[1:]))
+
+
+MEMORY_SCRIPT = """
+import resource, sys, sdf
+mesh = sdf.mesh(sdf.load({"type": "sphere", "radius": 1}), int(sys.argv[1]))
+print(len(mesh.faces), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def test_sphere_at_768_stays_under_1_5_gb():
+    out = subprocess.run([sys.executable, "-c", MEMORY_SCRIPT, "768"], check=True,
+                         capture_output=True, text=True, timeout=600).stdout.split()
+    triangles, peak_kib = int(out[0]), int(out[1])
+    assert triangles > 4_000_000
+    assert peak_kib < 1.5 * 1024 * 1024, f"peak RSS {peak_kib / 1024:.0f} MiB"
