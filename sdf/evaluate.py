@@ -50,6 +50,13 @@ def _vec(v, p: np.ndarray) -> np.ndarray:
     return np.asarray(v, dtype=p.dtype)
 
 
+IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
+def _hypot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.sqrt(a * a + b * b)  # np.hypot guards overflow we never meet, at twice the cost
+
+
 def _length(v: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("ij,ij->i", v, v))
 
@@ -77,23 +84,25 @@ def _ellipsoid(node: n.Ellipsoid, p):
 @field.register
 def _box(node: n.Box, p):
     q = np.abs(p - _vec(node.center, p)) - (_vec(node.size, p) * 0.5 - node.rounding)
-    outside = _length(np.maximum(q, 0.0))
-    return outside + np.minimum(q.max(axis=1), 0.0) - node.rounding
+    qx, qy, qz = q[:, 0], q[:, 1], q[:, 2]
+    ox, oy, oz = np.maximum(qx, 0.0), np.maximum(qy, 0.0), np.maximum(qz, 0.0)
+    inside = np.minimum(np.maximum(np.maximum(qx, qy), qz), 0.0)
+    return np.sqrt(ox * ox + oy * oy + oz * oz) + inside - node.rounding
 
 
 @field.register
 def _cylinder(node: n.Cylinder, p):
     q = p - _vec(node.center, p)
-    dx = np.hypot(q[:, 0], q[:, 1]) - node.radius
+    dx = _hypot(q[:, 0], q[:, 1]) - node.radius
     dz = np.abs(q[:, 2]) - node.height * 0.5
-    return np.minimum(np.maximum(dx, dz), 0.0) + np.hypot(np.maximum(dx, 0.0), np.maximum(dz, 0.0))
+    return np.minimum(np.maximum(dx, dz), 0.0) + _hypot(np.maximum(dx, 0.0), np.maximum(dz, 0.0))
 
 
 @field.register
 def _cone(node: n.Cone, p):
     # Exact capped cone (Quilez) with bottom radius r and top radius 0, in the (ρ, z) half-plane.
     q = p - _vec(node.center, p)
-    rho, z = np.hypot(q[:, 0], q[:, 1]), q[:, 2]
+    rho, z = _hypot(q[:, 0], q[:, 1]), q[:, 2]
     h, r = node.height * 0.5, node.radius
     cap_r = np.where(z < 0.0, r, 0.0)
     ca_x, ca_y = rho - np.minimum(rho, cap_r), np.abs(z) - h
@@ -112,12 +121,13 @@ def _capsule(node: n.Capsule, p):
 @field.register
 def _torus(node: n.Torus, p):
     q = p - _vec(node.center, p)
-    return np.hypot(np.hypot(q[:, 0], q[:, 1]) - node.major_radius, q[:, 2]) - node.minor_radius
+    return _hypot(_hypot(q[:, 0], q[:, 1]) - node.major_radius, q[:, 2]) - node.minor_radius
 
 
 @field.register
 def _plane(node: n.Plane, p):
-    return p @ _vec(node.normal, p) - node.offset
+    nx, ny, nz = node.normal
+    return p[:, 0] * nx + p[:, 1] * ny + p[:, 2] * nz - node.offset
 
 
 def superellipsoid_gauge(q: np.ndarray, e1: float, e2: float) -> np.ndarray:
@@ -256,7 +266,13 @@ def _offset(node: n.Offset, p):
 
 @field.register
 def _transform(node: n.Transform, p):
-    q = ((p - _vec(node.translate, p)) @ _vec(node.rotation, p)) / _vec(node.scale, p)
+    q = p - _vec(node.translate, p)
+    if node.rotation != IDENTITY:
+        (a, b, c), (d, e, f), (g, h, i) = node.rotation  # q ← Rᵀ q, written out (no BLAS)
+        x, y, z = q[:, 0], q[:, 1], q[:, 2]
+        q = np.stack([a * x + d * y + g * z, b * x + e * y + h * z, c * x + f * y + i * z], axis=1)
+    if node.scale != (1.0, 1.0, 1.0):
+        q = q / _vec(node.scale, p)
     return min(node.scale) * field(node.child, q)
 
 

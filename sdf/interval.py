@@ -247,11 +247,20 @@ def _mirror(node: n.Mirror, center, half):
 
 @_interval.register
 def _repeat(node: n.Repeat, center, half):
-    from sdf.evaluate import repeat_cell
+    from itertools import product
+
+    from sdf.evaluate import repeat_cell, repeat_range
 
     spacing = np.asarray(node.spacing)
     cell_lo, cell_hi = repeat_cell(node, center - half), repeat_cell(node, center + half)
-    # q = p − s·cell(p), cell non-decreasing in p: q lies in [lo − s·cell_hi, hi − s·cell_lo].
-    q_lo = center - half - spacing * cell_hi
-    q_hi = center + half - spacing * cell_lo
-    return _interval(node.child, (q_lo + q_hi) / 2, (q_hi - q_lo) / 2)
+    low, high = (-np.inf, np.inf) if node.count is None else repeat_range(node, center)
+    result = None
+    for offset in product(*(range(-k, k + 1) for k in node.neighbours)):
+        # The copy index is non-decreasing in p, so q = p − s·copy(p) lies in
+        # [lo − s·copy(hi), hi − s·copy(lo)]; the field is the minimum over the offsets.
+        copy_lo = np.clip(cell_lo + np.asarray(offset), low, high)
+        copy_hi = np.clip(cell_hi + np.asarray(offset), low, high)
+        q_lo, q_hi = center - half - spacing * copy_hi, center + half - spacing * copy_lo
+        lo, hi = _interval(node.child, (q_lo + q_hi) / 2, (q_hi - q_lo) / 2)
+        result = (lo, hi) if result is None else (np.minimum(result[0], lo), np.minimum(result[1], hi))
+    return result

@@ -18,7 +18,10 @@ from pydantic import (
     BaseModel,
     BeforeValidator,
     ConfigDict,
+    Discriminator,
     Field,
+    Strict,
+    Tag,
     TypeAdapter,
     ValidationError,
     field_validator,
@@ -31,10 +34,13 @@ from sdf.scene_nodes import build_node
 
 MAX_NODES = 10_000
 MAX_DEPTH = 128
+MAX_ERRORS = 100  # problems listed in one SceneError; the rest are counted
 
-Vec3 = tuple[float, float, float]
-Positive = Annotated[float, Field(gt=0)]
-NonNegative = Annotated[float, Field(ge=0)]
+Number = Annotated[float, Strict()]  # a JSON number: integers are accepted, strings and booleans not
+Count = Annotated[int, Strict(), Field(ge=1)]
+Vec3 = tuple[Number, Number, Number]
+Positive = Annotated[Number, Field(gt=0)]
+NonNegative = Annotated[Number, Field(ge=0)]
 PositiveVec3 = tuple[Positive, Positive, Positive]
 ORIGIN = (0.0, 0.0, 0.0)
 
@@ -52,8 +58,8 @@ def _scalar_to_vec3(value):
 
 
 Color = Annotated[
-    tuple[Annotated[float, Field(ge=0, le=1)], Annotated[float, Field(ge=0, le=1)],
-          Annotated[float, Field(ge=0, le=1)]],
+    tuple[Annotated[Number, Field(ge=0, le=1)], Annotated[Number, Field(ge=0, le=1)],
+          Annotated[Number, Field(ge=0, le=1)]],
     BeforeValidator(_parse_color),
 ]
 
@@ -126,7 +132,7 @@ class Torus(NodeModel):
 class Plane(NodeModel):
     type: Literal["plane"]
     normal: Vec3 = Field(description="need not be unit; inside is dot(n̂, p) < offset")
-    offset: float = 0.0
+    offset: Number = 0.0
 
     @field_validator("normal")
     @classmethod
@@ -136,7 +142,7 @@ class Plane(NodeModel):
         return v
 
 
-Exponent = Annotated[float, Field(ge=0.05, le=4)]
+Exponent = Annotated[Number, Field(ge=0.05, le=4)]
 
 
 class Superellipsoid(NodeModel):
@@ -149,7 +155,7 @@ class Superellipsoid(NodeModel):
 class _Lattice(NodeModel):
     period: Positive = Field(description="length of one cell")
     thickness: NonNegative = Field(0.0, description="0: the network g < offset; > 0: a sheet")
-    offset: float = 0.0
+    offset: Number = 0.0
 
 
 class Gyroid(_Lattice):
@@ -166,37 +172,54 @@ class Diamond(_Lattice):
 
 # --- skeletons and blends ---------------------------------------------------------------------
 
-POINT_COUNTS = {"point": (1, 1), "segment": (2, 2), "polyline": (2, None), "bezier": (2, None),
-                "catmull_rom": (2, None)}
+MAX_BEZIER_POINTS = 64  # one Bézier curve of degree n − 1 costs O(n²) a sample: longer curves are
+# catmull_rom (or several skeletons); 4096 control points would need gigabytes just to be sampled
+POINT_COUNTS = {"point": (1, 1), "segment": (2, 2), "polyline": (2, None),
+                "bezier": (2, MAX_BEZIER_POINTS), "catmull_rom": (2, None)}
 Kernel = Literal["wyvill", "blinn", "metaball", "soft_object"]
+# A number or a list, told apart by the input's own form so an error names one form, not both.
+Radius = Annotated[
+    Union[Annotated[Positive, Tag("number")], Annotated[list[Positive], Tag("list")]],
+    Discriminator(lambda v: "list" if isinstance(v, (list, tuple)) else "number"),
+]
 
 
 class Skeleton(NodeModel):
     type: Literal["skeleton"]
     shape: Literal["point", "segment", "polyline", "bezier", "catmull_rom"]
     points: list[Vec3] = Field(min_length=1, max_length=4096)
-    radius: Positive | list[Positive] = Field(description="one value, or one per point")
+    radius: Radius = Field(description="one value, or one per point")
     kernel: Kernel = "wyvill"
-    falloff: float = Field(2.0, gt=1, le=16, description="kernel support as a multiple of radius")
-    weight: float = Field(1.0, description="potential weight in a blend; negative carves")
+    falloff: Number = Field(2.0, gt=1, le=16, description="kernel support as a multiple of radius")
+    weight: Number = Field(1.0, description="potential weight in a blend; negative carves")
 
-    @model_validator(mode="after")
-    def _counts(self):
-        low, high = POINT_COUNTS[self.shape]
-        count = len(self.points)
-        if count < low or (high is not None and count > high):
-            want = f"exactly {low}" if low == high else f"at least {low}"
-            raise ValueError(f"shape {self.shape!r} needs {want} point(s), got {count}")
-        if isinstance(self.radius, list) and len(self.radius) != count:
-            raise ValueError(f"radius has {len(self.radius)} values but there are {count} points; "
+    @field_validator("points")
+    @classmethod
+    def _point_count(cls, points, info):
+        shape = info.data.get("shape")
+        if shape is None:
+            return points  # the shape itself is invalid and reported
+        low, high = POINT_COUNTS[shape]
+        if len(points) < low or (high is not None and len(points) > high):
+            want = (f"exactly {low}" if low == high else f"at least {low}" if high is None
+                    else f"{low} to {high}")
+            raise ValueError(f"shape {shape!r} needs {want} point(s), got {len(points)}")
+        return points
+
+    @field_validator("radius")
+    @classmethod
+    def _radius_count(cls, radius, info):
+        points = info.data.get("points")
+        if isinstance(radius, list) and points is not None and len(radius) != len(points):
+            raise ValueError(f"radius has {len(radius)} values but there are {len(points)} points; "
                              "give one radius, or one per point")
-        return self
+        return radius
 
 
 class Blend(NodeModel):
     type: Literal["blend"]
     children: list[SceneNode] = Field(min_length=1)
-    iso: float = Field(0.5, gt=0, description="level of the summed potential that is the surface")
+    iso: Number = Field(0.5, gt=0, description="level of the summed potential that is the surface")
     kernel: Kernel = Field("wyvill", description="kernel for children that are not skeletons")
     reach: Positive = Field(0.25, description="how far a non-skeleton child's potential reaches")
 
@@ -230,7 +253,7 @@ class Complement(NodeModel):
 class Morph(NodeModel):
     type: Literal["morph"]
     children: list[SceneNode] = Field(min_length=2, max_length=2)
-    t: float = Field(0.5, ge=0, le=1)
+    t: Number = Field(0.5, ge=0, le=1)
 
 
 class Shell(NodeModel):
@@ -242,7 +265,7 @@ class Shell(NodeModel):
 class Offset(NodeModel):
     type: Literal["offset"]
     child: SceneNode
-    distance: float
+    distance: Number
 
 
 class Rotation(BaseModel):
@@ -250,7 +273,7 @@ class Rotation(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
     axis: Vec3 | None = None
-    angle: float | None = None
+    angle: Number | None = None
     euler: Vec3 | None = None
 
     @model_validator(mode="after")
@@ -276,19 +299,19 @@ class Transform(NodeModel):
 class Twist(NodeModel):
     type: Literal["twist"]
     child: SceneNode
-    rate: float = Field(description="degrees per unit length along z")
+    rate: Number = Field(description="degrees per unit length along z")
 
 
 class Bend(NodeModel):
     type: Literal["bend"]
     child: SceneNode
-    rate: float = Field(description="degrees per unit length along x, bending in the xz-plane")
+    rate: Number = Field(description="degrees per unit length along x, bending in the xz-plane")
 
 
 class Taper(NodeModel):
     type: Literal["taper"]
     child: SceneNode
-    rate: float = Field(description="scale change per unit length along z")
+    rate: Number = Field(description="scale change per unit length along z")
 
 
 class Mirror(NodeModel):
@@ -308,8 +331,7 @@ class Repeat(NodeModel):
     type: Literal["repeat"]
     child: SceneNode
     spacing: PositiveVec3
-    count: tuple[Annotated[int, Field(ge=1)], Annotated[int, Field(ge=1)],
-                 Annotated[int, Field(ge=1)]] | None = None
+    count: tuple[Count, Count, Count] | None = None
 
 
 MODELS: dict[str, type[NodeModel]] = {
@@ -329,21 +351,35 @@ NODE_TYPES = tuple(MODELS)
 
 
 def _read(scene) -> Any:
-    if isinstance(scene, (dict, list)):
-        return scene
+    """Raw JSON data from a dict (or any already-parsed value), JSON text or bytes, or a path."""
     if isinstance(scene, Path) or (isinstance(scene, str) and not scene.lstrip().startswith(("{", "["))):
         try:
             scene = Path(scene).read_text()
-        except OSError as exc:
-            raise SceneError.single([], f"cannot read scene file {str(scene)!r}: {exc.strerror}",
+        except (OSError, ValueError) as exc:  # ValueError: a NUL byte or undecodable text
+            reason = getattr(exc, "strerror", None) or str(exc)
+            raise SceneError.single([], f"cannot read scene file {_short(str(scene))}: {reason}",
                                     "file_error") from None
+    if not isinstance(scene, (str, bytes, bytearray)):
+        return scene  # already parsed: validation says what is wrong with it
     try:
         return json.loads(scene)
     except RecursionError:
-        raise SceneError.single([], "the JSON is nested too deeply to parse", "too_deep") from None
+        raise SceneError.single([], "the JSON is nested too deeply to parse (scenes are limited to "
+                                f"{MAX_DEPTH} levels by default, max_depth)", "too_deep") from None
     except json.JSONDecodeError as exc:
         raise SceneError.single([], f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
                                 "json_invalid") from None
+    except ValueError as exc:  # undecodable bytes, an integer with too many digits
+        raise SceneError.single([], f"not valid JSON: {exc}", "json_invalid") from None
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    """repr() cut to ``limit`` characters (and safe for integers too long to print)."""
+    try:
+        text = repr(value)
+    except ValueError:
+        text = f"<{type(value).__name__} too large to print>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def check_size(raw: Any, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH) -> tuple[int, int]:
@@ -370,14 +406,27 @@ def check_size(raw: Any, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH)
 
 
 def _data_path(raw: Any, loc: tuple) -> list:
-    """Drops the tags pydantic inserts for discriminated unions, keeping real keys and indices."""
-    out, here = [], raw
+    """The real keys and indices of a pydantic error location, without the tags pydantic inserts.
+
+    A tag names the branch of a union: the node type of a dict at a node position, or the form
+    (number or list) of a skeleton's radius. A string is a real key only where the data is a dict
+    that holds it, or a node that lacks it (a missing key).
+    """
+    out, here, tagged = [], raw, False
     for part in loc:
-        if isinstance(here, dict) and isinstance(part, str) and part not in here and part in MODELS:
-            continue
+        if isinstance(here, dict) and isinstance(part, str):
+            node_type = here.get("type") if isinstance(here.get("type"), str) else None
+            if not tagged and part == node_type and part in MODELS:
+                tagged = True  # the discriminator's tag comes first, before any key of the node
+                continue
+            if part not in here and not (node_type in MODELS and part in MODELS[node_type].model_fields):
+                continue
+        elif isinstance(part, str) and not isinstance(here, dict):
+            continue  # a union tag applied to a number or a list
+        tagged = False
         if isinstance(here, dict) and part in here:
             here = here[part]
-        elif isinstance(here, list) and isinstance(part, int) and part < len(here):
+        elif isinstance(here, list) and isinstance(part, int) and 0 <= part < len(here):
             here = here[part]
         else:
             here = None
@@ -388,17 +437,21 @@ def _data_path(raw: Any, loc: tuple) -> list:
 def _message(error: dict) -> str:
     kind, msg = error["type"], error["msg"]
     if kind == "union_tag_invalid":
-        return (f"unknown node type {error['input'].get('type')!r}; valid types are "
+        return (f"unknown node type {_short(error['input'].get('type'))}; valid types are "
                 + ", ".join(NODE_TYPES))
     if kind == "union_tag_not_found":
         return "a node needs a \"type\"; valid types are " + ", ".join(NODE_TYPES)
+    if kind == "model_attributes_type":
+        return f"a node must be a JSON object with a \"type\" (got {_short(error.get('input'))})"
     if kind == "extra_forbidden":
         return "unknown key; check its spelling against the node's keys in the catalogue"
     if kind == "missing":
+        if error["loc"] and isinstance(error["loc"][-1], int):
+            return f"too few values: item {error['loc'][-1]} is missing (vectors are [x, y, z])"
         return "this key is required"
     msg = msg.removeprefix("Value error, ")
-    if "input" in error and not isinstance(error["input"], (dict, list)):
-        msg += f" (got {error['input']!r})"
+    if "input" in error and not isinstance(error["input"], (dict, list)) and "got" not in msg:
+        msg += f" (got {_short(error['input'])})"
     return msg
 
 
@@ -409,7 +462,10 @@ def validate(raw: Any, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH) -
         return SCENE_ADAPTER.validate_python(raw)
     except ValidationError as exc:
         errors = [{"pointer": pointer(_data_path(raw, e["loc"])), "message": _message(e), "kind": e["type"]}
-                  for e in exc.errors(include_url=False)]
+                  for e in exc.errors(include_url=False)[:MAX_ERRORS]]
+        if exc.error_count() > MAX_ERRORS:
+            errors.append({"pointer": "", "message": f"... and {exc.error_count() - MAX_ERRORS} more "
+                           "problems", "kind": "too_many_errors"})
         raise SceneError(errors) from None
     except RecursionError:
         raise SceneError.single([], "the scene is nested too deeply", "too_deep") from None

@@ -12,6 +12,7 @@ import dataclasses
 import numpy as np
 
 from sdf import nodes as n
+from sdf.bounds import bounds
 from sdf.curves import radius_slope, sample_skeleton
 from sdf.slope import blend_scale, stretch
 
@@ -79,7 +80,25 @@ def build_node(model) -> n.Node:
         return dataclasses.replace(node, scale=blend_scale(node))
     if kind in ("twist", "bend", "taper"):
         return dataclasses.replace(node, lipschitz=stretch(node))
+    if kind == "repeat":
+        return dataclasses.replace(node, neighbours=repeat_neighbours(node))
     return node
+
+
+def repeat_neighbours(node: n.Repeat) -> tuple[int, int, int]:
+    """Copies on each side that may reach into a point's cell: the child's half-extent in cells.
+
+    A point of cell i lies within half a spacing of copy i, so copy i + k can contain it only if
+    the child reaches (|k| − 1/2) spacings from its own origin.
+    """
+    box = bounds(node.child)
+    if box is None:
+        return (0, 0, 0)  # an unbounded child: no finite neighbourhood covers it
+    extent = np.maximum(np.abs(box[0]), np.abs(box[1]))
+    reach = np.ceil(extent / np.asarray(node.spacing) - 0.5 - 1e-9).astype(int)
+    if node.count is not None:
+        reach = np.minimum(reach, np.asarray(node.count) - 1)
+    return tuple(int(k) for k in np.maximum(reach, 0))
 
 
 def rotation_matrix(rotation: Rotation | None) -> np.ndarray:

@@ -1,7 +1,7 @@
 """Slope (Lipschitz) bounds: ``lipschitz(node)`` ≥ |∇f| over the region that matters.
 
 Exact distances have slope 1. Warps that are not isometries measure their map's largest stretch
-over the child's bounds with a margin (``stretch``), and divide by it, so the bound carries over.
+over their own bounds with a margin (``stretch``), and divide by it, so the bound carries over.
 ``math.inf`` means no bound is known (pruning must then rely on interval bounds alone).
 """
 
@@ -16,7 +16,7 @@ from sdf import nodes as n
 from sdf.bounds import bounds, radial_extent
 from sdf.kernels import MAX_SLOPE, kernel_value
 
-REGION_MARGIN = 0.25  # the stretch is measured over the child's bounds grown by this fraction
+REGION_MARGIN = 0.25  # the stretch is measured over the warp's bounds grown by this fraction
 
 
 @singledispatch
@@ -81,8 +81,8 @@ def _pass_through(node: n.Complement | n.Shell | n.Offset | n.Transform | n.Mirr
 
 @lipschitz.register
 def _morph(node: n.Morph):
-    a, b = node.children
-    return (1.0 - node.t) * lipschitz(a) + node.t * lipschitz(b)
+    # A child with no weight adds nothing (not 0·inf = nan for an unbounded slope).
+    return sum(w * lipschitz(c) for w, c in zip((1.0 - node.t, node.t), node.children) if w > 0)
 
 
 @lipschitz.register
@@ -90,8 +90,9 @@ def _warp(node: n.Twist | n.Bend | n.Taper):
     return lipschitz(node.child) if bounds(node.child) is not None else math.inf
 
 
-def _region(child: n.Node):
-    box = bounds(child)
+def _region(node: n.Node):
+    """The node's own bounds grown by REGION_MARGIN of their largest side (None if unbounded)."""
+    box = bounds(node)
     if box is None:
         return None
     margin = REGION_MARGIN * float(np.max(box[1] - box[0])) + 1e-9
@@ -99,8 +100,13 @@ def _region(child: n.Node):
 
 
 def stretch(node: n.Twist | n.Bend | n.Taper) -> float:
-    """Largest stretch ‖J‖ of the warp's map over the child's region (1 if it is unbounded)."""
-    region = _region(node.child)
+    """Largest stretch ‖J‖ of the warp's map p ↦ p_child over the region that matters: the warp's
+    own (world) bounds with a margin, where the mesher samples. 1 if it is unbounded.
+
+    The region is taken in world space because a world point near the surface can map far from
+    the child's own bounds (a taper that pinches maps small world radii to large child radii).
+    """
+    region = _region(node)  # bounds(node) at pad 0 do not depend on the stretch itself
     if region is None:
         return 1.0
     if isinstance(node, n.Twist):
@@ -110,6 +116,7 @@ def stretch(node: n.Twist | n.Bend | n.Taper) -> float:
         return 1.0 + abs(math.radians(node.rate)) * radial_extent(region, (0, 2))
     from sdf.evaluate import TAPER_MIN_SCALE
 
+    # p_child = (x/s, y/s, z): ‖J‖ ≤ max(1, 1/s) + |rate|·ρ/s² with ρ the world radius.
     ends = 1.0 + node.rate * np.array([region[0][2], region[1][2]])
     s_min = max(float(ends.min()), TAPER_MIN_SCALE)
-    return max(1.0, 1.0 / s_min) + abs(node.rate) * radial_extent(region, (0, 1)) / s_min
+    return max(1.0, 1.0 / s_min) + abs(node.rate) * radial_extent(region, (0, 1)) / (s_min * s_min)

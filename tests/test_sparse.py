@@ -113,10 +113,10 @@ def test_pruned_trees_give_identical_values_inside_their_boxes(scene, seed):
 def test_pruning_shortens_the_tree_of_many_primitives():
     request = json.loads((BENCH / "S5_capsules.json").read_text())
     stats = SparseStats()
-    sdf.mesh(sdf.load(request["scene"]), 128, request["bounds"], stats=stats)
+    sdf.mesh(sdf.load(request["scene"]), 256, request["bounds"], stats=stats)
     per_sample = stats.primitive_evaluations / stats.samples
-    assert per_sample < 80, f"{per_sample:.1f} capsules per sample of 200: pruning is not working"
-    assert stats.primitive_evaluations < 0.1 * stats.dense_primitive_evaluations
+    assert per_sample < 50, f"{per_sample:.1f} capsules per sample of 200: pruning is not working"
+    assert stats.primitive_evaluations < 0.05 * stats.dense_primitive_evaluations
 
 
 def test_progress_reaches_one_and_is_monotone():

@@ -77,8 +77,11 @@ def extract_block(values: np.ndarray, start: tuple[int, int, int], grid: Grid,
 def extract_masked(values: np.ndarray, mask: np.ndarray, start: tuple[int, int, int], grid: Grid,
                    axes: list[np.ndarray]) -> BlockSurface | None:
     """Surface of the cells of one block that ``mask`` selects (one marching-cubes call)."""
-    verts, faces, _, _ = marching_cubes(values, level=0.0, allow_degenerate=True, mask=mask)
-    if len(faces) == 0:
+    if not crosses(values):
+        return None
+    try:
+        verts, faces, _, _ = marching_cubes(values, level=0.0, allow_degenerate=True, mask=mask)
+    except RuntimeError:  # skimage's way of saying that no selected cell crosses the level
         return None
     starts = np.broadcast_to(np.asarray(start, dtype=np.int64), verts.shape)
     return edge_surface(verts, faces, lambda i: values[i[:, 0], i[:, 1], i[:, 2]], starts, grid, axes)

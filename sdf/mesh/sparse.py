@@ -64,6 +64,19 @@ def _children(starts: np.ndarray, size: int, limit: np.ndarray) -> np.ndarray:
     return kids[np.all(kids < limit, axis=1)]
 
 
+SHARE_SIBLING_TREES = True  # leaves share the union of their siblings' pruned children: a few
+                            # more children per sample, up to 8× fewer (per-call costly) groups
+
+
+def _sibling_union(mask: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Each leaf's child mask OR-ed over the leaves with the same parent block."""
+    _, parent = np.unique(starts // (2 * LEAF_CELLS), axis=0, return_inverse=True)
+    parent = parent.reshape(-1)
+    union = np.zeros((parent.max() + 1, mask.shape[0]), dtype=bool)
+    np.logical_or.at(union, parent, mask.T)
+    return union[parent].T
+
+
 def find_leaves(node: n.Node, grid: Grid, stats: SparseStats) -> list[tuple[n.Node, np.ndarray]]:
     """Leaf blocks that may hold surface, grouped by their pruned tree: [(node, starts)]."""
     axes = grid.axes()
@@ -86,7 +99,10 @@ def find_leaves(node: n.Node, grid: Grid, stats: SparseStats) -> list[tuple[n.No
                 if mask is None:
                     kept_groups.append((tree, kept))
                     continue
-                for variant, idx in prune(tree, mask[:, keep]):
+                mask = mask[:, keep]
+                if size == LEAF_CELLS and SHARE_SIBLING_TREES:
+                    mask = _sibling_union(mask, kept)
+                for variant, idx in prune(tree, mask):
                     kept_groups.append((variant, kept[idx]))
         stats.levels.append(sum(len(s) for _, s in kept_groups))
         if size == LEAF_CELLS:
@@ -95,46 +111,50 @@ def find_leaves(node: n.Node, grid: Grid, stats: SparseStats) -> list[tuple[n.No
         groups = [(tree, _children(s, size, limit)) for tree, s in kept_groups]
 
 
-_LOCAL = np.stack(np.meshgrid(*[np.arange(LEAF_CELLS + 1)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
 REGION_CELLS = 64  # leaves are extracted together per region of this many cells: one masked
                    # marching-cubes call per region instead of one per leaf (2–3× less overhead)
 
 
-def _sample(tree: n.Node, starts: np.ndarray, grid: Grid, axes, dtype) -> np.ndarray:
-    """(K, B, B, B) samples of leaf blocks sharing one tree; the pad held at the outside value."""
-    last = np.asarray(grid.padded_shape) - 1
-    index = np.minimum(starts[:, None, :] + _LOCAL[None, :, :], last)  # clipped at the far end
-    points = np.stack([axes[i][index[..., i]] for i in range(3)], axis=-1).reshape(-1, 3)
-    values = evaluate(tree, points.astype(dtype, copy=False), dtype=dtype)
-    values = values.reshape(len(starts), *(LEAF_CELLS + 1,) * 3).astype(np.float64, copy=False)
-    pad = np.any((index == 0) | (index == last), axis=-1).reshape(values.shape)
-    values[pad] = grid.pad_value
-    return nudge_zeros(values, grid)
-
-
 def _region_task(origin: np.ndarray, trees: list, leaf_sets: list, grid: Grid, dtype):
-    """Samples the leaves of one region (grouped by pruned tree) and extracts them in one call."""
+    """Samples the leaves of one region (each group with its pruned tree, every sample once)
+    and extracts them with one masked marching-cubes call.
+
+    Returns the surface (or None), the samples evaluated and the primitive evaluations."""
     axes = grid.axes()
     last = np.asarray(grid.padded_shape) - 1
-    shape = np.minimum(origin + REGION_CELLS, last) - origin + 1
-    volume = np.full(tuple(shape), grid.pad_value)
-    mask = np.zeros(tuple(shape), dtype=bool)
+    shape = tuple(np.minimum(origin + REGION_CELLS, last) - origin + 1)
+    local = [axes[i][origin[i] : origin[i] + shape[i]] for i in range(3)]
+    volume = np.full(shape, grid.pad_value, dtype=dtype)
+    done = np.zeros(shape, dtype=bool)
+    cells = np.zeros(shape, dtype=bool)  # skimage's mask: cell c is processed if cells[c + 1]
     b = LEAF_CELLS
+    samples = primitives = 0
     for tree, starts in zip(trees, leaf_sets):
-        values = _sample(tree, starts, grid, axes, dtype)
-        crossing = (values.min(axis=(1, 2, 3)) < 0) & (values.max(axis=(1, 2, 3)) > 0)
-        for s, v in zip(starts[crossing] - origin, values[crossing]):
-            size = np.minimum(shape - s, b + 1)
-            volume[s[0] : s[0] + size[0], s[1] : s[1] + size[1], s[2] : s[2] + size[2]] = \
-                v[: size[0], : size[1], : size[2]]
-            # skimage's mask is indexed by a cell's far corner: cell c is processed if mask[c + 1]
-            mask[s[0] + 1 : s[0] + b + 1, s[1] + 1 : s[1] + b + 1, s[2] + 1 : s[2] + b + 1] = True
-    if not mask.any():
-        return None
-    surface = extract_masked(volume, mask, tuple(origin), grid, axes)
+        starts = starts - origin
+        lo, hi = starts.min(axis=0), np.minimum(starts.max(axis=0) + b + 1, shape)
+        box = tuple(slice(lo[a], hi[a]) for a in range(3))  # the group's leaves lie in here
+        need = np.zeros(tuple(hi - lo), dtype=bool)
+        for i, j, k in starts - lo:
+            need[i : i + b + 1, j : j + b + 1, k : k + b + 1] = True
+        for i, j, k in starts:
+            cells[i + 1 : i + b + 1, j + 1 : j + b + 1, k + 1 : k + b + 1] = True
+        need &= ~done[box]  # a sample shared with an earlier group is valid for either tree
+        index = np.nonzero(need)
+        points = np.stack([local[a][index[a] + lo[a]] for a in range(3)], axis=1)
+        volume[box][index] = evaluate(tree, points, dtype=dtype)
+        done[box] |= need
+        samples += len(points)
+        primitives += len(points) * primitive_count(tree)
+    for a in range(3):  # the pad layer: samples 0 and n + 1 hold the outside value
+        if origin[a] == 0:
+            volume[(slice(None),) * a + (0,)] = grid.pad_value
+        if origin[a] + shape[a] - 1 == last[a]:
+            volume[(slice(None),) * a + (-1,)] = grid.pad_value
+    nudge_zeros(volume, grid)
+    surface = extract_masked(volume, cells, tuple(origin), grid, axes)
     if surface is not None:
         surface.normals = _normals(surface, trees, leaf_sets, grid)
-    return surface
+    return surface, samples, primitives
 
 
 def _normals(surface: BlockSurface, trees: list, leaf_sets: list, grid: Grid) -> np.ndarray:
@@ -164,12 +184,9 @@ def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
     """Vertices, faces and normals of the zero set over ``grid``, evaluating only near it."""
     stats = stats if stats is not None else SparseStats()
     groups = find_leaves(node, grid, stats)
-    samples_per_leaf = (LEAF_CELLS + 1) ** 3
     regions: dict[tuple, tuple[list, list]] = {}
     for tree, starts in groups:
         stats.leaves += len(starts)
-        stats.samples += len(starts) * samples_per_leaf
-        stats.primitive_evaluations += len(starts) * samples_per_leaf * primitive_count(tree)
         keys = starts // REGION_CELLS
         order = np.lexsort(keys.T[::-1])
         keys, starts = keys[order], starts[order]
@@ -186,7 +203,10 @@ def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
                    for key, (trees, sets) in regions.items()]
         blocks = []
         for done, future in enumerate(futures, 1):
-            blocks.append(future.result())
+            surface, samples, primitives = future.result()
+            blocks.append(surface)
+            stats.samples += samples
+            stats.primitive_evaluations += primitives
             if progress:
                 progress(done / len(futures))
     finally:

@@ -1,8 +1,8 @@
 """Space warps: the child is evaluated at a mapped point.
 
 Warps that are not isometries divide the child's field by ``lipschitz``, the largest stretch of
-their map over the region that matters (the child's bounds with a margin), so the slope bound of
-the child carries over unchanged.
+their map over the region that matters (the warp's own bounds with a margin), so the slope bound
+of the child carries over unchanged there.
 """
 
 from dataclasses import dataclass
@@ -55,6 +55,11 @@ class Mirror(Node):
 
 @dataclass(frozen=True, eq=False)
 class Repeat(Node):
+    """Copies of the child spaced by ``spacing``: the union of the copies (min of their fields)."""
+
     child: Node
     spacing: Vec3
     count: tuple[int, int, int] | None = None  # copies per axis, centred; None: infinite
+    # copies on each side of a point's own cell that may reach into that cell (0 when the child
+    # fits in its cell; computed at load from the child's bounds)
+    neighbours: tuple[int, int, int] = (0, 0, 0)

@@ -1,0 +1,38 @@
+"""Smoke test of ``python -m sdf bench``: one small scene, one resolution, one run, no peer."""
+
+from __future__ import annotations
+
+import json
+
+from sdf import bench
+
+SPHERE = {"scene": {"type": "sphere", "radius": 1.0, "center": [0.0, 0.0, 0.0]},
+          "bounds": {"min": [-1.1, -1.1, -1.1], "max": [1.1, 1.1, 1.1]}, "resolution": 256}
+
+
+def test_bench_prints_a_row_per_method(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("SDF_PEER_PYTHON", raising=False)
+    (tmp_path / "S1_sphere.json").write_text(json.dumps(SPHERE))
+    out_json = tmp_path / "results.json"
+    code = bench.main(["--scenes", str(tmp_path), "--resolutions", "32", "--repeat", "1", "-q",
+                       "--json", str(out_json)])
+    assert code == 0
+    lines = capsys.readouterr().out.splitlines()
+    header = next(line for line in lines if line.startswith("| scene"))
+    assert [c.strip() for c in header.strip("|").split("|")] == list(bench.COLUMNS)
+    rows = {cells[2]: cells for cells in ([c.strip() for c in line.strip("|").split("|")]
+                                          for line in lines if line.startswith("| S1_sphere"))}
+    assert set(rows) == {"sparse", "dense"}
+    for cells in rows.values():
+        assert cells[1] == "32" and float(cells[3]) > 0 and int(cells[7].replace(",", "")) > 0
+    assert rows["sparse"][7] == rows["dense"][7]  # the same mesh, so the same triangle count
+    assert rows["dense"][10] == "1.00×" and rows["sparse"][11] == "—"  # no peer given
+    results = json.loads(out_json.read_text())["results"]
+    assert {r["method"] for r in results} == {"sparse", "dense"}
+    assert all(r["peak_rss_mib"] > 0 and r["samples"] > 0 for r in results)
+
+
+def test_default_scene_folder_is_beside_the_repo():
+    assert bench.DEFAULT_SCENES == bench.REPO.parent / "shared" / "bench"
+    assert (bench.REPO / "sdf" / "bench.py").is_file()
+    assert bench.main(["--scenes", str(bench.REPO / "no-such-folder"), "-q"]) == 2
