@@ -69,6 +69,32 @@ def prune(node: n.Node, mask: np.ndarray) -> list[tuple[n.Node, np.ndarray]]:
     return groups
 
 
+def _mergeable(parent: n.Node, index: int, child: n.Node) -> bool:
+    """Can ``child`` (at ``index``) be spliced into the sharp boolean ``parent``?"""
+    if not isinstance(child, (n.Union, n.Intersection, n.Difference)) or child.smooth > 0:
+        return False
+    if isinstance(parent, n.Union):
+        return isinstance(child, n.Union)
+    if isinstance(parent, n.Intersection):
+        return isinstance(child, n.Intersection)
+    # a − (b ∪ c) = a − b − c; (a − b) − c = a − b − c
+    return isinstance(child, n.Union) if index > 0 else isinstance(child, n.Difference)
+
+
+def flatten(node: n.Node) -> n.Node:
+    """Merges nested sharp booleans into one n-ary node, so root pruning reaches their children.
+
+    min(a, min(b, c)) = min(a, b, c) and max(a, −min(b, c)) = max(a, −b, −c) exactly in floating
+    point (min and max round nothing), so the flattened tree gives bit-identical values.
+    """
+    if not isinstance(node, (n.Union, n.Intersection, n.Difference)) or node.smooth > 0:
+        return node
+    merged: list[n.Node] = []
+    for i, child in enumerate(flatten(c) for c in node.children):
+        merged.extend(child.children if _mergeable(node, i, child) else (child,))
+    return dataclasses.replace(node, children=tuple(merged))
+
+
 def primitive_count(node: n.Node) -> int:
     """Leaves of the tree: the primitives one evaluation of this node costs."""
     children = node.children_nodes()

@@ -19,7 +19,7 @@ from sdf.evaluate import evaluate
 from sdf.gradient import normals as field_normals
 from sdf.mesh.extract import ZERO_BAND, BlockSurface, extract_masked, nudge_zeros, weld
 from sdf.mesh.grid import Grid
-from sdf.prune import MARGIN, assess, primitive_count, prune
+from sdf.prune import MARGIN, assess, flatten, primitive_count, prune
 
 LEAF_CELLS = 8  # cells per leaf block edge: smaller prunes more, larger costs less per block
 
@@ -183,7 +183,7 @@ def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
                 executor: Executor | None = None, stats: SparseStats | None = None):
     """Vertices, faces and normals of the zero set over ``grid``, evaluating only near it."""
     stats = stats if stats is not None else SparseStats()
-    groups = find_leaves(node, grid, stats)
+    groups = find_leaves(flatten(node), grid, stats)
     regions: dict[tuple, tuple[list, list]] = {}
     for tree, starts in groups:
         stats.leaves += len(starts)
