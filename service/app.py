@@ -1,0 +1,87 @@
+"""``create_app(settings)``: the FastAPI application, its routers, middleware and error mapping.
+
+The worker pool, the cache and the job store are created in the app's lifespan (so importing
+this module starts nothing) and reached by routes through ``request.app.state.services``.
+"""
+
+from __future__ import annotations
+
+import logging
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI
+from fastapi.staticfiles import StaticFiles
+from starlette.middleware.cors import CORSMiddleware
+
+from service import openapi, problems
+from service.cache import MemoryCache, NoCache, RedisCache, redis_client
+from service.deps import Services
+from service.jobs import Jobs, MemoryJobStore, RedisJobStore
+from service.observe import Metrics, ObserveMiddleware
+from service.routes import ROUTERS
+from service.routes.mesh import EXPOSED
+from service.settings import Settings, get_settings
+from service.workers import Pool
+
+log = logging.getLogger("service")
+STATIC = Path(__file__).resolve().parent / "static"
+VERSION = "0.1.0"
+TAGS = [
+    {"name": "mesh", "description": "polygonize a scene into a mesh file"},
+    {"name": "evaluate", "description": "sample the field at points"},
+    {"name": "validate", "description": "check a scene without meshing it"},
+    {"name": "nodes", "description": "the catalogue of node types"},
+    {"name": "jobs", "description": "long mesh work, polled"},
+    {"name": "operations", "description": "health, readiness and metrics"},
+]
+
+
+@asynccontextmanager
+async def lifespan(app: FastAPI):
+    svc: Services = app.state.services
+    settings = svc.settings
+    if settings.redis_url:
+        svc.redis = redis_client(settings.redis_url)
+        svc.cache = RedisCache(svc.redis, settings.cache_ttl_s)
+        store = RedisJobStore(svc.redis)
+    else:
+        svc.cache = MemoryCache(settings.cache_bytes) if settings.cache_bytes else NoCache()
+        store = MemoryJobStore()
+    if settings.dask_scheduler:
+        log.warning("SDF_DASK_SCHEDULER is set, but the engine has no distributed block executor yet: "
+                    "meshing stays on the local worker processes")
+    svc.pool = Pool(settings.workers, settings.queue,
+                    on_restart=lambda reason: svc.metrics.restarts.labels(reason).inc())
+    await svc.pool.start()
+    svc.jobs = Jobs(store, svc.pool, svc.cache, settings, svc.metrics)
+    svc.metrics.bind(svc.pool, svc.cache, svc.jobs)
+    log.info("ready", extra={"fields": {"workers": settings.workers, "queue": settings.queue,
+                                        "cache": svc.cache.backend, "jobs": store.backend}})
+    try:
+        yield
+    finally:
+        await svc.jobs.close()
+        await svc.pool.close()
+        if svc.redis is not None:
+            await svc.redis.aclose()
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The service, configured by ``settings`` (by default from the ``SDF_*`` environment)."""
+    settings = settings or get_settings()
+    app = FastAPI(title="sdf service", version=VERSION, lifespan=lifespan, docs_url=None, redoc_url=None,
+                  openapi_tags=TAGS)
+    app.state.services = Services(settings=settings, metrics=Metrics())
+    for router in ROUTERS:
+        app.include_router(router)
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    problems.install(app)
+    openapi.install(app)
+    if settings.cors_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
+                           allow_methods=["GET", "POST", "OPTIONS"],
+                           allow_headers=["Content-Type", "X-API-Key", "If-None-Match", "X-Request-ID"],
+                           expose_headers=list(EXPOSED), max_age=600)
+    app.add_middleware(ObserveMiddleware, metrics=app.state.services.metrics)
+    return app

@@ -1,0 +1,121 @@
+"""Reading a JSON request body: size checked while streaming, parse errors as 400, NaN as 422.
+
+``read_model(request, Model, limit)`` is what every POST route calls. Large bodies are parsed on
+a worker thread so that the event loop keeps answering ``/healthz``.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import TypeVar
+
+from pydantic import BaseModel, ValidationError
+from starlette.concurrency import run_in_threadpool
+from starlette.requests import ClientDisconnect, Request
+
+from service.problems import Problem, invalid, over_limit, pydantic_errors
+from sdf.errors import pointer
+
+M = TypeVar("M", bound=BaseModel)
+INLINE_BYTES = 64 * 1024  # parse smaller bodies on the loop: a thread hop costs more than they do
+_NON_FINITE = "NaN, Infinity and -Infinity are not JSON numbers; send a finite number"
+
+
+async def read_bytes(request: Request, limit: int) -> bytes:
+    """The body, refusing with 413 as soon as more than ``limit`` bytes have come (or are announced)."""
+    declared = request.headers.get("content-length")
+    if declared is not None:
+        try:
+            size = int(declared)
+        except ValueError:
+            raise Problem(400, f"Content-Length {declared!r} is not a number") from None
+        if size > limit:
+            raise _too_large(limit, size)
+    chunks, total = [], 0
+    try:
+        async for chunk in request.stream():
+            total += len(chunk)
+            if total > limit:
+                raise _too_large(limit, None)
+            chunks.append(chunk)
+    except ClientDisconnect:
+        raise Problem(400, "the client closed the connection before the body was complete") from None
+    return b"".join(chunks)
+
+
+def _too_large(limit: int, size: int | None) -> Problem:
+    said = f" ({size} bytes announced)" if size is not None else ""
+    return over_limit("max_body_bytes", limit, f"the request body is larger than the limit of {limit} "
+                      f"bytes{said}; send a smaller scene or fewer points")
+
+
+def _check_content_type(request: Request) -> None:
+    value = request.headers.get("content-type")
+    if value is None:
+        return  # curl -d without -H: be lenient, the body must still be JSON
+    kind = value.split(";")[0].strip().lower()
+    if kind != "application/json" and not kind.endswith("+json"):
+        raise Problem(415, f"the body must be JSON (Content-Type: application/json), got {value!r}",
+                      "unsupported-media-type")
+
+
+def parse_json(data: bytes):
+    """JSON text → Python data; 400 for malformed or too-deep text, 422 for NaN/Infinity."""
+    if not data.strip():
+        raise Problem(400, "the request body is empty; send a JSON object", "malformed-json")
+    seen_constants = []
+
+    def constant(name):
+        seen_constants.append(name)
+        return float("nan")
+
+    try:
+        value = json.loads(data, parse_constant=constant)
+    except RecursionError:
+        raise Problem(400, "the JSON is nested too deeply to parse; scenes are limited by SDF_MAX_DEPTH",
+                      "malformed-json") from None
+    except json.JSONDecodeError as exc:
+        raise Problem(400, f"the body is not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}",
+                      "malformed-json") from None
+    except ValueError as exc:  # bad UTF-8, or an integer with thousands of digits
+        raise Problem(400, f"the body is not valid JSON: {exc}", "malformed-json") from None
+    if seen_constants:
+        raise invalid([{"pointer": p, "message": _NON_FINITE, "kind": "non_finite"}
+                       for p in non_finite_pointers(value)])
+    return value
+
+
+def non_finite_pointers(value) -> list[str]:
+    """Pointers to every NaN or infinite number in parsed JSON (an iterative walk)."""
+    found, stack = [], [(value, ())]
+    while stack:
+        obj, path = stack.pop()
+        if isinstance(obj, float) and not (obj - obj == 0):
+            found.append(pointer(path))
+        elif isinstance(obj, dict):
+            stack.extend((v, (*path, k)) for k, v in obj.items())
+        elif isinstance(obj, list):
+            stack.extend((v, (*path, i)) for i, v in enumerate(obj))
+    return sorted(found) or [""]
+
+
+def to_model(data, model: type[M]) -> M:
+    """Parsed JSON → the envelope model, or 422 with a pointer per problem."""
+    if not isinstance(data, dict):
+        raise invalid([{"pointer": "", "message": f"the body must be a JSON object, got "
+                        f"{type(data).__name__ if data is not None else 'null'}", "kind": "type_error"}])
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise invalid(pydantic_errors(exc.errors(include_url=False))) from None
+    except RecursionError:
+        raise Problem(400, "the JSON is nested too deeply", "malformed-json") from None
+
+
+async def read_model(request: Request, model: type[M], limit: int) -> M:
+    """Reads, parses and validates the body of ``request`` as ``model``."""
+    _check_content_type(request)
+    data = await read_bytes(request, limit)
+    if len(data) <= INLINE_BYTES:
+        return to_model(parse_json(data), model)
+    return await run_in_threadpool(lambda: to_model(parse_json(data), model))

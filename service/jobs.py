@@ -1,0 +1,195 @@
+"""Jobs: mesh work that outlives a request. State and results live in a store, in-process by
+default or in Redis (so any replica can answer for any job).
+
+A job is queued, then running (with the mesher's progress), then done or failed; finished jobs
+and their results expire ``SDF_JOB_TTL_S`` seconds after they finish. The process that accepted
+a job runs it; jobs wait for a worker in the same FIFO as requests but do not count against
+``SDF_QUEUE`` (they are bounded by ``SDF_MAX_JOBS`` instead).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import time
+import uuid
+
+from service.cache import Entry
+from service.problems import Problem
+from service.work import task_problem
+from service.workers import Saturated, TaskFailed, TimedOut, WorkerLost
+
+log = logging.getLogger("service.jobs")
+SAVE_INTERVAL_S = 0.25  # progress reaches a shared store at most this often
+FINISHED_KEPT = 1000  # the in-process store keeps at most this many finished jobs
+
+
+class MemoryJobStore:
+    backend = "memory"
+
+    def __init__(self):
+        self._jobs: dict[str, dict] = {}
+        self._results: dict[str, Entry] = {}
+
+    def _sweep(self) -> None:
+        now = time.time()
+        finished = [j for j in self._jobs.values() if j.get("expires_at")]
+        expired = {j["id"] for j in finished if j["expires_at"] < now}
+        if len(finished) - len(expired) > FINISHED_KEPT:
+            oldest = sorted((j for j in finished if j["id"] not in expired), key=lambda j: j["finished_at"])
+            expired |= {j["id"] for j in oldest[: len(oldest) - FINISHED_KEPT]}
+        for job_id in expired:
+            self._jobs.pop(job_id, None)
+            self._results.pop(job_id, None)
+
+    async def save(self, job: dict, ttl_s: int) -> None:
+        self._jobs[job["id"]] = dict(job)
+        self._sweep()
+
+    async def get(self, job_id: str) -> dict | None:
+        self._sweep()
+        job = self._jobs.get(job_id)
+        return None if job is None else dict(job)
+
+    async def save_result(self, job_id: str, entry: Entry, ttl_s: int) -> None:
+        self._results[job_id] = entry
+
+    async def get_result(self, job_id: str) -> Entry | None:
+        return self._results.get(job_id)
+
+
+class RedisJobStore:
+    backend = "redis"
+
+    def __init__(self, client):
+        self._redis = client
+
+    async def save(self, job: dict, ttl_s: int) -> None:
+        await self._redis.set(f"sdf:job:{job['id']}", json.dumps(job), ex=ttl_s)
+
+    async def get(self, job_id: str) -> dict | None:
+        data = await self._redis.get(f"sdf:job:{job_id}")
+        return None if data is None else json.loads(data)
+
+    async def save_result(self, job_id: str, entry: Entry, ttl_s: int) -> None:
+        await self._redis.set(f"sdf:job:{job_id}:result", entry.pack(), ex=ttl_s)
+
+    async def get_result(self, job_id: str) -> Entry | None:
+        data = await self._redis.get(f"sdf:job:{job_id}:result")
+        return None if data is None else Entry.unpack(data)
+
+
+class Jobs:
+    """Accepts, runs and reports jobs."""
+
+    def __init__(self, store, pool, cache, settings, metrics):
+        self.store, self.pool, self.cache = store, pool, cache
+        self.settings, self.metrics = settings, metrics
+        self.active = 0
+        self._live: dict[str, dict] = {}  # jobs running here: fresher than the store
+        self._tasks: set[asyncio.Task] = set()
+
+    @property
+    def backend(self) -> str:
+        return self.store.backend
+
+    def _active_ttl(self) -> int:
+        return int(self.settings.job_timeout_s + self.settings.job_ttl_s) + 60
+
+    async def submit(self, plan, media_type: str) -> dict:
+        """Creates the job for a checked mesh plan; a cached result finishes it at once."""
+        if self.active >= self.settings.max_jobs:
+            self.metrics.rejected.labels("jobs_full").inc()
+            raise Problem(503, f"the server already has {self.settings.max_jobs} jobs queued or running "
+                          "(SDF_MAX_JOBS); retry later", "saturated", headers={"Retry-After": "5"})
+        now = time.time()
+        job = {"id": uuid.uuid4().hex, "status": "queued", "progress": 0.0, "format": plan.format,
+               "media_type": media_type, "key": plan.key, "created_at": now, "started_at": None,
+               "finished_at": None, "expires_at": None, "vertices": None, "triangles": None,
+               "error": None, "timings": {}}
+        cached = await self.cache.get(plan.key)
+        if cached is not None:
+            self.metrics.cache.labels("hit").inc()
+            await self._finish(job, cached)
+            return job
+        self.metrics.cache.labels("miss").inc()
+        await self.store.save(job, self._active_ttl())
+        self.active += 1
+        self._live[job["id"]] = job
+        task = asyncio.create_task(self._run(job, plan))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+        return job
+
+    async def get(self, job_id: str) -> dict | None:
+        live = self._live.get(job_id)
+        return dict(live) if live is not None else await self.store.get(job_id)
+
+    async def result(self, job_id: str) -> Entry | None:
+        return await self.store.get_result(job_id)
+
+    async def _finish(self, job: dict, entry: Entry) -> None:
+        now = time.time()
+        job.update(status="done", progress=1.0, finished_at=now, expires_at=now + self.settings.job_ttl_s,
+                   vertices=entry.meta.get("vertices"), triangles=entry.meta.get("triangles"),
+                   timings=entry.meta.get("timings", {}))
+        job["started_at"] = job["started_at"] or now
+        await self.store.save_result(job["id"], entry, self.settings.job_ttl_s)
+        await self.store.save(job, self.settings.job_ttl_s)
+        self.metrics.jobs.labels("done").inc()
+
+    async def _fail(self, job: dict, problem: Problem) -> None:
+        now = time.time()
+        job.update(status="failed", finished_at=now, expires_at=now + self.settings.job_ttl_s,
+                   error=problem.body(f"/v1/jobs/{job['id']}"))
+        self.metrics.jobs.labels("failed").inc()
+        try:
+            await self.store.save(job, self.settings.job_ttl_s)
+        except Exception:  # noqa: BLE001 - the store is gone: the job is lost, say so in the log
+            log.exception("could not record the failure of job %s", job["id"])
+
+    async def _run(self, job: dict, plan) -> None:
+        last_save = [0.0]
+
+        def started():
+            job.update(status="running", started_at=time.time())
+
+        def progressed(fraction: float):
+            job["progress"] = max(job["progress"], round(fraction, 4))
+            now = time.monotonic()
+            if self.store.backend != "memory" and now - last_save[0] >= SAVE_INTERVAL_S:
+                last_save[0] = now
+                task = asyncio.create_task(self.store.save(dict(job), self._active_ttl()))
+                self._tasks.add(task)
+                task.add_done_callback(self._tasks.discard)
+
+        args = (plan.scene.node, plan.resolution, plan.bounds, plan.format)
+        timeout = self.settings.job_timeout_s
+        try:
+            result = await self.pool.run("mesh", args, timeout, counted=False, on_progress=progressed,
+                                         on_start=started)
+            entry = Entry(result["body"], {"vertices": result["vertices"], "triangles": result["triangles"],
+                                           "media_type": job["media_type"], "format": plan.format,
+                                           "timings": result["timings"]})
+            await self.cache.put(plan.key, entry)
+            await self._finish(job, entry)
+        except (Saturated, TimedOut, WorkerLost, TaskFailed) as exc:
+            await self._fail(job, task_problem(exc, timeout, "SDF_JOB_TIMEOUT_S"))
+        except asyncio.CancelledError:
+            await self._fail(job, Problem(503, "the server stopped before the job finished; submit it again",
+                                          "shutdown"))
+            raise
+        except Exception:  # noqa: BLE001 - a job must end failed, never stay running
+            log.exception("job %s failed", job["id"])
+            await self._fail(job, Problem(500, "the job failed unexpectedly; it has been logged",
+                                          "internal-error"))
+        finally:
+            self.active -= 1
+            self._live.pop(job["id"], None)
+
+    async def close(self) -> None:
+        for task in list(self._tasks):
+            task.cancel()
+        if self._tasks:
+            await asyncio.gather(*self._tasks, return_exceptions=True)

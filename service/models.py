@@ -1,0 +1,198 @@
+"""Request and response envelopes. The scene inside them is validated by ``sdf`` itself.
+
+``scene`` is typed as a plain JSON object here and documented as ``SceneNode`` (the union of
+every node type), because the service validates it with ``sdf.scene.validate`` after checking
+node count and depth: that gives pointers into the scene and keeps deep trees a clean 413.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema, field_validator, model_validator
+
+import sdf
+
+FORMATS = tuple(sdf.EXPORTERS)
+Format = Literal[FORMATS]  # type: ignore[valid-type]
+DEFAULT_RESOLUTION = 128
+Vec3 = tuple[float, float, float]
+SCENE_MARK = "x-sdf-scene"  # service.openapi replaces this placeholder with a $ref to SceneNode
+SCENE_REF = {"type": "object", SCENE_MARK: True}
+Scene = Annotated[dict[str, Any], WithJsonSchema(SCENE_REF)]
+
+
+class _Envelope(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+class Bounds(_Envelope):
+    """An axis-aligned box to mesh; ``max`` must exceed ``min`` on every axis."""
+
+    min: Vec3
+    max: Vec3
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if any(hi <= lo for lo, hi in zip(self.min, self.max)):
+            raise ValueError(f"bounds max {list(self.max)} must exceed min {list(self.min)} on every axis")
+        return self
+
+
+class MeshRequest(_Envelope):
+    """A scene to polygonize, and how."""
+
+    scene: Scene
+    resolution: int | None = Field(
+        None, ge=2, description="cells along the longest side of the bounds; default 128, at most the "
+        "server's SDF_MAX_RESOLUTION (413 past it)", examples=[64])
+    bounds: Bounds | None = Field(
+        None, description="the box to mesh; by default the scene's own bounds plus a margin of a few "
+        "cells. An unbounded scene (plane, lattice, infinite repeat…) needs it")
+    format: Format = Field("glb", description="glb, gltf, obj, stl (binary), ply (binary) or off")
+    booleans: Literal["field", "exact"] = Field(
+        "field", description="'field' booleans (min/max of fields); 'exact' is not available yet")
+    decimate: float | None = Field(
+        None, gt=0, le=1, description="fraction of triangles to keep; only 1 (keep all) for now")
+    smooth: int | None = Field(None, ge=0, description="smoothing iterations; only 0 for now")
+
+    @field_validator("booleans")
+    @classmethod
+    def _booleans_available(cls, value):
+        if value == "exact":
+            raise ValueError("booleans='exact' is not available yet on this server; use 'field' "
+                             "(the default) or leave it out")
+        return value
+
+    @field_validator("decimate")
+    @classmethod
+    def _decimate_available(cls, value):
+        if value is not None and value != 1:
+            raise ValueError(f"decimate={value} is not available yet on this server; leave it out "
+                             "(or send 1 to keep every triangle)")
+        return value
+
+    @field_validator("smooth")
+    @classmethod
+    def _smooth_available(cls, value):
+        if value:
+            raise ValueError(f"smooth={value} is not available yet on this server; leave it out "
+                             "(or send 0)")
+        return value
+
+
+class EvaluateRequest(_Envelope):
+    """Points at which to sample the scene's field."""
+
+    scene: Scene
+    points: Annotated[list[Any], WithJsonSchema(
+        {"type": "array", "items": {"type": "array", "items": {"type": "number"},
+                                    "minItems": 3, "maxItems": 3},
+         "description": "[[x, y, z], …]; at most the server's SDF_MAX_POINTS (413 past it)"})]
+    gradient: bool = Field(False, description="also return the field gradient at each point")
+
+
+class ValidateRequest(_Envelope):
+    """A scene to check without meshing it."""
+
+    scene: Scene
+
+
+# --- responses --------------------------------------------------------------------------------
+
+
+class ErrorItem(BaseModel):
+    pointer: str = Field(description="JSON Pointer into the request body, e.g. /scene/children/1/radius")
+    message: str = Field(description="what is wrong and what is allowed")
+    kind: str = Field("", description="machine-readable error kind")
+
+
+class ProblemBody(BaseModel):
+    """RFC 9457 problem details."""
+
+    model_config = ConfigDict(extra="allow", title="Problem")
+    type: str
+    title: str
+    status: int
+    detail: str
+    instance: str | None = None
+    errors: list[ErrorItem] | None = Field(None, description="validation errors, each with a pointer")
+    limit: str | None = Field(None, description="for 413: the limit that was exceeded")
+    limit_value: float | None = Field(None, description="for 413: the limit's value on this server")
+    setting: str | None = Field(None, description="for 413: the environment variable that sets it")
+
+
+class BoundsOut(BaseModel):
+    min: Vec3
+    max: Vec3
+
+
+class ValidateResponse(BaseModel):
+    valid: bool
+    node_count: int
+    depth: int = Field(description="nesting depth; the root alone has depth 1")
+    bounds: BoundsOut | None = Field(description="conservative bounds, or null when unbounded")
+    warnings: list[str]
+
+
+class EvaluateResponse(BaseModel):
+    values: list[float | None] = Field(description="f at each point (< 0 inside); null if not finite")
+    gradients: list[Vec3] | None = Field(None, description="∇f at each point, when asked")
+
+
+class JobCreated(BaseModel):
+    id: str
+    status: Literal["queued", "running", "done", "failed"]
+    location: str
+
+
+class JobStatus(BaseModel):
+    id: str
+    status: Literal["queued", "running", "done", "failed"]
+    progress: float = Field(ge=0, le=1)
+    format: str
+    created_at: float
+    started_at: float | None = None
+    finished_at: float | None = None
+    expires_at: float | None = Field(None, description="when a finished job and its result are dropped")
+    vertices: int | None = None
+    triangles: int | None = None
+    result: str | None = Field(None, description="URL of the result, once done")
+    error: ProblemBody | None = Field(None, description="why the job failed")
+
+
+class NodeKey(BaseModel):
+    name: str
+    required: bool
+    default: Any = None
+    description: str | None = None
+
+
+class NodeEntry(BaseModel):
+    type: str
+    category: str
+    description: str
+    keys: list[NodeKey]
+    schema_: dict = Field(alias="schema")
+    example: dict
+    used_in: list[str] = Field(description="the files of openapi/examples that use this type")
+
+
+class NodeCatalogue(BaseModel):
+    count: int
+    nodes: list[NodeEntry]
+    defs: dict = Field(alias="$defs", description="schemas that the node schemas refer to")
+
+
+class Health(BaseModel):
+    status: str
+
+
+class Ready(BaseModel):
+    status: str
+    workers: int
+    busy: int
+    queued: int
+    queue_limit: int
+    cache: str
+    jobs: str

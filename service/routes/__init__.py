@@ -1,0 +1,6 @@
+"""One APIRouter per module; ``ROUTERS`` is the order the app includes them in."""
+
+from service.routes import docs, evaluate, health, jobs, mesh, nodes, validate
+
+ROUTERS = [mesh.router, evaluate.router, validate.router, nodes.router, jobs.router, health.router,
+           docs.router]

@@ -1,0 +1,107 @@
+"""``POST /v1/mesh``: a scene in, a mesh file out (cached by content address, ETag/304)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Header, Request
+from fastapi.responses import Response
+
+import sdf
+from service.body import read_model
+from service.cache import Entry
+from service.deps import errors, request_body, require_api_key, services
+from service.models import MeshRequest
+from service.scenes import MeshPlan, plan_mesh
+from service.work import Timings, run
+
+router = APIRouter(prefix="/v1", tags=["mesh"], dependencies=[Depends(require_api_key)])
+EXPOSED = ("ETag", "X-Mesh-Vertices", "X-Mesh-Triangles", "Server-Timing", "X-Cache", "X-Request-ID",
+           "Location", "Retry-After", "Content-Disposition")
+
+_MESH_HEADERS = {
+    "ETag": {"description": "content address of the canonical request", "schema": {"type": "string"}},
+    "X-Mesh-Vertices": {"schema": {"type": "integer"}},
+    "X-Mesh-Triangles": {"schema": {"type": "integer"}},
+    "Server-Timing": {"description": "time of each stage", "schema": {"type": "string"}},
+    "X-Cache": {"description": "hit or miss", "schema": {"type": "string"}},
+}
+MESH_RESPONSES = {
+    200: {"description": "the mesh file, in the media type of its format", "headers": _MESH_HEADERS,
+          "content": {media: {"schema": {"type": "string", "format": "binary"}}
+                      for media in dict.fromkeys(sdf.MEDIA_TYPES.values())}},
+    304: {"description": "If-None-Match matched the ETag: the client's copy is current"},
+    **errors(400, 401, 413, 415, 422, 503, 504),
+}
+
+
+def etag_of(key: str) -> str:
+    return f'"{key}"'
+
+
+def matches(if_none_match: str | None, etag: str) -> bool:
+    """RFC 9110 weak comparison of ``If-None-Match`` against our ETag (``*`` matches)."""
+    if not if_none_match:
+        return False
+    tags = [t.strip() for t in if_none_match.split(",")]
+    return any(t == "*" or t.removeprefix("W/") == etag for t in tags)
+
+
+def not_modified(etag: str) -> Response:
+    return Response(status_code=304, headers={"ETag": etag})
+
+
+def file_response(entry: Entry, key: str, timings: Timings, cache: str) -> Response:
+    """The mesh file with its headers, as /v1/mesh and /v1/jobs/{id}/result return it."""
+    fmt = entry.meta.get("format", "glb")
+    headers = {"ETag": etag_of(key), "X-Mesh-Vertices": str(entry.meta.get("vertices", 0)),
+               "X-Mesh-Triangles": str(entry.meta.get("triangles", 0)), "X-Cache": cache,
+               "Server-Timing": timings.header(),
+               "Content-Disposition": f'inline; filename="mesh.{fmt}"'}
+    return Response(entry.body, media_type=entry.meta["media_type"], headers=headers)
+
+
+async def produce(request: Request, plan: MeshPlan, timings: Timings) -> tuple[Entry, str]:
+    """The mesh file for ``plan``: from the cache, or made by a worker (and then cached)."""
+    svc = services(request)
+    cached = await svc.cache.get(plan.key)
+    timings.lap("cache", "hit" if cached else "miss")
+    svc.metrics.cache.labels("hit" if cached else "miss").inc()
+    if cached is not None:
+        return cached, "hit"
+    result = await run(svc.pool, svc.metrics, "mesh",
+                       (plan.scene.node, plan.resolution, plan.bounds, plan.format),
+                       svc.settings.request_timeout_s, on_start=lambda: timings.lap("queue"))
+    for stage in ("mesh", "export"):
+        timings.add(stage, result["timings"][stage])
+        svc.metrics.stage.labels(stage).observe(result["timings"][stage])
+    timings.restart()
+    entry = Entry(result["body"], {"vertices": result["vertices"], "triangles": result["triangles"],
+                                   "media_type": sdf.MEDIA_TYPES[plan.format], "format": plan.format,
+                                   "timings": result["timings"]})
+    await svc.cache.put(plan.key, entry)
+    return entry, "miss"
+
+
+async def read_plan(request: Request, timings: Timings) -> MeshPlan:
+    """Body → checked plan, with the parse and validate stages timed."""
+    settings = services(request).settings
+    body = await read_model(request, MeshRequest, settings.max_body_bytes)
+    timings.lap("parse")
+    plan = await plan_mesh(body, settings)
+    timings.lap("validate")
+    return plan
+
+
+@router.post("/mesh", operation_id="mesh", summary="Polygonize a scene", response_class=Response,
+             responses=MESH_RESPONSES, openapi_extra=request_body(MeshRequest))
+async def mesh(request: Request, if_none_match: str | None = Header(
+        None, description="an ETag from an earlier answer: 304 when the mesh would be the same")):
+    """Meshes the scene and returns the file (glb by default) with `X-Mesh-Vertices`,
+    `X-Mesh-Triangles`, `Server-Timing` and an `ETag` that depends only on the canonical request
+    (key order and default values do not change it)."""
+    timings = Timings()
+    plan = await read_plan(request, timings)
+    etag = etag_of(plan.key)
+    if matches(if_none_match, etag):
+        return not_modified(etag)
+    entry, cache = await produce(request, plan, timings)
+    return file_response(entry, plan.key, timings, cache)

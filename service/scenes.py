@@ -1,0 +1,141 @@
+"""From a request envelope to a plan of work: the scene validated under the server's limits, its
+canonical form (defaults filled), and the content address that ETags and the cache use.
+
+All of this runs before any worker is asked for anything, so a bad request never waits in the
+queue and never costs a worker.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from starlette.concurrency import run_in_threadpool
+
+import sdf
+from sdf.scene import check_size, validate
+from sdf.scene_nodes import build_node
+from service.models import DEFAULT_RESOLUTION, MeshRequest
+from service.problems import invalid, over_limit, scene_problem
+from service.settings import Settings
+
+CACHE_VERSION = 1  # bump when the service changes what a request produces
+INLINE_NODES = 64  # validate larger scenes on a thread, so the event loop keeps answering
+
+
+@dataclass(frozen=True)
+class Scene:
+    node: sdf.Node  # the immutable node tree, ready to send to a worker
+    canonical: dict  # the validated scene with every default filled in
+    node_count: int
+    depth: int
+
+
+@dataclass(frozen=True)
+class MeshPlan:
+    scene: Scene
+    resolution: int
+    bounds: tuple[tuple[float, ...], tuple[float, ...]] | None  # as requested (None: the scene's own)
+    format: str
+    key: str  # content address of the request: the ETag and the cache key
+
+
+@lru_cache(maxsize=1)
+def engine_fingerprint() -> str:
+    """A hash of the sdf package's source: results cached by another engine version never match."""
+    digest = hashlib.sha256(str(CACHE_VERSION).encode())
+    root = Path(sdf.__file__).parent
+    for path in sorted(root.rglob("*.py")):
+        digest.update(str(path.relative_to(root)).encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def limits(settings: Settings) -> dict:
+    return {"max_nodes": settings.max_nodes, "max_depth": settings.max_depth}
+
+
+def _check_scene(raw: dict, settings: Settings, counted: tuple[int, int]) -> Scene:
+    try:
+        model = validate(raw, settings.max_nodes, settings.max_depth)
+        node = build_node(model)
+    except sdf.SceneError as exc:
+        raise scene_problem(exc, limits=limits(settings)) from None
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid([{"pointer": "/scene", "message": f"the scene cannot be built: {exc}",
+                        "kind": "value_error"}]) from None
+    return Scene(node=node, canonical=model.model_dump(mode="json"), node_count=counted[0],
+                 depth=counted[1])
+
+
+async def check_scene(raw: dict, settings: Settings) -> Scene:
+    """Validates ``raw`` under the limits: 413 past node count or depth, 422 with pointers."""
+    try:
+        counted = check_size(raw, settings.max_nodes, settings.max_depth)
+    except sdf.SceneError as exc:
+        raise scene_problem(exc, limits=limits(settings)) from None
+    if counted[0] <= INLINE_NODES:
+        return _check_scene(raw, settings, counted)
+    return await run_in_threadpool(_check_scene, raw, settings, counted)
+
+
+def resolution_for(requested: int | None, settings: Settings) -> int:
+    if requested is None:
+        return min(DEFAULT_RESOLUTION, settings.max_resolution)
+    if requested > settings.max_resolution:
+        raise over_limit("max_resolution", settings.max_resolution,
+                         f"resolution {requested} is over the limit of {settings.max_resolution} cells; "
+                         "ask for less, or use a server with a higher SDF_MAX_RESOLUTION",
+                         errors=[{"pointer": "/resolution", "message": f"at most {settings.max_resolution}",
+                                  "kind": "limit"}])
+    return requested
+
+
+def scene_bounds(node: sdf.Node):
+    """``sdf.bounds``, with arithmetic failures on extreme numbers as a 422 at /scene."""
+    try:
+        return sdf.bounds(node)
+    except (ValueError, ArithmeticError) as exc:
+        raise invalid([{"pointer": "/scene", "kind": "out_of_range", "message":
+                        f"the scene's numbers are out of range to work with ({type(exc).__name__}: {exc}); "
+                        "use sizes between about 1e-9 and 1e9"}]) from None
+
+
+def _check_bounds(scene: Scene, given) -> None:
+    if given is not None:
+        return
+    own = scene_bounds(scene.node)
+    if own is None:
+        raise invalid([{"pointer": "/bounds", "kind": "unbounded", "message":
+                        "the scene is unbounded (a plane, lattice, complement or infinite repeat that no "
+                        "bounded intersection limits): give explicit bounds {\"min\": [x, y, z], "
+                        "\"max\": [x, y, z]}"}])
+    lo, hi = own
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()) or float(np.max(hi - lo)) > 1e150:
+        raise invalid([{"pointer": "/scene", "kind": "out_of_range", "message":
+                        "the scene's bounds are too large to mesh (numbers out of range); use smaller "
+                        "sizes or give explicit bounds"}])
+
+
+def content_key(op: str, **parts) -> str:
+    """SHA-256 of the canonical JSON of a request (sorted keys), with the engine's fingerprint."""
+    text = json.dumps({"op": op, "engine": engine_fingerprint(), **parts}, sort_keys=True,
+                      separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+async def plan_mesh(request: MeshRequest, settings: Settings) -> MeshPlan:
+    """Everything a worker needs to mesh, checked; 413/422 problems otherwise."""
+    resolution = resolution_for(request.resolution, settings)
+    scene = await check_scene(request.scene, settings)
+    bounds = None if request.bounds is None else (request.bounds.min, request.bounds.max)
+    _check_bounds(scene, bounds)  # given bounds are finite and ordered already (service.models.Bounds)
+    key = content_key("mesh", scene=scene.canonical, resolution=resolution,
+                      bounds=None if bounds is None else [list(bounds[0]), list(bounds[1])],
+                      format=request.format, booleans=request.booleans,
+                      decimate=request.decimate or 1.0, smooth=request.smooth or 0)
+    return MeshPlan(scene=scene, resolution=resolution, bounds=bounds, format=request.format, key=key)

@@ -1,0 +1,74 @@
+"""Service settings: every ``SDF_`` environment variable of the contract, each with a sane default.
+
+``get_settings()`` is cached; tests build their own ``Settings(...)`` and pass it to
+``create_app(settings)`` instead of touching the environment.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from functools import lru_cache
+from typing import Annotated
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+
+def _default_workers() -> int:
+    return max(1, min(os.cpu_count() or 1, 8))
+
+
+class Settings(BaseSettings):
+    """Limits and wiring of one service process (read from ``SDF_*`` variables)."""
+
+    model_config = SettingsConfigDict(env_prefix="SDF_", extra="ignore", frozen=True)
+
+    # limits, each checked before any work starts
+    max_resolution: int = Field(256, ge=2, description="largest resolution a request may ask for")
+    max_nodes: int = Field(10_000, ge=1, description="most nodes in one scene")
+    max_depth: int = Field(128, ge=1, description="deepest nesting of nodes (the root alone is 1)")
+    max_points: int = Field(100_000, ge=1, description="most points in one /v1/evaluate request")
+    max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024, description="largest request body, bytes")
+    request_timeout_s: float = Field(60.0, gt=0, description="time limit of a request's work")
+    job_timeout_s: float = Field(600.0, gt=0, description="time limit of one job's work")
+
+    # the process pool
+    workers: int = Field(default_factory=_default_workers, ge=1, le=256,
+                         description="processes doing mesh and evaluation work")
+    queue: int = Field(16, ge=0, description="requests allowed to wait for a worker before 503")
+    max_jobs: int = Field(64, ge=1, description="jobs queued or running at once before 503")
+
+    # results
+    cache_bytes: int = Field(256 * 1024 * 1024, ge=0, description="in-process cache budget; 0 = off")
+    cache_ttl_s: int = Field(24 * 3600, ge=1, description="lifetime of a cached result in Redis")
+    job_ttl_s: int = Field(3600, ge=1, description="how long finished jobs and results are kept")
+
+    # wiring
+    cors_origins: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="origins allowed by CORS: comma-separated or a JSON list; * for any")
+    api_key: str | None = Field(None, description="when set, every /v1 call needs header X-API-Key")
+    redis_url: str | None = Field(None, description="shared cache and job state; in-process when unset")
+    dask_scheduler: str | None = Field(None, description="Dask scheduler for blocks of large meshes")
+    log_level: str = Field("info", description="level of the JSON logs")
+
+    @field_validator("cors_origins", mode="before")
+    @classmethod
+    def _split_origins(cls, value):
+        if isinstance(value, str):
+            text = value.strip()
+            if text.startswith("["):
+                return json.loads(text)
+            return [part.strip() for part in text.split(",") if part.strip()]
+        return value
+
+    @field_validator("api_key", "redis_url", "dask_scheduler", mode="before")
+    @classmethod
+    def _empty_is_unset(cls, value):
+        return None if isinstance(value, str) and not value.strip() else value
+
+
+@lru_cache
+def get_settings() -> Settings:
+    """The settings from the environment, read once."""
+    return Settings()

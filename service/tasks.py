@@ -1,0 +1,135 @@
+"""What runs inside a worker process: the task functions and the loop that serves them.
+
+A worker receives ``(kind, args)`` on its pipe, sends back any number of ``("progress", f)``
+messages and then one reply: ``("ok", result)``, ``("scene", errors)``, ``("value", message)``,
+``("memory", message)`` or ``("error", traceback)``. It never touches the network or the cache.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+import traceback
+
+import numpy as np
+
+import sdf
+
+NICE = 5  # workers yield the CPU to the event loop, so /healthz stays fast when cores are full
+PROGRESS_INTERVAL_S = 0.05  # send progress at most this often
+
+
+class _Progress:
+    """The mesher's progress callback: forwards fractions to the parent, throttled."""
+
+    def __init__(self, conn):
+        self._conn, self._last, self._sent_at = conn, -1.0, 0.0
+        self._lock = threading.Lock()
+
+    def __call__(self, fraction: float) -> None:
+        now = time.monotonic()
+        with self._lock:
+            if fraction - self._last < 0.01 and now - self._sent_at < PROGRESS_INTERVAL_S:
+                return
+            self._last, self._sent_at = fraction, now
+            self._conn.send(("progress", float(min(max(fraction, 0.0), 1.0))))
+
+
+def mesh_task(node, resolution, bounds, fmt, progress=None) -> dict:
+    """Mesh and export; returns the file and what the response headers need."""
+    start = time.perf_counter()
+    box = None if bounds is None else {"min": list(bounds[0]), "max": list(bounds[1])}
+    mesh = sdf.mesh(node, resolution=resolution, bounds=box, progress=progress)
+    meshed = time.perf_counter()
+    body = mesh.export(fmt)
+    exported = time.perf_counter()
+    return {"body": body, "vertices": len(mesh.vertices), "triangles": len(mesh.faces),
+            "timings": {"mesh": meshed - start, "export": exported - meshed}}
+
+
+def _json_numbers(array: np.ndarray) -> list:
+    """A numpy array as nested lists, non-finite entries as None (JSON has no NaN)."""
+    out = array.tolist()
+    bad = np.argwhere(~np.isfinite(array))
+    for index in bad:
+        target = out
+        for i in index[:-1]:
+            target = target[i]
+        target[index[-1]] = None
+    return out
+
+
+def evaluate_task(node, points: np.ndarray, gradient: bool, progress=None) -> dict:
+    """Field values (and gradients) at ``points``, already serialised as the JSON response."""
+    start = time.perf_counter()
+    values = np.asarray(sdf.evaluate(node, points), dtype=np.float64)
+    out = {"values": _json_numbers(values)}
+    if gradient:
+        out["gradients"] = _json_numbers(np.asarray(sdf.gradient(node, points), dtype=np.float64))
+    evaluated = time.perf_counter()
+    body = json.dumps(out, separators=(",", ":"), allow_nan=False).encode()
+    return {"body": body, "timings": {"evaluate": evaluated - start,
+                                      "serialize": time.perf_counter() - evaluated}}
+
+
+def spin_task(seconds: float, progress=None) -> dict:
+    """Burns CPU for ``seconds`` (tests and benchmarks of the pool use it)."""
+    end = time.monotonic() + seconds
+    x = 0
+    while time.monotonic() < end:
+        x += 1
+        if progress and x % 100_000 == 0:
+            progress(1 - (end - time.monotonic()) / max(seconds, 1e-9))
+    return {"iterations": x}
+
+
+TASKS = {"mesh": mesh_task, "evaluate": evaluate_task, "spin": spin_task}
+
+
+def _die_with_parent() -> None:
+    """Linux: SIGKILL this worker when its parent goes, so no orphan keeps burning a core."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _reply(kind: str, args: tuple, conn) -> tuple:
+    try:
+        return "ok", TASKS[kind](*args, progress=_Progress(conn))
+    except sdf.SceneError as exc:
+        return "scene", exc.errors
+    except MemoryError:
+        return "memory", "the work needs more memory than this worker has"
+    except (ValueError, ArithmeticError) as exc:
+        return "value", str(exc)
+    except Exception:  # noqa: BLE001 - a bug: report it whole, keep serving
+        return "error", traceback.format_exc()
+
+
+def serve(conn) -> None:
+    """The worker's loop: one task at a time until the pipe closes or ``None`` arrives."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when workers stop
+    _die_with_parent()
+    try:
+        os.nice(NICE)
+    except OSError:
+        pass
+    while True:
+        try:
+            message = conn.recv()
+        except (EOFError, OSError):
+            return
+        if message is None:
+            return
+        kind, args = message
+        reply = _reply(kind, args, conn)
+        try:
+            conn.send(reply)
+        except (BrokenPipeError, OSError):
+            return

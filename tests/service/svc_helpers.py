@@ -1,0 +1,79 @@
+"""Helpers for the service tests (imported by conftest and tests; a unique name, not `conftest`)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+
+ROOT = Path(__file__).resolve().parents[2]
+if str(ROOT) not in sys.path:  # the repository root, when pytest is not run as `python -m pytest`
+    sys.path.insert(0, str(ROOT))
+
+
+SPHERE = {"type": "sphere", "radius": 1}
+# ~1-2 s of meshing at resolution 160 on this machine: "large" for liveness and timeout tests
+HEAVY = {"type": "gyroid", "period": 0.5, "thickness": 0.05}
+HEAVY_BOUNDS = {"min": [-1, -1, -1], "max": [1, 1, 1]}
+FAST = {"workers": 1, "queue": 4, "max_resolution": 64, "request_timeout_s": 30}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def make_client(**overrides):
+    """A TestClient (use it as a context manager: the lifespan starts the worker pool)."""
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from service.settings import Settings
+
+    return TestClient(create_app(Settings(**{**FAST, **overrides})))
+
+
+@contextlib.contextmanager
+def run_server(env: dict | None = None, startup_s: float = 30.0):
+    """``python -m service`` on a free loopback port; yields (base_url, process)."""
+    port = free_port()
+    log = tempfile.NamedTemporaryFile(prefix="sdf-service-", suffix=".log", delete=False)
+    full_env = {**os.environ, "PYTHONPATH": str(ROOT), "SDF_WORKERS": "1", "SDF_QUEUE": "2",
+                "SDF_MAX_RESOLUTION": "192", **(env or {})}
+    process = subprocess.Popen([sys.executable, "-m", "service", "--host", "127.0.0.1", "--port", str(port)],
+                               cwd=ROOT, env=full_env, stdout=log, stderr=subprocess.STDOUT)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + startup_s
+        while True:
+            if process.poll() is not None:
+                raise RuntimeError(f"server exited: {Path(log.name).read_text()[-3000:]}")
+            try:
+                if httpx.get(base + "/readyz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"server did not start: {Path(log.name).read_text()[-3000:]}")
+            time.sleep(0.1)
+        process.log_path = log.name
+        yield base, process
+    finally:
+        os.kill(process.pid, signal.SIGTERM)
+        try:
+            process.wait(15)
+        except subprocess.TimeoutExpired:
+            os.kill(process.pid, signal.SIGKILL)
+            process.wait(5)
+        log.close()
+
+
