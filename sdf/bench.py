@@ -181,13 +181,27 @@ def table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _revision() -> str | None:
+    """The repository's commit, with "+changes" when sdf/ differs from it (None outside git)."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], check=False, cwd=str(REPO),
+                              capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "sdf"], check=False,
+                               cwd=str(REPO), capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if head.returncode != 0:
+        return None
+    return head.stdout.strip() + ("+changes" if dirty.stdout.strip() else "")
+
+
 def _header(meta: dict) -> str:
     def load(values) -> str:
         return ", ".join(f"{x:.2f}" for x in values)
 
     notes = [
         (f"Machine: {meta['cpus']} CPUs, {meta['platform']}; Python {meta['python']}, "
-         f"numpy {meta['numpy']}; dtype {meta['dtype']}."),
+         f"numpy {meta['numpy']}; dtype {meta['dtype']}; code {meta.get('revision') or '?'}."),
         (f"Load average (1, 5, 15 min): {load(meta['load_start'])} at the start, "
          f"{load(meta['load_end'])} at the end; {meta['wall_s']:.0f} s in all."),
         ("median s: median of `runs` whole meshing calls (ours: `sdf.mesh` with welding and "
@@ -265,7 +279,7 @@ def run_benchmark(args) -> tuple[list[dict], dict]:
     meta = {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
             "numpy": np.__version__, "dtype": args.dtype, "repeat": args.repeat,
             "resolutions": args.resolutions, "scenes": [f.stem for f in files], "peer_python": peer,
-            "load_start": list(os.getloadavg()), "skips": []}
+            "load_start": list(os.getloadavg()), "skips": [], "revision": _revision()}
     if args.no_dense:
         meta["skips"].append("dense (--no-dense)")
     elif any(r > args.dense_max for r in args.resolutions):

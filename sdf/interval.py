@@ -136,11 +136,12 @@ def min_interval(lo: np.ndarray, hi: np.ndarray, k: float) -> Interval:
     """Range of the (smooth) minimum of rows with ranges (C, M)."""
     lowest, highest = lo.min(axis=0), hi.min(axis=0)
     if k > 0:
-        # hᵢ ≤ h̄ᵢ = clip((k − (loᵢ − hi))/k, 0, 1), so the smooth minimum sinks at most
-        # k/4·(Σ h̄ᵢ² − 1) below the sharp one (and never more than k).
+        # The smooth minimum sinks k/4·h² below the sharp one, h from the two smallest values:
+        # h ≤ 1, and h = 0 unless a second child can come within k of the smallest, which
+        # needs Σ h̄ᵢ² > 1 with h̄ᵢ = clip((k − (loᵢ − hi))/k, 0, 1) ≥ hᵢ.
         bound = np.clip((k - (lo - highest)) / k, 0.0, 1.0)
         total = (bound * bound).sum(axis=0)
-        lowest = lowest - np.minimum(0.25 * k * np.maximum(total - 1.0, 0.0), k)
+        lowest = lowest - np.minimum(0.25 * k * np.maximum(total - 1.0, 0.0), 0.25 * k)
     return lowest, highest
 
 

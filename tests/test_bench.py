@@ -36,3 +36,22 @@ def test_default_scene_folder_is_beside_the_repo():
     assert bench.DEFAULT_SCENES == bench.REPO.parent / "shared" / "bench"
     assert (bench.REPO / "sdf" / "bench.py").is_file()
     assert bench.main(["--scenes", str(bench.REPO / "no-such-folder"), "-q"]) == 2
+
+
+def test_peer_script_matches_our_grid(tmp_path, capsys):
+    """Only where a peer environment is named (SDF_PEER_PYTHON): fogleman/sdf on our grid."""
+    import os
+
+    import pytest
+
+    peer = os.environ.get("SDF_PEER_PYTHON")
+    if not peer:
+        pytest.skip("SDF_PEER_PYTHON is not set (a python with sdfcad installed)")
+    (tmp_path / "S1_sphere.json").write_text(json.dumps(SPHERE))
+    code = bench.main(["--scenes", str(tmp_path), "--resolutions", "32", "--repeat", "1", "-q",
+                       "--no-dense", "--peer-python", peer])
+    assert code == 0
+    rows = [[c.strip() for c in line.strip("|").split("|")]
+            for line in capsys.readouterr().out.splitlines() if line.startswith("| S1_sphere")]
+    assert [r[2] for r in rows] == ["sparse", "fogleman/sdf"]
+    assert rows[0][7] == rows[1][7]  # a sphere on the same samples: the same triangles
