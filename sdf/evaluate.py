@@ -205,17 +205,19 @@ def _blend(node: n.Blend, p):
 def reduce_min(values: np.ndarray, k: float) -> np.ndarray:
     """Minimum over the rows of ``values`` (C, N): sharp (k = 0) or the n-ary smooth minimum.
 
-    With m = min and hᵢ = max(k − (aᵢ − m), 0)/k, the smooth minimum is m − k/4·(Σ hᵢ² − 1),
-    which is the classic quadratic smooth-min for two children. It is clamped to m − k so the
-    blend never reaches further than k. A child with aᵢ ≥ m + k adds exactly 0 (and the sum over
-    rows is sequential), so a pruned child list (sdf.prune) gives bit-identical values.
+    The smooth minimum is the classic quadratic smooth-min of the two smallest values m ≤ m₂:
+    m − k/4·h², h = max(k − (m₂ − m), 0)/k. Order statistics keep the children's slope bound
+    (a sum of hᵢ² over every child within k of m does not: it reached slope 2.4 with 8 spheres),
+    the blend never reaches further than k/4, and it is exactly m wherever the others are k or
+    more above m. A child with aᵢ ≥ m + k never changes the result, so a pruned child list
+    (sdf.prune) gives bit-identical values.
     """
     m = values.min(axis=0)
     if k <= 0 or len(values) == 1:
         return m
-    h = np.maximum(k - (values - m), 0.0) / k
-    total = (h * h).sum(axis=0)
-    return np.maximum(m - (k * 0.25) * (total - 1.0), m - k)
+    second = np.partition(values, 1, axis=0)[1]
+    h = np.maximum(k - (second - m), 0.0) / k
+    return m - (k * 0.25) * (h * h)
 
 
 def child_values(node: n.Union | n.Intersection | n.Difference | n.Blend, p) -> np.ndarray:

@@ -354,7 +354,10 @@ def _read(scene) -> Any:
     """Raw JSON data from a dict (or any already-parsed value), JSON text or bytes, or a path."""
     if isinstance(scene, Path) or (isinstance(scene, str) and not scene.lstrip().startswith(("{", "["))):
         try:
-            scene = Path(scene).read_text()
+            path = Path(scene)
+            if path.exists() and not path.is_file():  # a folder, or a device such as /dev/zero
+                raise OSError(0, "not a regular file")
+            scene = path.read_text()
         except (OSError, ValueError) as exc:  # ValueError: a NUL byte or undecodable text
             reason = getattr(exc, "strerror", None) or str(exc)
             raise SceneError.single([], f"cannot read scene file {_short(str(scene))}: {reason}",
@@ -479,4 +482,8 @@ def load(scene, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH) -> n.Nod
     """
     if isinstance(scene, n.Node):
         return scene
-    return build_node(validate(_read(scene), max_nodes, max_depth))
+    model = validate(_read(scene), max_nodes, max_depth)
+    try:
+        return build_node(model)
+    except RecursionError:  # only with a max_depth raised past what Python's stack allows
+        raise SceneError.single([], "the scene is nested too deeply", "too_deep") from None

@@ -66,7 +66,7 @@ def build_node(model) -> n.Node:
     keys = _keys(model)
     if kind == "plane":
         normal = np.asarray(keys["normal"], dtype=np.float64)
-        return n.Plane(normal=tuple(normal / np.linalg.norm(normal)), offset=keys["offset"])
+        return n.Plane(normal=tuple(unit(normal)), offset=keys["offset"])
     if kind == "superellipsoid":
         return n.Superellipsoid(**keys, scale=superellipsoid_scale(keys["radii"], keys["exponents"]))
     if kind == "skeleton":
@@ -101,6 +101,13 @@ def repeat_neighbours(node: n.Repeat) -> tuple[int, int, int]:
     return tuple(int(k) for k in np.maximum(reach, 0))
 
 
+def unit(vector) -> np.ndarray:
+    """The vector scaled to length 1, also when its squared length underflows (1e-200)."""
+    v = np.asarray(vector, dtype=np.float64)
+    v = v / np.abs(v).max()
+    return v / np.linalg.norm(v)
+
+
 def rotation_matrix(rotation: Rotation | None) -> np.ndarray:
     """3×3 matrix mapping child axes to world axes (Rodrigues for axis-angle; Rz·Ry·Rx for euler)."""
     if rotation is None:
@@ -113,7 +120,7 @@ def rotation_matrix(rotation: Rotation | None) -> np.ndarray:
         mz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
         return mz @ my @ mx
     axis = np.asarray(rotation.axis, dtype=np.float64)
-    x, y, z = axis / np.linalg.norm(axis)
+    x, y, z = unit(axis)
     a = np.radians(rotation.angle)
     c, s, t = np.cos(a), np.sin(a), 1 - np.cos(a)
     return np.array([[t * x * x + c, t * x * y - s * z, t * x * z + s * y],

@@ -157,6 +157,11 @@ def test_capsule_torus_and_rounded_box_match_brute_force():
 def test_plane_uses_the_unit_normal():
     plane = sdf.load({"type": "plane", "normal": [0, 0, 5], "offset": 1})
     np.testing.assert_allclose(plane([[3, 4, 0], [0, 0, 1], [0, 0, 3]]), [-1, 0, 2])
+    tiny = sdf.load({"type": "plane", "normal": [0, 0, 1e-200], "offset": 1})  # |n|² underflows
+    np.testing.assert_allclose(tiny([[0, 0, 3]]), [2])
+    turned = sdf.load({"type": "transform", "rotate": {"axis": [0, 0, 1e-300], "angle": 90},
+                       "child": {"type": "sphere", "radius": 0.1, "center": [1, 0, 0]}})
+    assert turned([[0, 1, 0]])[0] == pytest.approx(-0.1)
 
 
 # --- chunking and precision -------------------------------------------------------------------

@@ -285,7 +285,7 @@ def test_many_problems_are_capped():
 
 
 @pytest.mark.parametrize("garbage", [
-    None, 5, 2.5, True, [], [SPHERE], "", "   ", "{", "[1, 2", "{\"type\": }", "nonexistent.json",
+    None, 5, 2.5, True, [], [SPHERE], "", "   ", "{", "[1, 2", "{\"type\": }", "nonexistent.json", ".", "/dev/zero",
     "x\0y", b"\xff\xfe", b'{"type": "sphere", "radius": 1', "[" + "1" * 5000 + "]",
     {"type": ["sphere"]}, {"type": None}, {"type": {}}, {10 ** 5000: 1}, {"type": "sphere", "radius": 10 ** 5000},
     {"type": "union", "children": [None, [], "x", 1.5]}, {"type": "transform", "child": SPHERE, "rotate": 5},

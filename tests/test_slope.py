@@ -124,6 +124,14 @@ SCENES = {
                                     "points": [[0, 0, 0], [2, 0, 0], [2, 1.2, 0], [0, 1.2, 0]],
                                     "radius": [0.1, 0.1, 0.8, 0.8]},
     "smooth union": {"type": "union", "smooth": 0.5, "children": [SPHERE, BAR, {**SPHERE, "center": [0.5, 0, 0]}]},
+    "smooth union of many": {"type": "union", "smooth": 1.0, "children": [
+        {"type": "sphere", "radius": 0.5, "center": c} for c in
+        [[0.6, 0, 0], [-0.6, 0, 0], [0, 0.6, 0], [0, -0.6, 0], [0, 0, 0.6], [0, 0, -0.6], [0.35, 0.35, 0.35],
+         [-0.35, -0.35, 0.35]]]},
+    "smooth intersection of many": {"type": "intersection", "smooth": 0.8, "children": [
+        {"type": "plane", "normal": n, "offset": 0.5} for n in
+        [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1], [1, 1, 1], [-1, -1, 1]]]
+        + [{"type": "box", "size": [1.2, 1.2, 1.2]}]},
     "smooth difference": {"type": "difference", "smooth": 0.3, "children": [BAR, SPHERE]},
     "morph": {"type": "morph", "t": 0.3, "children": [BAR, {"type": "twist", "rate": 90, "child": BAR}]},
     "shell of non-uniform scale": {"type": "shell", "thickness": 0.1,

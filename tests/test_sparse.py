@@ -139,3 +139,13 @@ def test_sphere_at_768_stays_under_1_5_gb():
     triangles, peak_kib = int(out[0]), int(out[1])
     assert triangles > 4_000_000
     assert peak_kib < 1.5 * 1024 * 1024, f"peak RSS {peak_kib / 1024:.0f} MiB"
+
+
+@pytest.mark.parametrize("name, resolution", [("THIN_CHAIN", 64), ("FINE_GYROID", 24)])
+def test_sparse_equals_dense_with_cell_interior_vertices(name, resolution):
+    import test_examples
+
+    node = sdf.load(getattr(test_examples, name))
+    sparse = sdf.mesh(node, resolution, method="sparse")
+    assert_same_mesh(sdf.mesh(node, resolution, method="dense"), sparse)
+    assert_welded(sparse)

@@ -10,7 +10,8 @@ from sdf.mesh.extract import extract_block, nudge_zeros, weld
 from sdf.mesh.grid import Grid
 
 SLAB_POINTS = 1 << 20  # samples evaluated per call (bounded memory for the points array)
-BLOCK_CELLS = 64  # cells per block edge for extraction
+BLOCK_CELLS = 64  # cells per block edge for extraction; equal to sparse.REGION_CELLS so that
+                  # cell-interior vertices get the same float32 coordinates from scikit-image
 
 
 def sample_grid(node: n.Node, grid: Grid, dtype=np.float64, progress=None) -> np.ndarray:

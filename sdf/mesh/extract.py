@@ -40,22 +40,38 @@ def edge_surface(verts: np.ndarray, faces: np.ndarray, samples, starts: np.ndarr
 
     ``samples(index)`` returns the block values at local indices (V, 3) of each vertex's block;
     ``starts`` (V, 3) is the padded global index of each vertex's block origin.
+
+    Most vertices lie on a grid edge (one fractional coordinate, a sign change along it): their
+    key is the edge and their position is recomputed in float64 from its two samples. Lewiner's
+    marching cubes also adds a vertex inside some ambiguous cells (MC33's tunnels): it belongs
+    to that cell alone, is keyed by the cell and keeps scikit-image's position (identical in
+    every caller as long as blocks start at the same multiples of their size).
     """
-    frac = np.abs(verts - np.round(verts))
+    rounded = np.round(verts)
+    frac = np.abs(verts - rounded)
     axis = np.argmax(frac, axis=1)
     rows = np.arange(len(verts))
-    low = np.round(verts).astype(np.int64)
+    low = rounded.astype(np.int64)
     low[rows, axis] = np.floor(verts[rows, axis]).astype(np.int64)
     high = low.copy()
     high[rows, axis] += 1
     v0 = samples(low).astype(np.float64)
     v1 = samples(high).astype(np.float64)
-    t = v0 / (v0 - v1)
+    on_edge = (np.count_nonzero(frac, axis=1) == 1) & ((v0 < 0) != (v1 < 0))
     g = low + starts
     positions = np.stack([axes[i][g[:, i]] for i in range(3)], axis=1)
-    positions[rows, axis] += t * grid.step
+    with np.errstate(divide="ignore", invalid="ignore"):
+        positions[rows, axis] += np.where(on_edge, v0 / (v0 - v1), 0.0) * grid.step
     nx, ny, nz = grid.padded_shape
     keys = ((axis * nx + g[:, 0]) * ny + g[:, 1]) * nz + g[:, 2]
+    inside = np.flatnonzero(~on_edge)
+    if len(inside):
+        cell = np.floor(verts[inside]).astype(np.int64)
+        g_cell = cell + starts[inside]
+        offset = (verts[inside] - cell).astype(np.float64) * grid.step
+        positions[inside] = np.stack([axes[i][g_cell[:, i]] for i in range(3)], axis=1) + offset
+        keys[inside] = 3 * nx * ny * nz + (g_cell[:, 0] * ny + g_cell[:, 1]) * nz + g_cell[:, 2]
+        g[inside] = g_cell
     return BlockSurface(keys=keys, positions=positions, faces=faces.astype(np.int64), lows=g)
 
 

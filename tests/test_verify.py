@@ -1,0 +1,94 @@
+"""The manifold3d cross-check of booleans, and exact booleans."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import manifold3d
+import numpy as np
+import pytest
+from hypothesis import given, note, settings
+from hypothesis import strategies as st
+
+import sdf
+from sdf import nodes as n
+from sdf.evaluate import field
+from sdf.verify import mesh_exact, verify
+from trees import EXACT, property_settings, rotation, vec
+
+BENCH = Path(__file__).resolve().parents[2] / "shared" / "bench"
+
+csg_leaves = st.one_of(EXACT["sphere"], EXACT["box"], EXACT["cylinder"], EXACT["torus"])
+
+
+def _csg(children):
+    pair = st.lists(children, min_size=2, max_size=3)
+    return st.one_of(
+        st.builds(lambda c: {"type": "union", "children": c}, pair),
+        st.builds(lambda c: {"type": "intersection", "children": c}, pair),
+        st.builds(lambda c: {"type": "difference", "children": c}, pair),
+        st.builds(lambda c, t, r: {"type": "transform", "child": c, "translate": t, "rotate": r},
+                  children, vec, rotation),
+    )
+
+
+csg_trees = st.recursive(csg_leaves, _csg, max_leaves=4).filter(
+    lambda s: s["type"] in ("union", "intersection", "difference"))
+
+
+@settings(property_settings(30), derandomize=True)
+@given(csg_trees)
+def test_every_boolean_of_random_csg_trees_agrees_with_manifold3d(scene):
+    note(json.dumps(scene))
+    report = verify(sdf.load(scene), resolution=96)
+    assert report["checked"] >= 1
+    for entry in report["booleans"]:
+        assert entry["agrees"], entry
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SwappedUnion(n.Union):
+    """A deliberately wrong union whose field takes the maximum (an intersection)."""
+
+
+@field.register
+def _swapped(node: SwappedUnion, p):
+    return np.maximum.reduce([field(c, p) for c in node.children])
+
+
+def test_a_wrong_boolean_field_is_reported_as_disagreeing():
+    a, b = n.Sphere(radius=0.6, center=(-0.3, 0, 0)), n.Sphere(radius=0.6, center=(0.3, 0, 0))
+    report = verify(SwappedUnion(children=(a, b)), resolution=64)
+    assert report["booleans"][0]["agrees"] is False
+    assert report["agrees"] is False
+    assert verify(n.Union(children=(a, b)), resolution=64)["agrees"] is True
+
+
+def test_smooth_booleans_and_blends_are_reported_not_comparable():
+    scene = {"type": "union", "smooth": 0.2, "children": [
+        {"type": "sphere", "radius": 0.5},
+        {"type": "blend", "children": [{"type": "skeleton", "shape": "point", "points": [[1, 0, 0]],
+                                        "radius": 0.3}]}]}
+    report = verify(sdf.load(scene), resolution=32)
+    assert [e["comparable"] for e in report["booleans"]] == [False, False]
+    assert all(e["reason"] for e in report["booleans"])
+    assert report["checked"] == 0
+
+
+def test_exact_booleans_on_s2_match_manifold3d_csg_better_than_the_field():
+    request = json.loads((BENCH / "S2_csg.json").read_text())
+    node = sdf.load(request["scene"])
+    segments = 1024
+    cylinder = manifold3d.Manifold.cylinder(4.0, 0.5, 0.5, segments, True)
+    reference = ((manifold3d.Manifold.cube([1.5] * 3, True) ^ manifold3d.Manifold.sphere(1.0, segments))
+                 - (cylinder + cylinder.rotate([90, 0, 0]) + cylinder.rotate([0, 90, 0]))).volume()
+    exact = mesh_exact(node, 128, request["bounds"])
+    field_mesh = sdf.mesh(node, 128, request["bounds"])
+    exact_error = abs(exact.volume - reference) / reference
+    field_error = abs(field_mesh.volume - reference) / reference
+    assert exact_error < 0.002, f"exact {exact_error:.4%} vs field {field_error:.4%}"
+    assert exact_error < field_error
+    assert exact.is_closed() and exact.degenerate_faces() == 0
+    exact.check_manifold3d()
