@@ -5,10 +5,11 @@ combined by manifold3d's exact mesh booleans, then compared with the mesh of the
 field on the same grid. A field bug in a boolean shows up as a large disagreement; marching cubes'
 own error is bounded by the grid step h, which gives the tolerances:
 
-* distance: both meshes lie within one cell diagonal (√3·h) of the true surface, so they agree
-  when the two-sided distance between them is at most 2·√3·h — at the 99th percentile, since
-  coincident faces leave zero-volume slivers in one mesh that the other rounds away (the largest
-  distance is reported too);
+* distance: both meshes lie within one cell diagonal (√3·h) of the true surface, plus one more
+  where a feature is thinner than a cell (tangent surfaces, knife edges) and the field mesh
+  loses it, so they agree when the two-sided distance between them is at most 3·√3·h — at the
+  99th percentile, since coincident faces leave zero-volume slivers in one mesh that the other
+  rounds away (the largest distance is reported too);
 * volume: marching cubes' error is far below a cell on average, so they agree when the volume
   of the symmetric difference is at most half a cell layer over the surface, h/2 × area.
 
@@ -101,7 +102,7 @@ def check_boolean(node: n.Node, resolution: int, bounds) -> dict:
     lo, hi = bounds
     step = float(np.max(hi - lo)) / resolution
     area = exact.surface_area()
-    tolerance = {"distance": 2 * math.sqrt(3) * step, "volume": 0.5 * step * area}
+    tolerance = {"distance": 3 * math.sqrt(3) * step, "volume": 0.5 * step * area}
     exact_volume = exact.volume()
     return {
         "comparable": True,

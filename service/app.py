@@ -31,6 +31,7 @@ TAGS = [
     {"name": "mesh", "description": "polygonize a scene into a mesh file"},
     {"name": "evaluate", "description": "sample the field at points"},
     {"name": "validate", "description": "check a scene without meshing it"},
+    {"name": "verify", "description": "cross-check the scene's booleans against manifold3d"},
     {"name": "nodes", "description": "the catalogue of node types"},
     {"name": "jobs", "description": "long mesh work, polled"},
     {"name": "operations", "description": "health, readiness and metrics"},

@@ -164,7 +164,7 @@ class Jobs:
                 self._tasks.add(task)
                 task.add_done_callback(self._tasks.discard)
 
-        args = (plan.scene.node, plan.resolution, plan.bounds, plan.format)
+        args = (plan.scene.node, plan.resolution, plan.bounds, plan.format, plan.booleans)
         timeout = self.settings.job_timeout_s
         try:
             result = await self.pool.run("mesh", args, timeout, counted=False, on_progress=progressed,

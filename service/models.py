@@ -51,18 +51,13 @@ class MeshRequest(_Envelope):
         "cells. An unbounded scene (plane, lattice, infinite repeat…) needs it")
     format: Format = Field("glb", description="glb, gltf, obj, stl (binary), ply (binary) or off")
     booleans: Literal["field", "exact"] = Field(
-        "field", description="'field' booleans (min/max of fields); 'exact' is not available yet")
+        "field", description="'field' (default): booleans are min/max of the children's fields, so "
+        "marching cubes rounds their sharp edges; 'exact': sharp booleans (smooth 0) are built by "
+        "manifold3d from their children's meshes, so intersection curves stay crisp (smooth booleans "
+        "and everything else stay in the field); the mesh is still closed and manifold")
     decimate: float | None = Field(
         None, gt=0, le=1, description="fraction of triangles to keep; only 1 (keep all) for now")
     smooth: int | None = Field(None, ge=0, description="smoothing iterations; only 0 for now")
-
-    @field_validator("booleans")
-    @classmethod
-    def _booleans_available(cls, value):
-        if value == "exact":
-            raise ValueError("booleans='exact' is not available yet on this server; use 'field' "
-                             "(the default) or leave it out")
-        return value
 
     @field_validator("decimate")
     @classmethod
@@ -96,6 +91,21 @@ class ValidateRequest(_Envelope):
     """A scene to check without meshing it."""
 
     scene: Scene
+
+
+DEFAULT_VERIFY_RESOLUTION = 96
+
+
+class VerifyRequest(_Envelope):
+    """A scene whose booleans to cross-check against manifold3d."""
+
+    scene: Scene
+    resolution: int | None = Field(
+        None, ge=2, description="cells along the longest side of each boolean's own bounds; default 96, "
+        "at most the server's SDF_MAX_RESOLUTION (413 past it)", examples=[64])
+    bounds: Bounds | None = Field(
+        None, description="the box to check booleans in that are unbounded (a plane, a lattice…); "
+        "bounded booleans are checked over their own bounds")
 
 
 # --- responses --------------------------------------------------------------------------------
@@ -138,6 +148,47 @@ class ValidateResponse(BaseModel):
 class EvaluateResponse(BaseModel):
     values: list[float | None] = Field(description="f at each point (< 0 inside); null if not finite")
     gradients: list[Vec3] | None = Field(None, description="∇f at each point, when asked")
+
+
+class VerifyDistance(BaseModel):
+    max: float | None = Field(description="largest nearest-sample distance (null: one mesh is empty)")
+    p99: float | None = Field(description="99th percentile of the nearest-sample distances")
+    mean: float | None = Field(description="mean nearest-sample distance")
+
+
+class VerifyTolerance(BaseModel):
+    distance: float = Field(description="2·√3·step: twice the cell diagonal; compared with distance.p99")
+    volume: float = Field(description="step/2 × surface area of the manifold3d boolean; compared with "
+                          "symmetric_difference_volume")
+
+
+class VerifyBoolean(BaseModel):
+    """The cross-check of one boolean node (or why it cannot be cross-checked)."""
+
+    pointer: str = Field(description="JSON Pointer to the boolean in the request, e.g. /scene/children/0")
+    type: str = Field(description="union, intersection, difference or blend")
+    comparable: bool = Field(description="false for smooth booleans, blends and unbounded booleans")
+    agrees: bool | None = Field(description="the field mesh and manifold3d's boolean agree within the "
+                                "tolerance; null when not comparable")
+    reason: str | None = Field(None, description="why the node is not comparable")
+    field_volume: float | None = Field(None, description="volume of the mesh of the boolean's own field")
+    exact_volume: float | None = Field(None, description="volume of manifold3d's boolean of the "
+                                       "children's meshes")
+    relative_difference: float | None = Field(None, description="|field − exact| / |exact| volume "
+                                              "(null when not a finite number)")
+    symmetric_difference_volume: float | None = Field(None, description="volume of the symmetric "
+                                                      "difference of the two solids")
+    distance: VerifyDistance | None = Field(None, description="two-sided distance between the two "
+                                            "surfaces, sampled at vertices and face centroids")
+    step: float | None = Field(None, description="the grid step h of the check")
+    tolerance: VerifyTolerance | None = None
+
+
+class VerifyResponse(BaseModel):
+    resolution: int
+    booleans: list[VerifyBoolean] = Field(description="every boolean and blend node, depth first")
+    checked: int = Field(description="how many booleans were comparable and checked")
+    agrees: bool = Field(description="every checked boolean agrees (true when none was checked)")
 
 
 class JobCreated(BaseModel):

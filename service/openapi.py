@@ -17,7 +17,7 @@ from pydantic import TypeAdapter
 
 from sdf.scene import SceneNode
 from service.catalogue import EXAMPLES_DIR, example_files
-from service.models import SCENE_MARK, EvaluateRequest, MeshRequest, ValidateRequest
+from service.models import SCENE_MARK, EvaluateRequest, MeshRequest, ValidateRequest, VerifyRequest
 
 log = logging.getLogger("service.openapi")
 SPEC_PATH = Path(__file__).resolve().parent.parent / "openapi" / "openapi.json"
@@ -37,6 +37,11 @@ DEFAULT_EXAMPLES = {
 }
 EVALUATE_EXAMPLE = {"summary": "two points of a sphere", "value": {
     "scene": {"type": "sphere", "radius": 1}, "points": [[0, 0, 0], [2, 0, 0]], "gradient": True}}
+
+VERIFY_EXAMPLE = {"summary": "a box cut by a sphere, intersected with a cylinder", "value": {
+    "scene": {"type": "intersection", "children": [
+        {"type": "difference", "children": [{"type": "box", "size": [2, 2, 2]}, {"type": "sphere", "radius": 1.25}]},
+        {"type": "cylinder", "radius": 0.9, "height": 3}]}, "resolution": 64}}
 
 
 def load_examples(directory: Path = EXAMPLES_DIR) -> dict:
@@ -69,7 +74,7 @@ def _link_scenes(schema):
 
 def _components() -> dict:
     schemas = {}
-    for model in (MeshRequest, EvaluateRequest, ValidateRequest):
+    for model in (MeshRequest, EvaluateRequest, ValidateRequest, VerifyRequest):
         schema = _link_scenes(model.model_json_schema(ref_template=REF))
         schemas.update(schema.pop("$defs", {}))
         schemas[model.__name__] = schema
@@ -104,6 +109,8 @@ def _add_examples(spec: dict, examples: dict) -> None:
         name: {"summary": ex["summary"], "value": {"scene": ex["value"]["scene"]}} for name, ex in examples.items()}
     spec["paths"]["/v1/evaluate"]["post"]["requestBody"]["content"]["application/json"]["examples"] = {
         "sphere": EVALUATE_EXAMPLE}
+    spec["paths"]["/v1/verify"]["post"]["requestBody"]["content"]["application/json"]["examples"] = {
+        "csg": VERIFY_EXAMPLE}
 
 
 def _problems_for_validation(spec: dict) -> None:

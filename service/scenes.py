@@ -19,7 +19,7 @@ from starlette.concurrency import run_in_threadpool
 import sdf
 from sdf.scene import check_size, validate
 from sdf.scene_nodes import build_node
-from service.models import DEFAULT_RESOLUTION, MeshRequest
+from service.models import DEFAULT_RESOLUTION, DEFAULT_VERIFY_RESOLUTION, MeshRequest, VerifyRequest
 from service.problems import invalid, over_limit, scene_problem
 from service.settings import Settings
 
@@ -42,6 +42,7 @@ class MeshPlan:
     bounds: tuple[tuple[float, ...], tuple[float, ...]] | None  # as requested (None: the scene's own)
     format: str
     key: str  # content address of the request: the ETag and the cache key
+    booleans: str = "field"  # "field" or "exact" (sharp booleans by manifold3d)
 
 
 @lru_cache(maxsize=1)
@@ -83,9 +84,9 @@ async def check_scene(raw: dict, settings: Settings) -> Scene:
     return await run_in_threadpool(_check_scene, raw, settings, counted)
 
 
-def resolution_for(requested: int | None, settings: Settings) -> int:
+def resolution_for(requested: int | None, settings: Settings, default: int = DEFAULT_RESOLUTION) -> int:
     if requested is None:
-        return min(DEFAULT_RESOLUTION, settings.max_resolution)
+        return min(default, settings.max_resolution)
     if requested > settings.max_resolution:
         raise over_limit("max_resolution", settings.max_resolution,
                          f"resolution {requested} is over the limit of {settings.max_resolution} cells; "
@@ -138,4 +139,26 @@ async def plan_mesh(request: MeshRequest, settings: Settings) -> MeshPlan:
                       bounds=None if bounds is None else [list(bounds[0]), list(bounds[1])],
                       format=request.format, booleans=request.booleans,
                       decimate=request.decimate or 1.0, smooth=request.smooth or 0)
-    return MeshPlan(scene=scene, resolution=resolution, bounds=bounds, format=request.format, key=key)
+    return MeshPlan(scene=scene, resolution=resolution, bounds=bounds, format=request.format, key=key,
+                    booleans=request.booleans)
+
+
+@dataclass(frozen=True)
+class VerifyPlan:
+    scene: Scene
+    resolution: int
+    bounds: tuple[tuple[float, ...], tuple[float, ...]] | None  # for unbounded booleans only
+    key: str  # content address of the request: the cache key
+
+
+async def plan_verify(request: VerifyRequest, settings: Settings) -> VerifyPlan:
+    """Everything a worker needs to cross-check the booleans, checked; 413/422 problems otherwise.
+
+    An unbounded scene without bounds is not an error here: its unbounded booleans are reported
+    as not comparable (bounded booleans inside it are checked over their own bounds)."""
+    resolution = resolution_for(request.resolution, settings, DEFAULT_VERIFY_RESOLUTION)
+    scene = await check_scene(request.scene, settings)
+    bounds = None if request.bounds is None else (request.bounds.min, request.bounds.max)
+    key = content_key("verify", scene=scene.canonical, resolution=resolution,
+                      bounds=None if bounds is None else [list(bounds[0]), list(bounds[1])])
+    return VerifyPlan(scene=scene, resolution=resolution, bounds=bounds, key=key)

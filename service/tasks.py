@@ -38,11 +38,17 @@ class _Progress:
             self._conn.send(("progress", float(min(max(fraction, 0.0), 1.0))))
 
 
-def mesh_task(node, resolution, bounds, fmt, progress=None) -> dict:
-    """Mesh and export; returns the file and what the response headers need."""
+def mesh_task(node, resolution, bounds, fmt, booleans="field", progress=None) -> dict:
+    """Mesh and export; returns the file and what the response headers need. With
+    ``booleans="exact"`` sharp booleans are built by manifold3d (``sdf.verify.mesh_exact``)."""
     start = time.perf_counter()
     box = None if bounds is None else {"min": list(bounds[0]), "max": list(bounds[1])}
-    mesh = sdf.mesh(node, resolution=resolution, bounds=box, progress=progress)
+    if booleans == "exact":
+        from sdf.verify import mesh_exact
+
+        mesh = mesh_exact(node, resolution, box)
+    else:
+        mesh = sdf.mesh(node, resolution=resolution, bounds=box, progress=progress)
     meshed = time.perf_counter()
     body = mesh.export(fmt)
     exported = time.perf_counter()
@@ -75,6 +81,36 @@ def evaluate_task(node, points: np.ndarray, gradient: bool, progress=None) -> di
                                       "serialize": time.perf_counter() - evaluated}}
 
 
+def _finite(value):
+    """The report with every non-finite float as None (JSON has no inf or NaN)."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def verify_task(node, resolution, bounds, progress=None) -> dict:
+    """``sdf.verify.verify``'s report, pointers prefixed by /scene, serialised as the response."""
+    from sdf.verify import verify
+
+    start = time.perf_counter()
+    box = None if bounds is None else {"min": list(bounds[0]), "max": list(bounds[1])}
+    report = _finite(verify(node, resolution=resolution, bounds=box))
+    for entry in report["booleans"]:
+        entry["pointer"] = "/scene" + entry["pointer"]
+    verified = time.perf_counter()
+    body = json.dumps(report, separators=(",", ":"), allow_nan=False).encode()
+    return {"body": body, "checked": report["checked"], "agrees": report["agrees"],
+            "timings": {"verify": verified - start, "serialize": time.perf_counter() - verified}}
+
+
 def spin_task(seconds: float, progress=None) -> dict:
     """Burns CPU for ``seconds`` (tests and benchmarks of the pool use it)."""
     end = time.monotonic() + seconds
@@ -86,7 +122,7 @@ def spin_task(seconds: float, progress=None) -> dict:
     return {"iterations": x}
 
 
-TASKS = {"mesh": mesh_task, "evaluate": evaluate_task, "spin": spin_task}
+TASKS = {"mesh": mesh_task, "evaluate": evaluate_task, "verify": verify_task, "spin": spin_task}
 
 
 def _die_with_parent() -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 import manifold3d
 import numpy as np
 import pytest
-from hypothesis import given, note, settings
+from hypothesis import Phase, given, note, settings
 from hypothesis import strategies as st
 
 import sdf
@@ -34,13 +34,36 @@ def _csg(children):
     )
 
 
+def _jitter(scene: dict, counter=None) -> dict:
+    """Moves and grows the i-th leaf by a distinct small amount, so that no two children
+    coincide or touch exactly: coincident and tangent surfaces have features thinner than any
+    grid, which neither mesh can be compared on."""
+    counter = counter if counter is not None else iter(range(1, 1000))
+    scene = dict(scene)
+    if "children" in scene:
+        scene["children"] = [_jitter(c, counter) for c in scene["children"]]
+    elif "child" in scene:
+        scene["child"] = _jitter(scene["child"], counter)
+    else:
+        i = next(counter)
+        scene["center"] = [x + d * i for x, d in zip(scene["center"], (0.0137, 0.0071, -0.0093))]
+        for key in ("radius", "height", "major_radius"):
+            if key in scene:
+                scene[key] *= 1 + 0.031 * i
+        if "size" in scene:
+            scene["size"] = [x * (1 + 0.031 * i) for x in scene["size"]]
+    return scene
+
+
 csg_trees = st.recursive(csg_leaves, _csg, max_leaves=4).filter(
     lambda s: s["type"] in ("union", "intersection", "difference"))
 
 
-@settings(property_settings(30), derandomize=True)
+# Each example meshes several booleans at 96³: no shrinking (a failure prints its scene instead).
+@settings(property_settings(30), derandomize=True, phases=[Phase.explicit, Phase.generate])
 @given(csg_trees)
 def test_every_boolean_of_random_csg_trees_agrees_with_manifold3d(scene):
+    scene = _jitter(scene)
     note(json.dumps(scene))
     report = verify(sdf.load(scene), resolution=96)
     assert report["checked"] >= 1

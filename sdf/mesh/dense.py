@@ -6,7 +6,7 @@ import numpy as np
 
 from sdf import nodes as n
 from sdf.evaluate import evaluate
-from sdf.mesh.extract import extract_block, nudge_zeros, weld
+from sdf.mesh.extract import extract_block, mirror_pad, nudge_zeros, weld
 from sdf.mesh.grid import Grid
 
 SLAB_POINTS = 1 << 20  # samples evaluated per call (bounded memory for the points array)
@@ -15,7 +15,7 @@ BLOCK_CELLS = 64  # cells per block edge for extraction; equal to sparse.REGION_
 
 
 def sample_grid(node: n.Node, grid: Grid, dtype=np.float64, progress=None) -> np.ndarray:
-    """The padded grid of field values, pad layer at the outside value, zeros nudged."""
+    """The padded grid of field values: zeros nudged, the pad layer closing every surface."""
     axes = grid.axes()
     values = np.full(grid.padded_shape, grid.pad_value, dtype=dtype)
     nx, ny, nz = grid.samples
@@ -32,7 +32,8 @@ def sample_grid(node: n.Node, grid: Grid, dtype=np.float64, progress=None) -> np
         values[1:-1, 1:-1, 1 + k0 : 1 + k1] = np.moveaxis(slab, 0, -1)
         if progress:
             progress(0.8 * k1 / nz)
-    return nudge_zeros(values, grid)
+    nudge_zeros(values, grid)
+    return mirror_pad(values, grid, [True] * 3, [True] * 3)
 
 
 def block_starts(shape: tuple[int, int, int], cells: int):

@@ -34,6 +34,22 @@ def nudge_zeros(values: np.ndarray, grid: Grid) -> np.ndarray:
     return values
 
 
+def mirror_pad(values: np.ndarray, grid: Grid, low: list[bool], high: list[bool]) -> np.ndarray:
+    """Pad samples (in place) become max(pad, −inner neighbour), on the faces that are the grid's.
+
+    A surface that leaves the bounds then closes exactly half a cell beyond them, whatever the
+    field's magnitude (a constant pad put the cap at t ≈ 1 for deep interiors, where scikit-image's
+    float32 vertex lands on the pad sample itself). Every pad sample must hold ``pad_value`` and
+    the inner samples must be nudged before the call, so blocks and the whole grid agree.
+    """
+    for a in range(3):
+        for is_pad, outer, inner in ((low[a], 0, 1), (high[a], -1, -2)):
+            if is_pad:
+                index = (slice(None),) * a
+                values[index + (outer,)] = np.maximum(grid.pad_value, -values[index + (inner,)])
+    return values
+
+
 def edge_surface(verts: np.ndarray, faces: np.ndarray, samples, starts: np.ndarray, grid: Grid,
                  axes: list[np.ndarray]) -> BlockSurface:
     """Exact vertices and weld keys from marching-cubes output in block-local index units.
@@ -75,6 +91,14 @@ def edge_surface(verts: np.ndarray, faces: np.ndarray, samples, starts: np.ndarr
     return BlockSurface(keys=keys, positions=positions, faces=faces.astype(np.int64), lows=g)
 
 
+def _at(values: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """Samples at local indices, clamped to the block: a float32 vertex that rounds onto the
+    block's last sample has no sample past it (its edge is then degenerate: not on an edge)."""
+    top = np.asarray(values.shape, dtype=np.int64) - 1
+    i = np.minimum(index, top)
+    return values[i[:, 0], i[:, 1], i[:, 2]]
+
+
 def crosses(values: np.ndarray) -> bool:
     """Does the block change sign (skimage raises on blocks without a crossing)?"""
     return values.min() < 0 < values.max()
@@ -87,7 +111,7 @@ def extract_block(values: np.ndarray, start: tuple[int, int, int], grid: Grid,
         return None
     verts, faces, _, _ = marching_cubes(values, level=0.0, allow_degenerate=True)
     starts = np.broadcast_to(np.asarray(start, dtype=np.int64), verts.shape)
-    return edge_surface(verts, faces, lambda i: values[i[:, 0], i[:, 1], i[:, 2]], starts, grid, axes)
+    return edge_surface(verts, faces, lambda i: _at(values, i), starts, grid, axes)
 
 
 def extract_masked(values: np.ndarray, mask: np.ndarray, start: tuple[int, int, int], grid: Grid,
@@ -100,7 +124,7 @@ def extract_masked(values: np.ndarray, mask: np.ndarray, start: tuple[int, int, 
     except RuntimeError:  # skimage's way of saying that no selected cell crosses the level
         return None
     starts = np.broadcast_to(np.asarray(start, dtype=np.int64), verts.shape)
-    return edge_surface(verts, faces, lambda i: values[i[:, 0], i[:, 1], i[:, 2]], starts, grid, axes)
+    return edge_surface(verts, faces, lambda i: _at(values, i), starts, grid, axes)
 
 
 def weld(blocks: list[BlockSurface]) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:

@@ -17,7 +17,7 @@ import numpy as np
 from sdf import nodes as n
 from sdf.evaluate import evaluate
 from sdf.gradient import normals as field_normals
-from sdf.mesh.extract import ZERO_BAND, BlockSurface, extract_masked, nudge_zeros, weld
+from sdf.mesh.extract import ZERO_BAND, BlockSurface, extract_masked, mirror_pad, nudge_zeros, weld
 from sdf.mesh.grid import Grid
 from sdf.prune import MARGIN, assess, flatten, primitive_count, prune
 
@@ -145,12 +145,15 @@ def _region_task(origin: np.ndarray, trees: list, leaf_sets: list, grid: Grid, d
         done[box] |= need
         samples += len(points)
         primitives += len(points) * primitive_count(tree)
-    for a in range(3):  # the pad layer: samples 0 and n + 1 hold the outside value
-        if origin[a] == 0:
+    low = [origin[a] == 0 for a in range(3)]  # which faces of the region are the grid's pad
+    high = [origin[a] + shape[a] - 1 == last[a] for a in range(3)]
+    for a in range(3):
+        if low[a]:
             volume[(slice(None),) * a + (0,)] = grid.pad_value
-        if origin[a] + shape[a] - 1 == last[a]:
+        if high[a]:
             volume[(slice(None),) * a + (-1,)] = grid.pad_value
     nudge_zeros(volume, grid)
+    mirror_pad(volume, grid, low, high)
     surface = extract_masked(volume, cells, tuple(origin), grid, axes)
     if surface is not None:
         surface.normals = _normals(surface, trees, leaf_sets, grid)

@@ -68,7 +68,7 @@ async def produce(request: Request, plan: MeshPlan, timings: Timings) -> tuple[E
     if cached is not None:
         return cached, "hit"
     result = await run(svc.pool, svc.metrics, "mesh",
-                       (plan.scene.node, plan.resolution, plan.bounds, plan.format),
+                       (plan.scene.node, plan.resolution, plan.bounds, plan.format, plan.booleans),
                        svc.settings.request_timeout_s, on_start=lambda: timings.lap("queue"))
     for stage in ("mesh", "export"):
         timings.add(stage, result["timings"][stage])

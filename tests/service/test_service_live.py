@@ -143,7 +143,8 @@ def bounded_recursion(spec: dict, base: str) -> dict:
     return spec
 
 
-OPERATIONS = [("POST", "/v1/mesh"), ("POST", "/v1/evaluate"), ("POST", "/v1/validate"), ("GET", "/v1/nodes"),
+OPERATIONS = [("POST", "/v1/mesh"), ("POST", "/v1/evaluate"), ("POST", "/v1/validate"), ("POST", "/v1/verify"),
+              ("GET", "/v1/nodes"),
               ("POST", "/v1/jobs"), ("GET", "/v1/jobs/{job_id}"), ("GET", "/v1/jobs/{job_id}/result"),
               ("GET", "/healthz"), ("GET", "/readyz"), ("GET", "/metrics")]
 SCALE = int(os.environ.get("SDF_FUZZ_SCALE", "1"))  # e.g. 10 for a longer, randomized exploration

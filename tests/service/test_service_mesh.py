@@ -105,7 +105,7 @@ def test_explicit_bounds_and_unbounded_scenes(client):
     ({"scene": SPHERE, "format": "fbx"}, "/format", "glb"),
     ({"scene": SPHERE, "colour": 1}, "/colour", "unknown key"),
     ({"resolution": 16}, "/scene", "required"),
-    ({"scene": SPHERE, "booleans": "exact"}, "/booleans", "not available yet"),
+    ({"scene": SPHERE, "booleans": "crisp"}, "/booleans", "'exact'"),
     ({"scene": SPHERE, "decimate": 0.5}, "/decimate", "not available yet"),
     ({"scene": SPHERE, "smooth": 3}, "/smooth", "not available yet"),
     ({"scene": {"type": "union", "children": [SPHERE, {"type": "sphere", "radius": -1}]}},
