@@ -201,24 +201,27 @@ def _rotated_box(u_c, v_c, u_h, v_h, angle_lo, angle_hi):
     return ru, rv, hu + drift, hv + drift
 
 
+def _rotation_warp(node: n.Twist | n.Bend, center, half, plane: tuple[int, int], along: int):
+    """A warp that rotates the ``plane`` axes by rate·p[along]: map the box, bound the child."""
+    u, v = plane
+    w = math.radians(node.rate)
+    a, b = w * (center[:, along] - half[:, along]), w * (center[:, along] + half[:, along])
+    ru, rv, hu, hv = _rotated_box(center[:, u], center[:, v], half[:, u], half[:, v],
+                                  np.minimum(a, b), np.maximum(a, b))
+    q_center, q_half = center.copy(), half.copy()
+    q_center[:, u], q_center[:, v], q_half[:, u], q_half[:, v] = ru, rv, hu, hv
+    lo, hi = _interval(node.child, q_center, q_half)
+    return lo / node.lipschitz, hi / node.lipschitz
+
+
 @_interval.register
 def _twist(node: n.Twist, center, half):
-    w = math.radians(node.rate)
-    a, b = w * (center[:, 2] - half[:, 2]), w * (center[:, 2] + half[:, 2])
-    x, y, hx, hy = _rotated_box(center[:, 0], center[:, 1], half[:, 0], half[:, 1],
-                                np.minimum(a, b), np.maximum(a, b))
-    lo, hi = _interval(node.child, np.stack([x, y, center[:, 2]], 1), np.stack([hx, hy, half[:, 2]], 1))
-    return lo / node.lipschitz, hi / node.lipschitz
+    return _rotation_warp(node, center, half, plane=(0, 1), along=2)
 
 
 @_interval.register
 def _bend(node: n.Bend, center, half):
-    w = math.radians(node.rate)
-    a, b = w * (center[:, 0] - half[:, 0]), w * (center[:, 0] + half[:, 0])
-    x, z, hx, hz = _rotated_box(center[:, 0], center[:, 2], half[:, 0], half[:, 2],
-                                np.minimum(a, b), np.maximum(a, b))
-    lo, hi = _interval(node.child, np.stack([x, center[:, 1], z], 1), np.stack([hx, half[:, 1], hz], 1))
-    return lo / node.lipschitz, hi / node.lipschitz
+    return _rotation_warp(node, center, half, plane=(0, 2), along=0)
 
 
 @_interval.register
