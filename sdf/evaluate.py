@@ -215,7 +215,11 @@ def reduce_min(values: np.ndarray, k: float) -> np.ndarray:
     m = values.min(axis=0)
     if k <= 0 or len(values) == 1:
         return m
-    second = np.partition(values, 1, axis=0)[1]
+    second = np.full_like(m, np.inf)  # the second smallest, by a running pass (exact, and far
+    low = np.full_like(m, np.inf)     # faster than np.partition across rows)
+    for row in values:
+        second = np.minimum(second, np.maximum(low, row))
+        low = np.minimum(low, row)
     h = np.maximum(k - (second - m), 0.0) / k
     return m - (k * 0.25) * (h * h)
 

@@ -70,7 +70,9 @@ SHARE_SIBLING_TREES = True  # leaves share the union of their siblings' pruned c
 
 def _sibling_union(mask: np.ndarray, starts: np.ndarray) -> np.ndarray:
     """Each leaf's child mask OR-ed over the leaves with the same parent block."""
-    _, parent = np.unique(starts // (2 * LEAF_CELLS), axis=0, return_inverse=True)
+    block = starts // (2 * LEAF_CELLS)
+    key = (block[:, 0] * (block[:, 1].max() + 1) + block[:, 1]) * (block[:, 2].max() + 1) + block[:, 2]
+    _, parent = np.unique(key, return_inverse=True)
     parent = parent.reshape(-1)
     union = np.zeros((parent.max() + 1, mask.shape[0]), dtype=bool)
     np.logical_or.at(union, parent, mask.T)
@@ -173,10 +175,13 @@ def _normals(surface: BlockSurface, trees: list, leaf_sets: list, grid: Grid) ->
     leaf_keys, leaf_tree = leaf_keys[order], leaf_tree[order]
     tree_of = np.full(len(surface.lows), -1)
     for delta in np.ndindex(2, 2, 2):  # the vertex's edge lies in a cell of one of these leaves
-        wanted = key(((surface.lows - np.asarray(delta)).clip(0) // LEAF_CELLS) * LEAF_CELLS)
+        rows = np.flatnonzero(tree_of < 0)
+        if len(rows) == 0:
+            break
+        wanted = key(((surface.lows[rows] - np.asarray(delta)).clip(0) // LEAF_CELLS) * LEAF_CELLS)
         at = np.minimum(np.searchsorted(leaf_keys, wanted), len(leaf_keys) - 1)
-        found = (leaf_keys[at] == wanted) & (tree_of < 0)
-        tree_of[found] = leaf_tree[at[found]]
+        found = leaf_keys[at] == wanted
+        tree_of[rows[found]] = leaf_tree[at[found]]
     normals = np.empty_like(surface.positions)
     for t in np.unique(tree_of):
         rows = tree_of == t
