@@ -15,7 +15,8 @@ import numpy as np
 from sdf import nodes as n
 from sdf.interval import boolean_ranges, interval, min_interval, potential_interval
 
-MARGIN = 1e-9  # absolute slack on comparisons, far above rounding, far below any grid step
+MARGIN = 1e-6  # absolute slack on comparisons: above float32 rounding of fields of size ~10,
+               # far below any smoothing radius or grid step that matters
 
 
 def assess(node: n.Node, center: np.ndarray, half: np.ndarray):

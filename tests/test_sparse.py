@@ -45,12 +45,13 @@ def assert_welded(mesh: sdf.Mesh) -> None:
     assert mesh.degenerate_faces() == 0
 
 
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
 @pytest.mark.parametrize("path", SCENES, ids=[p.stem for p in SCENES])
-def test_sparse_equals_dense_on_benchmark_scenes(path):
+def test_sparse_equals_dense_on_benchmark_scenes(path, dtype):
     request = json.loads(path.read_text())
     node = sdf.load(request["scene"])
-    dense = sdf.mesh(node, 48, request["bounds"], method="dense")
-    sparse = sdf.mesh(node, 48, request["bounds"], method="sparse")
+    dense = sdf.mesh(node, 48, request["bounds"], method="dense", dtype=dtype)
+    sparse = sdf.mesh(node, 48, request["bounds"], method="sparse", dtype=dtype)
     assert_same_mesh(dense, sparse)
     assert_welded(sparse)
 
