@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from sdf import nodes as n
@@ -14,15 +12,6 @@ from sdf.mesh.sparse import SparseStats, mesh_sparse
 from sdf.meshes import Mesh
 
 METHODS = ("auto", "dense", "sparse")
-
-
-@dataclass(frozen=True)
-class MeshSettings:
-    """Every meshing knob in one place, each with what it trades off."""
-
-    resolution: int = 128  # cells along the longest side: detail against time and memory (O(n³) dense)
-    method: str = "auto"  # auto | dense | sparse: auto picks the fastest that gives the same mesh
-    dtype: type = np.float64  # sample precision; float32 is 2–6× faster, error up to ~3e-6
 
 
 def _check(resolution: int, method: str) -> None:

@@ -2,8 +2,14 @@
 
 Blocks of the padded grid are refined coarse to fine. A block whose interval bounds show that
 every sample has the same sign (after the zero nudge) holds no triangle and is dropped; inside
-the others the tree is pruned to the children that can matter there. Leaf blocks are sampled and
-extracted on an executor and welded by exact edge keys, so the mesh equals the dense one.
+the others the tree is pruned to the children that can matter there. The surviving 8-cell leaves
+are gathered into 64-cell regions: each region, one executor task, samples its leaves once (each
+group with its own pruned tree), extracts them with one masked marching-cubes call and takes
+normals from the same trees. Regions are welded by exact edge keys, so the mesh — vertices,
+faces and normals — equals the dense one bit for bit.
+
+The knobs are the module constants: LEAF_CELLS (pruning granularity), REGION_CELLS (extraction
+batch) and SHARE_SIBLING_TREES (fewer evaluation groups for a few more children per sample).
 """
 
 from __future__ import annotations
