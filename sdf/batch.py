@@ -15,8 +15,6 @@ import numpy as np
 
 from sdf import nodes as n
 
-BATCHED = (n.Sphere, n.Capsule)
-
 
 @lru_cache(maxsize=65536)
 def _row(node: n.Sphere | n.Capsule) -> tuple[float, ...]:

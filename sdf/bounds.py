@@ -237,7 +237,3 @@ def _repeat(node: n.Repeat, pad=0.0):
         return None
     half = (np.asarray(node.count) - 1.0) * 0.5 * np.asarray(node.spacing)
     return child[0] - half, child[1] + half
-
-
-def grow(box: Box, margin) -> Box:
-    return box[0] - margin, box[1] + margin

@@ -8,6 +8,7 @@ scales, and the stretch that warps divide by.
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -15,6 +16,9 @@ from sdf import nodes as n
 from sdf.bounds import bounds
 from sdf.curves import radius_slope, sample_skeleton
 from sdf.slope import blend_scale, stretch
+
+if TYPE_CHECKING:
+    from sdf.scene import Rotation
 
 _SIMPLE = {
     "sphere": n.Sphere, "ellipsoid": n.Ellipsoid, "box": n.Box, "cylinder": n.Cylinder,
