@@ -1,39 +1,61 @@
-"""Field gradients: analytic where cheap, central differences otherwise (for vertex normals)."""
+"""Field gradients (for vertex normals): analytic where the node allows, central differences
+of the subtree otherwise.
+
+``value_gradient(node, p, eps)`` returns the field and its gradient in one pass. Booleans pass
+the gradient of the child that wins at each point (for a smooth one, the blend of the two
+smallest), so a union of 200 capsules costs about one capsule's gradient per point instead of
+six evaluations of the whole union. Subtrees without an analytic rule (warps that bend space,
+skeletons, blends, …) fall back to central differences with step ``eps``.
+
+Every rule is elementwise in the winning child, so a pruned tree (sdf.prune) gives the same
+gradient, bit for bit, as the whole tree: sparse normals equal dense normals.
+"""
 
 from __future__ import annotations
+
+from functools import singledispatch
 
 import numpy as np
 
 from sdf import nodes as n
-from sdf.evaluate import evaluate
+from sdf.batch import BATCH_EVALUATORS, _parameters
+from sdf.evaluate import (
+    AXIS_INDEX, CHUNK, IDENTITY, LATTICE_GRADIENT, TAU, boolean_rows, child_values, evaluate, field,
+    reduce_min, widest,
+)
 
 _OFFSETS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 
-
-CHUNK = 1 << 16  # points per batch of probes (6 probes each): bounded memory for any mesh
+PROBE_CHUNK = 1 << 16  # points per batch of probes (6 probes each): bounded memory for any mesh
 
 
 def central_difference(node: n.Node, points: np.ndarray, eps: float) -> np.ndarray:
     """∇f by central differences with step ``eps`` (six evaluations a point)."""
     p = np.asarray(points, dtype=np.float64)
     out = np.empty_like(p)
-    for start in range(0, len(p), CHUNK):
-        chunk = p[start : start + CHUNK]
+    for start in range(0, len(p), PROBE_CHUNK):
+        chunk = p[start : start + PROBE_CHUNK]
         probes = (chunk[:, None, :] + eps * _OFFSETS[None, :, :]).reshape(-1, 3)
         v = evaluate(node, probes).reshape(-1, 3, 2)
-        out[start : start + CHUNK] = (v[:, :, 0] - v[:, :, 1]) / (2.0 * eps)
+        out[start : start + PROBE_CHUNK] = (v[:, :, 0] - v[:, :, 1]) / (2.0 * eps)
     return out
 
 
-def gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> np.ndarray:
-    """∇f at ``points`` (N, 3) → (N, 3); exact for spheres and planes."""
+def value_gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+    """Field (N,) and gradient (N, 3) of ``node`` at ``points``, chunked like ``evaluate``."""
     p = np.asarray(points, dtype=np.float64)
-    if isinstance(node, n.Sphere):
-        d = p - np.asarray(node.center)
-        return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
-    if isinstance(node, n.Plane):
-        return np.broadcast_to(np.asarray(node.normal), p.shape).copy()
-    return central_difference(node, p, eps)
+    values, grads = np.empty(len(p)), np.empty_like(p)
+    chunk = max(1024, CHUNK // max(1, widest(node) // 8))
+    for start in range(0, len(p), chunk):
+        part = slice(start, start + chunk)
+        values[part], grads[part] = _vg(node, p[part], eps)
+    return values, grads
+
+
+def gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> np.ndarray:
+    """∇f at ``points`` (N, 3) → (N, 3); analytic where the node allows, else central
+    differences with step ``eps``."""
+    return value_gradient(node, points, eps)[1]
 
 
 def normals(node: n.Node, points: np.ndarray, eps: float) -> np.ndarray:
@@ -42,3 +64,231 @@ def normals(node: n.Node, points: np.ndarray, eps: float) -> np.ndarray:
     length = np.linalg.norm(g, axis=1, keepdims=True)
     fallback = np.array([0.0, 0.0, 1.0])
     return np.where(length > 0, g / np.where(length > 0, length, 1.0), fallback)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot product of (N, 3) arrays, written out: the same bits for any N (einsum and
+    BLAS pick kernels by size)."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+
+def _unit(v: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """v / length, with 0 where the length is 0 (the medial axis of a primitive)."""
+    safe = np.where(length > 0, length, 1.0)
+    return np.where((length > 0)[:, None], v / safe[:, None], 0.0)
+
+
+@singledispatch
+def _vg(node: n.Node, p: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Value and gradient of one node on one chunk; by default central differences."""
+    return field(node, p), central_difference(node, p, eps)
+
+
+# --- primitives -------------------------------------------------------------------------------
+
+
+def _batched_gradient(children: tuple[n.Node, ...], rows: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Gradient of sphere or capsule ``children[rows[i]]`` at ``p[i]`` (all of one type)."""
+    q = _parameters(children)[rows]
+    if isinstance(children[0], n.Sphere):
+        d = p - q[:, 0:3]
+    else:
+        d = p - q[:, 0:3]
+        h = np.clip(_dot(d, q[:, 3:6]) * q[:, 6], 0.0, 1.0)
+        d = d - h[:, None] * q[:, 3:6]
+    return _unit(d, np.sqrt(_dot(d, d)))
+
+
+@_vg.register
+def _sphere_or_capsule(node: n.Sphere | n.Capsule, p, eps):
+    return field(node, p), _batched_gradient((node,), np.zeros(len(p), dtype=np.int64), p)
+
+
+@_vg.register
+def _plane(node: n.Plane, p, eps):
+    return field(node, p), np.broadcast_to(np.asarray(node.normal, dtype=np.float64), p.shape).copy()
+
+
+@_vg.register
+def _box(node: n.Box, p, eps):
+    d = p - np.asarray(node.center)
+    q = np.abs(d) - (np.asarray(node.size) * 0.5 - node.rounding)
+    outside = np.maximum(q, 0.0)
+    length = np.sqrt(_dot(outside, outside))
+    g = _unit(outside, length)
+    inner = length <= 0  # inside the (unrounded) core: the gradient of the nearest face
+    if inner.any():
+        axis = np.argmax(q[inner], axis=1)
+        g[np.flatnonzero(inner), axis] = 1.0
+    return field(node, p), g * np.where(d < 0, -1.0, 1.0)
+
+
+@_vg.register
+def _cylinder(node: n.Cylinder, p, eps):
+    q = p - np.asarray(node.center)
+    rho = np.sqrt(q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1])
+    dx, dz = rho - node.radius, np.abs(q[:, 2]) - node.height * 0.5
+    radial = _unit(np.stack([q[:, 0], q[:, 1], np.zeros_like(rho)], axis=1), rho)
+    axial = np.zeros_like(q)
+    axial[:, 2] = np.where(q[:, 2] < 0, -1.0, 1.0)
+    ox, oz = np.maximum(dx, 0.0), np.maximum(dz, 0.0)
+    length = np.sqrt(ox * ox + oz * oz)
+    safe = np.where(length > 0, length, 1.0)
+    g = (ox / safe)[:, None] * radial + (oz / safe)[:, None] * axial
+    inner = length <= 0
+    g[inner] = np.where((dx > dz)[inner, None], radial[inner], axial[inner])
+    return field(node, p), g
+
+
+@_vg.register
+def _torus(node: n.Torus, p, eps):
+    q = p - np.asarray(node.center)
+    rho = np.sqrt(q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1])
+    radial = _unit(np.stack([q[:, 0], q[:, 1], np.zeros_like(rho)], axis=1), rho)
+    t = rho - node.major_radius
+    d = np.sqrt(t * t + q[:, 2] * q[:, 2])
+    safe = np.where(d > 0, d, 1.0)
+    g = (t / safe)[:, None] * radial
+    g[:, 2] = q[:, 2] / safe
+    return field(node, p), g
+
+
+def _lattice_function_gradient(node: n.Lattice, x, y, z) -> tuple[np.ndarray, np.ndarray]:
+    """g and ∇g (with respect to the angles) of the lattice's periodic function, from one set
+    of sines and cosines; g is written as sdf.evaluate.lattice_function writes it."""
+    sx, sy, sz, cx, cy, cz = np.sin(x), np.sin(y), np.sin(z), np.cos(x), np.cos(y), np.cos(z)
+    if isinstance(node, n.Gyroid):
+        value = sx * cy + sy * cz + sz * cx
+        grad = (cx * cy - sz * sx, cy * cz - sx * sy, cz * cx - sy * sz)
+    elif isinstance(node, n.SchwarzP):
+        value = cx + cy + cz
+        grad = (-sx, -sy, -sz)
+    else:
+        value = sx * sy * sz + sx * cy * cz + cx * sy * cz + cx * cy * sz
+        grad = (cx * sy * sz + cx * cy * cz - sx * sy * cz - sx * cy * sz,
+                sx * cy * sz - sx * sy * cz + cx * cy * cz - cx * sy * sz,
+                sx * sy * cz - sx * cy * sz - cx * sy * sz + cx * cy * cz)
+    return value, np.stack(grad, axis=1)
+
+
+@_vg.register
+def _lattice(node: n.Lattice, p, eps):
+    w = TAU / node.period
+    g, grad = _lattice_function_gradient(node, w * p[:, 0], w * p[:, 1], w * p[:, 2])
+    f = (g - node.offset) / (LATTICE_GRADIENT[type(node)] * w)  # as sdf.evaluate's _lattice
+    grad = grad / LATTICE_GRADIENT[type(node)]
+    if node.thickness > 0:
+        return np.abs(f) - node.thickness * 0.5, grad * np.where(f < 0, -1.0, 1.0)[:, None]
+    return f, grad
+
+
+# --- operators --------------------------------------------------------------------------------
+
+
+def _children_gradient(children: tuple[n.Node, ...], index: np.ndarray, p: np.ndarray,
+                       eps: float) -> np.ndarray:
+    """Gradient of ``children[index[i]]`` at ``p[i]``: batched types gathered, others per child."""
+    out = np.empty_like(p)
+    batchable = np.array([type(c) in BATCH_EVALUATORS for c in children])
+    for kind in {type(c) for c in children if type(c) in BATCH_EVALUATORS}:
+        of_kind = np.array([type(c) is kind for c in children])
+        rows = np.flatnonzero(of_kind[index])
+        if len(rows):
+            members = np.flatnonzero(of_kind)
+            local = np.searchsorted(members, index[rows])
+            out[rows] = _batched_gradient(tuple(children[i] for i in members), local, p[rows])
+    for i in np.unique(index[~batchable[index]]):
+        rows = np.flatnonzero(index == i)
+        out[rows] = _vg(children[i], p[rows], eps)[1]
+    return out
+
+
+def _two_smallest(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the smallest and second smallest row at each column (first one on ties)."""
+    first = np.argmin(rows, axis=0)
+    if len(rows) == 1:
+        return first, first
+    masked = rows.copy()
+    masked[first, np.arange(rows.shape[1])] = np.inf
+    return first, np.argmin(masked, axis=0)
+
+
+@_vg.register
+def _boolean(node: n.Union | n.Intersection | n.Difference, p, eps):
+    values = child_values(node, p)
+    rows = boolean_rows(node, values)
+    sign = np.ones(len(node.children))  # d(row)/d(child): intersections and differences negate
+    if isinstance(node, n.Intersection):
+        sign[:] = -1.0
+    elif isinstance(node, n.Difference):
+        sign[0] = -1.0
+    first, second = _two_smallest(rows)
+    columns = np.arange(len(p))
+    g = _children_gradient(node.children, first, p, eps) * sign[first][:, None]
+    m = rows[first, columns]
+    k = node.smooth
+    if k > 0 and len(rows) > 1:
+        h = np.maximum(k - (rows[second, columns] - m), 0.0) / k
+        blended = np.flatnonzero(h > 0)
+        if len(blended):  # d(m − k/4·h²) = (1 − h/2)·dm + (h/2)·dm₂
+            hb = h[blended][:, None]
+            g2 = _children_gradient(node.children, second[blended], p[blended], eps)
+            g[blended] = (1.0 - 0.5 * hb) * g[blended] + 0.5 * hb * (g2 * sign[second[blended]][:, None])
+    f = reduce_min(rows, k)  # as sdf.evaluate's _boolean
+    return (f, g) if isinstance(node, n.Union) else (-f, -g)
+
+
+@_vg.register
+def _complement(node: n.Complement, p, eps):
+    f, g = _vg(node.child, p, eps)
+    return -f, -g
+
+
+@_vg.register
+def _offset(node: n.Offset, p, eps):
+    f, g = _vg(node.child, p, eps)
+    return f - node.distance, g
+
+
+@_vg.register
+def _shell(node: n.Shell, p, eps):
+    f, g = _vg(node.child, p, eps)
+    return np.abs(f) - node.thickness * 0.5, g * np.where(f < 0, -1.0, 1.0)[:, None]
+
+
+@_vg.register
+def _morph(node: n.Morph, p, eps):
+    (fa, ga), (fb, gb) = (_vg(c, p, eps) for c in node.children)
+    return (1.0 - node.t) * fa + node.t * fb, (1.0 - node.t) * ga + node.t * gb
+
+
+@_vg.register
+def _mirror(node: n.Mirror, p, eps):
+    q = p.copy()
+    flips = np.ones_like(p)
+    for axis in node.axes:
+        i = AXIS_INDEX[axis]
+        flips[:, i] = np.where(p[:, i] < 0, -1.0, 1.0)
+        q[:, i] = np.abs(q[:, i])
+    f, g = _vg(node.child, q, eps)
+    return f, g * flips
+
+
+@_vg.register
+def _transform(node: n.Transform, p, eps):
+    q = p - np.asarray(node.translate)
+    rotated = node.rotation != IDENTITY
+    if rotated:
+        (a, b, c), (d, e, f), (g, h, i) = node.rotation  # q ← Rᵀ q, as evaluate writes it
+        x, y, z = q[:, 0], q[:, 1], q[:, 2]
+        q = np.stack([a * x + d * y + g * z, b * x + e * y + h * z, c * x + f * y + i * z], axis=1)
+    scale = np.asarray(node.scale)
+    if node.scale != (1.0, 1.0, 1.0):
+        q = q / scale
+    value, grad = _vg(node.child, q, eps)
+    grad = grad * (min(node.scale) / scale)
+    if rotated:  # back to world axes: R · g, written out (no BLAS)
+        (a, b, c), (d, e, f), (g, h, i) = node.rotation
+        x, y, z = grad[:, 0], grad[:, 1], grad[:, 2]
+        grad = np.stack([a * x + b * y + c * z, d * x + e * y + f * z, g * x + h * y + i * z], axis=1)
+    return min(node.scale) * value, grad

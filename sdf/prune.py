@@ -51,8 +51,13 @@ def _subset(node: n.Node, keep: tuple[bool, ...]) -> n.Node:
     return kept[0] if len(kept) == 1 else dataclasses.replace(node, children=kept)
 
 
-def prune(node: n.Node, mask: np.ndarray) -> list[tuple[n.Node, np.ndarray]]:
-    """Groups boxes by the simplified node valid inside each: [(node, box indices), ...].
+def restrict(node: n.Node, keep: np.ndarray) -> n.Node:
+    """The n-ary ``node`` restricted to the children that ``keep`` (a bool per child) marks."""
+    return node if keep.all() else _subset(node, tuple(bool(k) for k in keep))
+
+
+def prune_masks(node: n.Node, mask: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Groups boxes by the children kept inside each: [(keep, box indices), ...].
 
     ``mask`` is the (children, boxes) mask from :func:`assess`.
     """
@@ -62,12 +67,12 @@ def prune(node: n.Node, mask: np.ndarray) -> list[tuple[n.Node, np.ndarray]]:
     _, first, inverse = np.unique(packed.view(f"V{packed.shape[1]}").ravel(), return_index=True,
                                   return_inverse=True)
     inverse = inverse.reshape(-1)
-    groups = []
-    for g, box in enumerate(first):
-        keep = tuple(bool(k) for k in mask[:, box])
-        variant = node if all(keep) else _subset(node, keep)
-        groups.append((variant, np.flatnonzero(inverse == g)))
-    return groups
+    return [(mask[:, box].copy(), np.flatnonzero(inverse == g)) for g, box in enumerate(first)]
+
+
+def prune(node: n.Node, mask: np.ndarray) -> list[tuple[n.Node, np.ndarray]]:
+    """Groups boxes by the simplified node valid inside each: [(node, box indices), ...]."""
+    return [(restrict(node, keep), boxes) for keep, boxes in prune_masks(node, mask)]
 
 
 def _mergeable(parent: n.Node, index: int, child: n.Node) -> bool:

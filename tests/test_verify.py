@@ -8,7 +8,6 @@ from pathlib import Path
 
 import manifold3d
 import numpy as np
-import pytest
 from hypothesis import Phase, given, note, settings
 from hypothesis import strategies as st
 

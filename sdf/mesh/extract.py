@@ -23,7 +23,6 @@ class BlockSurface:
     keys: np.ndarray  # (V,) int64 global edge keys
     positions: np.ndarray  # (V, 3) float64
     faces: np.ndarray  # (F, 3) int64, indices into this block's vertices
-    lows: np.ndarray  # (V, 3) padded global index of the lower sample of each vertex's edge
     normals: np.ndarray | None = None  # (V, 3) when the block computed them
 
 
@@ -87,8 +86,7 @@ def edge_surface(verts: np.ndarray, faces: np.ndarray, samples, starts: np.ndarr
         offset = (verts[inside] - cell).astype(np.float64) * grid.step
         positions[inside] = np.stack([axes[i][g_cell[:, i]] for i in range(3)], axis=1) + offset
         keys[inside] = 3 * nx * ny * nz + (g_cell[:, 0] * ny + g_cell[:, 1]) * nz + g_cell[:, 2]
-        g[inside] = g_cell
-    return BlockSurface(keys=keys, positions=positions, faces=faces.astype(np.int64), lows=g)
+    return BlockSurface(keys=keys, positions=positions, faces=faces.astype(np.int64))
 
 
 def _at(values: np.ndarray, index: np.ndarray) -> np.ndarray:

@@ -23,9 +23,9 @@ import numpy as np
 from sdf import nodes as n
 from sdf.evaluate import evaluate
 from sdf.gradient import normals as field_normals
-from sdf.mesh.extract import ZERO_BAND, BlockSurface, extract_masked, mirror_pad, nudge_zeros, weld
+from sdf.mesh.extract import ZERO_BAND, extract_masked, mirror_pad, nudge_zeros, weld
 from sdf.mesh.grid import Grid
-from sdf.prune import MARGIN, assess, flatten, primitive_count, prune
+from sdf.prune import MARGIN, assess, flatten, primitive_count, prune_masks, restrict
 
 LEAF_CELLS = 8  # cells per leaf block edge: smaller prunes more, larger costs less per block
 
@@ -85,47 +85,82 @@ def _sibling_union(mask: np.ndarray, starts: np.ndarray) -> np.ndarray:
     return union[parent].T
 
 
-def find_leaves(node: n.Node, grid: Grid, stats: SparseStats) -> list[tuple[n.Node, np.ndarray]]:
-    """Leaf blocks that may hold surface, grouped by their pruned tree: [(node, starts)]."""
+NARY = (n.Union, n.Intersection, n.Difference, n.Blend)
+
+
+def _restricts(tree: n.Node, keep: np.ndarray | None) -> bool:
+    """Are ``tree``'s children, in order, the root's children that ``keep`` marks?
+
+    Every tree here comes from the root by order-keeping restrictions (sdf.prune), so this
+    holds while the tree is n-ary with one child per mark; it fails once a restriction
+    collapsed to a single child (whose own children the next masks would refer to). A
+    difference without its first child is an intersection of the complements of the rest, one
+    per mark, so it still holds there."""
+    return keep is not None and isinstance(tree, NARY) and len(tree.children) == int(keep.sum())
+
+
+def find_leaves(node: n.Node, grid: Grid, stats: SparseStats) -> list[tuple[n.Node, np.ndarray, np.ndarray | None]]:
+    """Leaf blocks that may hold surface, grouped by their pruned tree: [(tree, starts, keep)].
+
+    ``keep`` marks the children of the n-ary root that ``tree`` keeps, or once a restriction
+    has collapsed to one child and pruned inside it, those of the last root-level restriction
+    (a superset of ``tree``, valid over the same blocks); None for a root that is not n-ary.
+    A region takes the union of its groups' trees from them (see ``region_tree``)."""
     axes = grid.axes()
     limit = np.asarray(grid.padded_shape) - 1  # a block must start before the last sample
     levels = max(0, math.ceil(math.log2(max(limit.max() / LEAF_CELLS, 1))) - 2)
     size = LEAF_CELLS << levels
     ranges = [np.arange(0, limit[i], size) for i in range(3)]
     starts = np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, 3)
-    groups = [(node, starts)]
+    groups = [(node, starts, np.ones(len(node.children), bool) if isinstance(node, NARY) else None)]
     band = ZERO_BAND * grid.step
     while True:
         kept_groups = []
-        for tree, block_starts in groups:
+        for tree, block_starts, root_keep in groups:
             center, half, pad = _box_of(block_starts, size, grid, axes)
             stats.interval_boxes += len(block_starts)
             lo, hi, mask = assess(tree, center, half)
-            keep = _may_cross(lo, hi, pad, band)
-            if keep.any():
-                kept = block_starts[keep]
+            crossing = _may_cross(lo, hi, pad, band)
+            if crossing.any():
+                kept = block_starts[crossing]
                 if mask is None:
-                    kept_groups.append((tree, kept))
+                    kept_groups.append((tree, kept, root_keep))
                     continue
-                mask = mask[:, keep]
+                mask = mask[:, crossing]
                 if size == LEAF_CELLS and SHARE_SIBLING_TREES:
                     mask = _sibling_union(mask, kept)
-                for variant, idx in prune(tree, mask):
-                    kept_groups.append((variant, kept[idx]))
-        stats.levels.append(sum(len(s) for _, s in kept_groups))
+                relative = _restricts(tree, root_keep)
+                for keep, idx in prune_masks(tree, mask):
+                    keep_in_root = root_keep
+                    if relative:
+                        keep_in_root = root_keep.copy()
+                        keep_in_root[root_keep] = keep
+                    kept_groups.append((restrict(tree, keep), kept[idx], keep_in_root))
+        stats.levels.append(sum(len(s) for _, s, _ in kept_groups))
         if size == LEAF_CELLS:
             return kept_groups
         size //= 2
-        groups = [(tree, _children(s, size, limit)) for tree, s in kept_groups]
+        groups = [(tree, _children(s, size, limit), keep) for tree, s, keep in kept_groups]
 
 
 REGION_CELLS = 64  # leaves are extracted together per region of this many cells: one masked
                    # marching-cubes call per region instead of one per leaf (2–3× less overhead)
 
 
-def _region_task(origin: np.ndarray, trees: list, leaf_sets: list, grid: Grid, dtype):
-    """Samples the leaves of one region (each group with its pruned tree, every sample once)
-    and extracts them with one masked marching-cubes call.
+def region_tree(root: n.Node, keeps: list) -> n.Node:
+    """The root restricted to every child that some group of a region keeps. A group's tree
+    drops only children that cannot change the field (so neither its gradient) over its
+    blocks, so this superset gives the same normals, bit for bit, in one call instead of one
+    per group."""
+    if keeps[0] is None:
+        return root
+    return restrict(root, np.logical_or.reduce(keeps))
+
+
+def _region_task(origin: np.ndarray, trees: list, leaf_sets: list, grid: Grid, dtype,
+                 normal_tree: n.Node):
+    """Samples the leaves of one region (each group with its pruned tree, every sample once),
+    extracts them with one masked marching-cubes call and takes normals from ``normal_tree``.
 
     Returns the surface (or None), the samples evaluated and the primitive evaluations."""
     axes = grid.axes()
@@ -164,57 +199,35 @@ def _region_task(origin: np.ndarray, trees: list, leaf_sets: list, grid: Grid, d
     mirror_pad(volume, grid, low, high)
     surface = extract_masked(volume, cells, tuple(origin), grid, axes)
     if surface is not None:
-        surface.normals = _normals(surface, trees, leaf_sets, grid)
+        surface.normals = field_normals(normal_tree, surface.positions, grid.normal_eps)
     return surface, samples, primitives
 
 
-def _normals(surface: BlockSurface, trees: list, leaf_sets: list, grid: Grid) -> np.ndarray:
-    """Vertex normals, each from the pruned tree of a leaf of this region that holds the vertex."""
-    dims = np.asarray(grid.padded_shape)
-
-    def key(starts):
-        return (starts[:, 0] * dims[1] + starts[:, 1]) * dims[2] + starts[:, 2]
-
-    leaf_keys = np.concatenate([key(s) for s in leaf_sets])
-    leaf_tree = np.concatenate([np.full(len(s), t) for t, s in enumerate(leaf_sets)])
-    order = np.argsort(leaf_keys)
-    leaf_keys, leaf_tree = leaf_keys[order], leaf_tree[order]
-    tree_of = np.full(len(surface.lows), -1)
-    for delta in np.ndindex(2, 2, 2):  # the vertex's edge lies in a cell of one of these leaves
-        rows = np.flatnonzero(tree_of < 0)
-        if len(rows) == 0:
-            break
-        wanted = key(((surface.lows[rows] - np.asarray(delta)).clip(0) // LEAF_CELLS) * LEAF_CELLS)
-        at = np.minimum(np.searchsorted(leaf_keys, wanted), len(leaf_keys) - 1)
-        found = leaf_keys[at] == wanted
-        tree_of[rows[found]] = leaf_tree[at[found]]
-    normals = np.empty_like(surface.positions)
-    for t in np.unique(tree_of):
-        rows = tree_of == t
-        normals[rows] = field_normals(trees[t], surface.positions[rows], grid.normal_eps)
-    return normals
 def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
                 executor: Executor | None = None, stats: SparseStats | None = None):
     """Vertices, faces and normals of the zero set over ``grid``, evaluating only near it."""
     stats = stats if stats is not None else SparseStats()
-    groups = find_leaves(flatten(node), grid, stats)
-    regions: dict[tuple, tuple[list, list]] = {}
-    for tree, starts in groups:
+    root = flatten(node)
+    groups = find_leaves(root, grid, stats)
+    regions: dict[tuple, tuple[list, list, list]] = {}
+    for tree, starts, keep in groups:
         stats.leaves += len(starts)
         keys = starts // REGION_CELLS
         order = np.lexsort(keys.T[::-1])
         keys, starts = keys[order], starts[order]
         bounds = np.flatnonzero(np.any(np.diff(keys, axis=0) != 0, axis=1)) + 1
         for chunk in np.split(starts, bounds):
-            trees, leaf_sets = regions.setdefault(tuple(chunk[0] // REGION_CELLS), ([], []))
+            trees, leaf_sets, keeps = regions.setdefault(tuple(chunk[0] // REGION_CELLS), ([], [], []))
             trees.append(tree)
             leaf_sets.append(chunk)
+            keeps.append(keep)
     stats.dense_primitive_evaluations = math.prod(grid.samples) * primitive_count(node)
     own = executor is None
     pool = executor or ThreadPoolExecutor(max_workers=2)
     try:
-        futures = [pool.submit(_region_task, np.asarray(key) * REGION_CELLS, trees, sets, grid, dtype)
-                   for key, (trees, sets) in regions.items()]
+        futures = [pool.submit(_region_task, np.asarray(key) * REGION_CELLS, trees, sets, grid, dtype,
+                               region_tree(root, keeps))
+                   for key, (trees, sets, keeps) in regions.items()]
         blocks = []
         for done, future in enumerate(futures, 1):
             surface, samples, primitives = future.result()
