@@ -1,12 +1,13 @@
 """Sparse meshing: interval-pruned blocks, evaluated and extracted only where surface may be.
 
-Blocks of the padded grid are refined coarse to fine. A block whose interval bounds show that
-every sample has the same sign (after the zero nudge) holds no triangle and is dropped; inside
-the others the tree is pruned to the children that can matter there. The surviving 8-cell leaves
-are gathered into 64-cell regions: each region, one executor task, samples its leaves once (each
-group with its own pruned tree), extracts them with one masked marching-cubes call and takes
-normals from the same trees. Regions are welded by exact edge keys, so the mesh — vertices,
-faces and normals — equals the dense one bit for bit.
+The padded grid is cut into a few top blocks, one executor task each. Inside a task, blocks are
+refined coarse to fine: a block whose interval bounds show that every sample has the same sign
+(after the zero nudge) holds no triangle and is dropped; inside the others the tree is pruned to
+the children that can matter there. The surviving 8-cell leaves are gathered into 64-cell
+regions: each region samples its leaves once (each group with its own pruned tree), extracts
+them with one masked marching-cubes call and takes normals from the union of its groups' trees.
+Regions are welded by exact edge keys, so the mesh — vertices, faces and normals — equals the
+dense one bit for bit.
 
 The knobs are the module constants: LEAF_CELLS (pruning granularity), REGION_CELLS (extraction
 batch) and SHARE_SIBLING_TREES (fewer evaluation groups for a few more children per sample).
@@ -15,7 +16,11 @@ batch) and SHARE_SIBLING_TREES (fewer evaluation groups for a few more children 
 from __future__ import annotations
 
 import math
-from concurrent.futures import Executor, ThreadPoolExecutor
+import multiprocessing
+import os
+import threading
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from itertools import zip_longest
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -99,19 +104,29 @@ def _restricts(tree: n.Node, keep: np.ndarray | None) -> bool:
     return keep is not None and isinstance(tree, NARY) and len(tree.children) == int(keep.sum())
 
 
-def find_leaves(node: n.Node, grid: Grid, stats: SparseStats) -> list[tuple[n.Node, np.ndarray, np.ndarray | None]]:
-    """Leaf blocks that may hold surface, grouped by their pruned tree: [(tree, starts, keep)].
+def top_blocks(grid: Grid) -> tuple[np.ndarray, int]:
+    """Starts and size of the coarsest blocks: two to four per axis, a power-of-two multiple
+    of LEAF_CELLS (and of REGION_CELLS, so each holds whole regions)."""
+    limit = np.asarray(grid.padded_shape) - 1  # a block must start before the last sample
+    levels = max(0, math.ceil(math.log2(max(limit.max() / LEAF_CELLS, 1))) - 2)
+    size = max(LEAF_CELLS << levels, REGION_CELLS)
+    ranges = [np.arange(0, limit[i], size) for i in range(3)]
+    return np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, 3), size
+
+
+def find_leaves(node: n.Node, grid: Grid, stats: SparseStats, starts: np.ndarray | None = None,
+                size: int | None = None) -> list[tuple[n.Node, np.ndarray, np.ndarray | None]]:
+    """Leaf blocks that may hold surface, grouped by their pruned tree: [(tree, starts, keep)],
+    refined from the given blocks of ``size`` cells (by default every top block).
 
     ``keep`` marks the children of the n-ary root that ``tree`` keeps, or once a restriction
     has collapsed to one child and pruned inside it, those of the last root-level restriction
     (a superset of ``tree``, valid over the same blocks); None for a root that is not n-ary.
     A region takes the union of its groups' trees from them (see ``region_tree``)."""
     axes = grid.axes()
-    limit = np.asarray(grid.padded_shape) - 1  # a block must start before the last sample
-    levels = max(0, math.ceil(math.log2(max(limit.max() / LEAF_CELLS, 1))) - 2)
-    size = LEAF_CELLS << levels
-    ranges = [np.arange(0, limit[i], size) for i in range(3)]
-    starts = np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, 3)
+    limit = np.asarray(grid.padded_shape) - 1
+    if starts is None:
+        starts, size = top_blocks(grid)
     groups = [(node, starts, np.ones(len(node.children), bool) if isinstance(node, NARY) else None)]
     band = ZERO_BAND * grid.step
     while True:
@@ -203,15 +218,10 @@ def _region_task(origin: np.ndarray, trees: list, leaf_sets: list, grid: Grid, d
     return surface, samples, primitives
 
 
-def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
-                executor: Executor | None = None, stats: SparseStats | None = None):
-    """Vertices, faces and normals of the zero set over ``grid``, evaluating only near it."""
-    stats = stats if stats is not None else SparseStats()
-    root = flatten(node)
-    groups = find_leaves(root, grid, stats)
+def _regions(groups: list) -> dict[tuple, tuple[list, list, list]]:
+    """The leaf groups split by region: {region key: (trees, leaf starts, keeps)}."""
     regions: dict[tuple, tuple[list, list, list]] = {}
     for tree, starts, keep in groups:
-        stats.leaves += len(starts)
         keys = starts // REGION_CELLS
         order = np.lexsort(keys.T[::-1])
         keys, starts = keys[order], starts[order]
@@ -221,19 +231,76 @@ def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
             trees.append(tree)
             leaf_sets.append(chunk)
             keeps.append(keep)
-    stats.dense_primitive_evaluations = math.prod(grid.samples) * primitive_count(node)
-    own = executor is None
-    pool = executor or ThreadPoolExecutor(max_workers=2)
+    return regions
+
+
+def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
+    """One top block, end to end: its leaves, then each of its regions sampled and extracted.
+
+    Returns the region surfaces and the block's SparseStats."""
+    stats = SparseStats()
+    groups = find_leaves(root, grid, stats, start[None, :], size)
+    stats.leaves = sum(len(starts) for _, starts, _ in groups)
+    surfaces = []
+    for key, (trees, leaf_sets, keeps) in _regions(groups).items():
+        surface, samples, primitives = _region_task(np.asarray(key) * REGION_CELLS, trees, leaf_sets,
+                                                    grid, dtype, region_tree(root, keeps))
+        surfaces.append(surface)
+        stats.samples += samples
+        stats.primitive_evaluations += primitives
+    return surfaces, stats
+
+
+PROCESS_MIN_SAMPLES = 96**3  # grids below this run on threads: forking costs more than it saves
+
+
+def worker_count() -> int:
+    """CPUs this process may run on (at least 1, at most 16)."""
     try:
-        futures = [pool.submit(_region_task, np.asarray(key) * REGION_CELLS, trees, sets, grid, dtype,
-                               region_tree(root, keeps))
-                   for key, (trees, sets, keeps) in regions.items()]
+        return max(1, min(16, len(os.sched_getaffinity(0))))
+    except AttributeError:  # not on Linux
+        return max(1, min(16, os.cpu_count() or 1))
+
+
+def default_executor(grid: Grid) -> Executor:
+    """Worker processes for big grids, threads otherwise.
+
+    scikit-image's marching cubes and numpy's small operations hold the GIL, so threads overlap
+    little; forked workers inherit every import and need no start-up. Fork is used only where it
+    is safe: a platform that has it, a process with one thread, and not a daemon (a daemon — the
+    service's own workers — may not have children; its parallelism is across requests)."""
+    workers = worker_count()
+    big = math.prod(grid.padded_shape) >= PROCESS_MIN_SAMPLES
+    if (big and workers > 1 and "fork" in multiprocessing.get_all_start_methods()
+            and threading.active_count() == 1 and not multiprocessing.current_process().daemon):
+        return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
+    return ThreadPoolExecutor(workers)
+
+
+def _add(total: SparseStats, part: SparseStats) -> None:
+    for name in ("interval_boxes", "leaves", "samples", "primitive_evaluations"):
+        setattr(total, name, getattr(total, name) + getattr(part, name))
+    total.levels = [a + b for a, b in zip_longest(total.levels, part.levels, fillvalue=0)]
+
+
+def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
+                executor: Executor | None = None, stats: SparseStats | None = None):
+    """Vertices, faces and normals of the zero set over ``grid``, evaluating only near it.
+
+    Each top block is one task on ``executor`` (by default ``default_executor``'s choice):
+    pruning, sampling, extraction and normals all run in the tasks; only the weld is serial."""
+    stats = stats if stats is not None else SparseStats()
+    root = flatten(node)
+    starts, size = top_blocks(grid)
+    stats.dense_primitive_evaluations = math.prod(grid.samples) * primitive_count(node)
+    pool, own = (executor, False) if executor is not None else (default_executor(grid), True)
+    try:
+        futures = [pool.submit(_block_task, root, start, size, grid, dtype) for start in starts]
         blocks = []
         for done, future in enumerate(futures, 1):
-            surface, samples, primitives = future.result()
-            blocks.append(surface)
-            stats.samples += samples
-            stats.primitive_evaluations += primitives
+            surfaces, part = future.result()
+            blocks.extend(surfaces)
+            _add(stats, part)
             if progress:
                 progress(done / len(futures))
     finally:
