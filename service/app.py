@@ -29,6 +29,7 @@ STATIC = Path(__file__).resolve().parent / "static"
 VERSION = "0.1.0"
 TAGS = [
     {"name": "mesh", "description": "polygonize a scene into a mesh file"},
+    {"name": "render", "description": "a PNG preview of a scene, rendered on the server"},
     {"name": "evaluate", "description": "sample the field at points"},
     {"name": "validate", "description": "check a scene without meshing it"},
     {"name": "verify", "description": "cross-check the scene's booleans against manifold3d"},

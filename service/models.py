@@ -108,6 +108,37 @@ class VerifyRequest(_Envelope):
         "bounded booleans are checked over their own bounds")
 
 
+HexColor = Annotated[str, Field(pattern=r"^#[0-9a-fA-F]{6}$")]
+Unit = Annotated[float, Field(ge=0, le=1)]
+Color = HexColor | tuple[Unit, Unit, Unit]
+
+
+class RenderRequest(_Envelope):
+    """A scene to mesh and picture from a camera: a PNG preview rendered on the server."""
+
+    scene: Scene
+    resolution: int | None = Field(
+        None, ge=2, description="as for /v1/mesh: cells along the longest side of the bounds; default 128, "
+        "at most the server's SDF_MAX_RESOLUTION (413 past it)", examples=[96])
+    bounds: Bounds | None = Field(None, description="as for /v1/mesh")
+    booleans: Literal["field", "exact"] = Field("field", description="as for /v1/mesh")
+    width: int = Field(640, ge=16, description="picture width in pixels; at most SDF_MAX_IMAGE_SIZE (413)")
+    height: int = Field(480, ge=16, description="picture height in pixels; at most SDF_MAX_IMAGE_SIZE (413)")
+    azimuth: float = Field(30, ge=-360, le=360, description="camera angle about the z axis, degrees: 0 "
+                           "looks from -y (the front), 90 from +x")
+    elevation: float = Field(20, ge=-90, le=90, description="camera angle above the xy-plane, degrees")
+    zoom: float = Field(1, gt=0, le=100, description="1 fits the mesh's bounding sphere; 2 is twice as close")
+    color: Color = Field("#d9a441", description="surface colour, '#rrggbb' or [r, g, b] in 0..1")
+    background: Color = Field("#ffffff", description="background colour, '#rrggbb' or [r, g, b] in 0..1")
+    edges: bool = Field(False, description="draw the triangle edges too")
+
+    def view(self) -> dict:
+        """The camera and look, as ``sdf.render.render`` takes them."""
+        return {"width": self.width, "height": self.height, "azimuth": self.azimuth,
+                "elevation": self.elevation, "zoom": self.zoom, "color": self.color,
+                "background": self.background, "edges": self.edges}
+
+
 # --- responses --------------------------------------------------------------------------------
 
 

@@ -17,7 +17,7 @@ from pydantic import TypeAdapter
 
 from sdf.scene import SceneNode
 from service.catalogue import EXAMPLES_DIR, example_files
-from service.models import SCENE_MARK, EvaluateRequest, MeshRequest, ValidateRequest, VerifyRequest
+from service.models import SCENE_MARK, EvaluateRequest, MeshRequest, RenderRequest, ValidateRequest, VerifyRequest
 
 log = logging.getLogger("service.openapi")
 SPEC_PATH = Path(__file__).resolve().parent.parent / "openapi" / "openapi.json"
@@ -74,7 +74,7 @@ def _link_scenes(schema):
 
 def _components() -> dict:
     schemas = {}
-    for model in (MeshRequest, EvaluateRequest, ValidateRequest, VerifyRequest):
+    for model in (MeshRequest, RenderRequest, EvaluateRequest, ValidateRequest, VerifyRequest):
         schema = _link_scenes(model.model_json_schema(ref_template=REF))
         schemas.update(schema.pop("$defs", {}))
         schemas[model.__name__] = schema

@@ -32,6 +32,7 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024, description="largest request body, bytes")
     request_timeout_s: float = Field(60.0, gt=0, description="time limit of a request's work")
     job_timeout_s: float = Field(600.0, gt=0, description="time limit of one job's work")
+    max_image_size: int = Field(2048, ge=16, description="largest width or height of a /v1/render picture, pixels")
 
     # the process pool
     workers: int = Field(default_factory=_default_workers, ge=1, le=256,
@@ -51,6 +52,8 @@ class Settings(BaseSettings):
     redis_url: str | None = Field(None, description="shared cache and job state; in-process when unset")
     dask_scheduler: str | None = Field(None, description="Dask scheduler for blocks of large meshes")
     log_level: str = Field("info", description="level of the JSON logs")
+    playground_job_resolution: int = Field(
+        160, ge=2, description="the playground (GET /) meshes at this resolution or above through /v1/jobs")
 
     @field_validator("cors_origins", mode="before")
     @classmethod

@@ -38,22 +38,38 @@ class _Progress:
             self._conn.send(("progress", float(min(max(fraction, 0.0), 1.0))))
 
 
-def mesh_task(node, resolution, bounds, fmt, booleans="field", progress=None) -> dict:
-    """Mesh and export; returns the file and what the response headers need. With
-    ``booleans="exact"`` sharp booleans are built by manifold3d (``sdf.verify.mesh_exact``)."""
-    start = time.perf_counter()
+def _mesh(node, resolution, bounds, booleans, progress) -> sdf.Mesh:
+    """The mesh of a plan. With ``booleans="exact"`` sharp booleans are built by manifold3d
+    (``sdf.verify.mesh_exact``)."""
     box = None if bounds is None else {"min": list(bounds[0]), "max": list(bounds[1])}
     if booleans == "exact":
         from sdf.verify import mesh_exact
 
-        mesh = mesh_exact(node, resolution, box)
-    else:
-        mesh = sdf.mesh(node, resolution=resolution, bounds=box, progress=progress)
+        return mesh_exact(node, resolution, box)
+    return sdf.mesh(node, resolution=resolution, bounds=box, progress=progress)
+
+
+def mesh_task(node, resolution, bounds, fmt, booleans="field", progress=None) -> dict:
+    """Mesh and export; returns the file and what the response headers need."""
+    start = time.perf_counter()
+    mesh = _mesh(node, resolution, bounds, booleans, progress)
     meshed = time.perf_counter()
     body = mesh.export(fmt)
     exported = time.perf_counter()
     return {"body": body, "vertices": len(mesh.vertices), "triangles": len(mesh.faces),
             "timings": {"mesh": meshed - start, "export": exported - meshed}}
+
+
+def render_task(node, resolution, bounds, booleans, view: dict, progress=None) -> dict:
+    """Mesh, then picture it offscreen (``sdf.render``: VTK through OSMesa, no display needed)."""
+    from sdf.render import render
+
+    start = time.perf_counter()
+    mesh = _mesh(node, resolution, bounds, booleans, progress)
+    meshed = time.perf_counter()
+    body = render(mesh, **view)
+    return {"body": body, "vertices": len(mesh.vertices), "triangles": len(mesh.faces),
+            "timings": {"mesh": meshed - start, "render": time.perf_counter() - meshed}}
 
 
 def _json_numbers(array: np.ndarray) -> list:
@@ -122,7 +138,8 @@ def spin_task(seconds: float, progress=None) -> dict:
     return {"iterations": x}
 
 
-TASKS = {"mesh": mesh_task, "evaluate": evaluate_task, "verify": verify_task, "spin": spin_task}
+TASKS = {"mesh": mesh_task, "render": render_task, "evaluate": evaluate_task, "verify": verify_task,
+         "spin": spin_task}
 
 
 def _die_with_parent() -> None:

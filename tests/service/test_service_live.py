@@ -108,7 +108,7 @@ def test_liveness_with_every_worker_busy(server):
 def fuzz_schema():
     env = {"SDF_WORKERS": "2", "SDF_QUEUE": "8", "SDF_MAX_RESOLUTION": "12", "SDF_MAX_POINTS": "200",
            "SDF_MAX_BODY_BYTES": "65536", "SDF_REQUEST_TIMEOUT_S": "20", "SDF_MAX_NODES": "200",
-           "SDF_MAX_DEPTH": "16"}
+           "SDF_MAX_DEPTH": "16", "SDF_MAX_IMAGE_SIZE": "256"}
     with run_server(env) as (base, process):
         served = httpx.get(base + "/openapi.json").json()
         schema = schemathesis.openapi.from_dict(bounded_recursion(served, base))
@@ -144,7 +144,7 @@ def bounded_recursion(spec: dict, base: str) -> dict:
 
 
 OPERATIONS = [("POST", "/v1/mesh"), ("POST", "/v1/evaluate"), ("POST", "/v1/validate"), ("POST", "/v1/verify"),
-              ("GET", "/v1/nodes"),
+              ("POST", "/v1/render"), ("GET", "/v1/nodes"),
               ("POST", "/v1/jobs"), ("GET", "/v1/jobs/{job_id}"), ("GET", "/v1/jobs/{job_id}/result"),
               ("GET", "/healthz"), ("GET", "/readyz"), ("GET", "/metrics")]
 SCALE = int(os.environ.get("SDF_FUZZ_SCALE", "1"))  # e.g. 10 for a longer, randomized exploration

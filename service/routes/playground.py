@@ -1,0 +1,68 @@
+"""``GET /``: the web playground (``service/static/playground``), and the one JSON it starts from.
+
+The page loads only what this server serves: three.js is vendored in ``service/static/three``
+and found through the page's import map. Its Content-Security-Policy says so to the browser
+(everything from 'self'; the inline import map is allowed by its hash), so a page edited to
+reach elsewhere fails loudly instead of quietly depending on the network.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import re
+from functools import lru_cache
+from pathlib import Path
+
+from fastapi import APIRouter, Request
+from fastapi.responses import HTMLResponse, JSONResponse
+
+import sdf
+from service.catalogue import example_files
+from service.deps import services
+
+router = APIRouter(include_in_schema=False)
+PAGE = Path(__file__).resolve().parent.parent / "static" / "playground" / "index.html"
+DEFAULT_EXAMPLE = "snowman"
+START_RESOLUTION = 64  # the page's first resolution: quick on a small server
+_INLINE = re.compile(r"<script type=\"importmap\">(.*?)</script>", re.S)
+
+
+@lru_cache(maxsize=1)
+def page() -> tuple[str, str]:
+    """The page and its Content-Security-Policy (read once)."""
+    html = PAGE.read_text()
+    hashes = " ".join(f"'sha256-{base64.b64encode(hashlib.sha256(m.encode()).digest()).decode()}'"
+                      for m in _INLINE.findall(html))
+    policy = ("default-src 'self'; "
+              f"script-src 'self' {hashes}; style-src 'self'; img-src 'self' data: blob:; connect-src 'self'; "
+              "worker-src 'self' blob:; object-src 'none'; base-uri 'self'; form-action 'self'; "
+              "frame-ancestors 'self'")
+    return html, policy
+
+
+@router.get("/")
+async def playground():
+    html, policy = page()
+    return HTMLResponse(html, headers={"Content-Security-Policy": policy, "Cache-Control": "no-cache",
+                                       "X-Content-Type-Options": "nosniff", "Referrer-Policy": "no-referrer"})
+
+
+@router.get("/playground/config.json")
+async def config(request: Request):
+    """What the page needs to know about this server, and the gallery (openapi/examples/)."""
+    settings = services(request).settings
+    files = example_files()
+    examples = [{"name": stem, "summary": data.get("summary") or stem.replace("_", " "),
+                 "description": data.get("description", ""),
+                 "request": {k: v for k, v in data.items() if k not in ("summary", "description", "format")}}
+                for stem, data in files.items()]
+    return JSONResponse({
+        "max_resolution": settings.max_resolution,
+        "start_resolution": min(START_RESOLUTION, settings.max_resolution),
+        "job_resolution": settings.playground_job_resolution,
+        "api_key_required": settings.api_key is not None,
+        "formats": list(sdf.EXPORTERS),
+        "default_example": DEFAULT_EXAMPLE if DEFAULT_EXAMPLE in files else next(iter(files), None),
+        "examples": examples,
+    }, headers={"Cache-Control": "no-cache"})

@@ -1,0 +1,80 @@
+"""``POST /v1/render``: a scene in, a PNG preview out, drawn offscreen in a worker process."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Header, Request
+from fastapi.responses import Response
+
+from service.body import read_model
+from service.cache import Entry
+from service.deps import errors, request_body, require_api_key, services
+from service.models import MeshRequest, RenderRequest
+from service.problems import over_limit
+from service.routes.mesh import etag_of, matches, not_modified
+from service.scenes import content_key, plan_mesh
+from service.work import Timings, run
+
+router = APIRouter(prefix="/v1", tags=["render"], dependencies=[Depends(require_api_key)])
+MEDIA_TYPE = "image/png"
+RENDER_EXAMPLE = {"summary": "a rounded box minus a sphere, from the front right", "value": {
+    "scene": {"type": "difference", "smooth": 0.05, "children": [
+        {"type": "box", "size": [2, 2, 2], "rounding": 0.2}, {"type": "sphere", "radius": 1.25}]},
+    "resolution": 96, "width": 480, "height": 360, "azimuth": 35, "elevation": 25}}
+_HEADERS = {name: {"schema": {"type": "integer"}} for name in ("X-Mesh-Vertices", "X-Mesh-Triangles")} | {
+    "ETag": {"description": "content address of the canonical request", "schema": {"type": "string"}},
+    "Server-Timing": {"description": "time of each stage (mesh, render)", "schema": {"type": "string"}},
+    "X-Cache": {"description": "hit or miss", "schema": {"type": "string"}}}
+
+
+def _check_size(body: RenderRequest, limit: int) -> None:
+    for key in ("width", "height"):
+        value = getattr(body, key)
+        if value > limit:
+            raise over_limit("max_image_size", limit, f"{key} {value} is over the limit of {limit} pixels",
+                             errors=[{"pointer": f"/{key}", "message": f"at most {limit}", "kind": "limit"}])
+
+
+@router.post("/render", operation_id="render", summary="Render a PNG preview of a scene",
+             response_class=Response, openapi_extra=request_body(RenderRequest, {"csg": RENDER_EXAMPLE}),
+             responses={200: {"description": "the picture", "headers": _HEADERS,
+                              "content": {MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}}}},
+                        304: {"description": "If-None-Match matched the ETag"},
+                        **errors(400, 401, 413, 415, 422, 503, 504)})
+async def render(request: Request, if_none_match: str | None = Header(
+        None, description="an ETag from an earlier answer: 304 when the picture would be the same")):
+    """Meshes the scene as `/v1/mesh` does and pictures it offscreen from a camera orbiting the
+    mesh's centre (Z-up; azimuth 0 looks from -y, elevation raises the camera, zoom 1 fits the
+    bounding sphere), shaded with the field's normals. Same limits and errors as `/v1/mesh`, plus
+    `SDF_MAX_IMAGE_SIZE` on `width` and `height`."""
+    svc = services(request)
+    timings = Timings()
+    body = await read_model(request, RenderRequest, svc.settings.max_body_bytes)
+    _check_size(body, svc.settings.max_image_size)
+    timings.lap("parse")
+    mesh_body = MeshRequest(scene=body.scene, resolution=body.resolution, bounds=body.bounds,
+                            booleans=body.booleans)
+    plan = await plan_mesh(mesh_body, svc.settings)
+    view = body.view()
+    key = content_key("render", mesh=plan.key, view=view)
+    timings.lap("validate")
+    etag = etag_of(key)
+    if matches(if_none_match, etag):
+        return not_modified(etag)
+    entry = await svc.cache.get(key)
+    timings.lap("cache", "hit" if entry else "miss")
+    svc.metrics.cache.labels("hit" if entry else "miss").inc()
+    hit = "hit" if entry is not None else "miss"
+    if entry is None:
+        result = await run(svc.pool, svc.metrics, "render",
+                           (plan.scene.node, plan.resolution, plan.bounds, plan.booleans, view),
+                           svc.settings.request_timeout_s, on_start=lambda: timings.lap("queue"))
+        for stage, seconds in result["timings"].items():
+            timings.add(stage, seconds)
+            svc.metrics.stage.labels(stage).observe(seconds)
+        entry = Entry(result["body"], {"vertices": result["vertices"], "triangles": result["triangles"],
+                                       "media_type": MEDIA_TYPE, "format": "png"})
+        await svc.cache.put(key, entry)
+    headers = {"ETag": etag, "X-Mesh-Vertices": str(entry.meta["vertices"]), "X-Cache": hit,
+               "X-Mesh-Triangles": str(entry.meta["triangles"]), "Server-Timing": timings.header(),
+               "Content-Disposition": 'inline; filename="render.png"'}
+    return Response(entry.body, media_type=MEDIA_TYPE, headers=headers)

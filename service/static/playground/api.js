@@ -1,0 +1,96 @@
+// Calls to this server only (relative URLs): /v1/mesh, or /v1/jobs + polling for long work.
+// Every answer that is not a file becomes an ApiError carrying the problem+json body.
+
+const KEY = "sdf-playground-api-key";
+const POLL_MS = 200;
+
+export class ApiError extends Error {
+  constructor(status, problem) {
+    super(problem?.detail || `HTTP ${status}`);
+    this.status = status;
+    this.problem = problem || {};
+  }
+}
+
+export const apiKey = {
+  get: () => localStorage.getItem(KEY) || "",
+  set: (value) => (value ? localStorage.setItem(KEY, value) : localStorage.removeItem(KEY)),
+};
+
+function headers(json = true) {
+  const out = json ? { "Content-Type": "application/json" } : {};
+  const key = apiKey.get();
+  if (key) out["X-API-Key"] = key;
+  return out;
+}
+
+async function problemOf(response) {
+  const type = response.headers.get("Content-Type") || "";
+  if (type.includes("json")) {
+    try { return await response.json(); } catch { /* fall through */ }
+  }
+  return { title: response.statusText, detail: `HTTP ${response.status} ${response.statusText}` };
+}
+
+async function call(url, options) {
+  const response = await fetch(url, options);
+  if (!response.ok) throw new ApiError(response.status, await problemOf(response));
+  return response;
+}
+
+// "mesh;dur=12.3, export;desc=x;dur=1" -> [{name, desc, ms}]
+export function serverTiming(header) {
+  if (!header) return [];
+  return header.split(",").map((part) => {
+    const [name, ...params] = part.trim().split(";");
+    const entry = { name: name.trim(), desc: "", ms: null };
+    for (const p of params) {
+      const [k, v = ""] = p.trim().split("=");
+      if (k === "dur") entry.ms = Number(v);
+      if (k === "desc") entry.desc = v.replace(/^"|"$/g, "");
+    }
+    return entry;
+  }).filter((e) => e.name);
+}
+
+async function asFile(response) {
+  return {
+    bytes: await response.arrayBuffer(),
+    type: response.headers.get("Content-Type"),
+    vertices: Number(response.headers.get("X-Mesh-Vertices")),
+    triangles: Number(response.headers.get("X-Mesh-Triangles")),
+    cache: response.headers.get("X-Cache"),
+    timings: serverTiming(response.headers.get("Server-Timing")),
+  };
+}
+
+export async function config() {
+  return (await call("/playground/config.json", { headers: headers(false) })).json();
+}
+
+export async function mesh(body, { signal } = {}) {
+  const response = await call("/v1/mesh", { method: "POST", headers: headers(), body: JSON.stringify(body), signal });
+  return asFile(response);
+}
+
+const sleep = (ms, signal) => new Promise((resolve, reject) => {
+  const timer = setTimeout(resolve, ms);
+  signal?.addEventListener("abort", () => { clearTimeout(timer); reject(signal.reason); }, { once: true });
+});
+
+// POST /v1/jobs, poll its Location (onProgress(fraction, status, id)), then fetch the result.
+export async function job(body, { signal, onProgress } = {}) {
+  const created = await (await call("/v1/jobs", {
+    method: "POST", headers: headers(), body: JSON.stringify(body), signal,
+  })).json();
+  const location = created.location || `/v1/jobs/${created.id}`;
+  onProgress?.(0, created.status, created.id);
+  for (;;) {
+    const state = await (await call(location, { headers: headers(false), signal })).json();
+    onProgress?.(state.progress ?? 0, state.status, created.id);
+    if (state.status === "done") break;
+    if (state.status === "failed") throw new ApiError(state.error?.status || 500, state.error);
+    await sleep(POLL_MS, signal);
+  }
+  return { ...(await asFile(await call(`${location}/result`, { headers: headers(false), signal }))), job: created.id };
+}
