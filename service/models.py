@@ -108,6 +108,7 @@ class VerifyRequest(_Envelope):
         "bounded booleans are checked over their own bounds")
 
 
+DEFAULT_RENDER_COLOR = "#d9a441"
 HexColor = Annotated[str, Field(pattern=r"^#[0-9a-fA-F]{6}$")]
 Unit = Annotated[float, Field(ge=0, le=1)]
 Color = HexColor | tuple[Unit, Unit, Unit]
@@ -128,14 +129,16 @@ class RenderRequest(_Envelope):
                            "looks from -y (the front), 90 from +x")
     elevation: float = Field(20, ge=-90, le=90, description="camera angle above the xy-plane, degrees")
     zoom: float = Field(1, gt=0, le=100, description="1 fits the mesh's bounding sphere; 2 is twice as close")
-    color: Color = Field("#d9a441", description="surface colour, '#rrggbb' or [r, g, b] in 0..1")
+    color: Color | None = Field(None, description="surface colour, '#rrggbb' or [r, g, b] in 0..1; by default "
+                                "the scene root's own `color`, else #d9a441")
     background: Color = Field("#ffffff", description="background colour, '#rrggbb' or [r, g, b] in 0..1")
     edges: bool = Field(False, description="draw the triangle edges too")
 
-    def view(self) -> dict:
-        """The camera and look, as ``sdf.render.render`` takes them."""
+    def view(self, scene_color=None) -> dict:
+        """The camera and look, as ``sdf.render.render`` takes them (``scene_color``: the root's)."""
         return {"width": self.width, "height": self.height, "azimuth": self.azimuth,
-                "elevation": self.elevation, "zoom": self.zoom, "color": self.color,
+                "elevation": self.elevation, "zoom": self.zoom,
+                "color": self.color or scene_color or DEFAULT_RENDER_COLOR,
                 "background": self.background, "edges": self.edges}
 
 

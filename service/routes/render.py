@@ -54,7 +54,7 @@ async def render(request: Request, if_none_match: str | None = Header(
     mesh_body = MeshRequest(scene=body.scene, resolution=body.resolution, bounds=body.bounds,
                             booleans=body.booleans)
     plan = await plan_mesh(mesh_body, svc.settings)
-    view = body.view()
+    view = body.view(plan.scene.canonical.get("color"))
     key = content_key("render", mesh=plan.key, view=view)
     timings.lap("validate")
     etag = etag_of(key)

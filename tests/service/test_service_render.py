@@ -41,6 +41,11 @@ def test_camera_and_colours_change_the_picture(client):
     assert (dark[0, 0] == 0).all()
     lit = dark[np.abs(dark).sum(axis=2) > 30]
     assert (lit[:, 1] >= lit[:, 0]).all() and lit[:, 1].mean() > 100  # green surface
+    # without a colour in the request, the scene root's own colour is used
+    red_scene = {**BODY, "background": "#000000", "scene": {**BODY["scene"], "color": "#ff0000"}}
+    red = picture(client.post("/v1/render", json=red_scene))
+    lit = red[np.abs(red).sum(axis=2) > 30]
+    assert (lit[:, 0] >= lit[:, 1]).all() and lit[:, 0].mean() > 100
 
 
 def test_etag_and_cache(client):
