@@ -52,8 +52,13 @@ def _rss_mib() -> float:
 
 
 def _peak_mib() -> float:
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return peak / (1024 * 1024) if sys.platform == "darwin" else peak / 1024  # bytes on macOS
+    """Peak RSS of this process plus, as if they all peaked at once, each worker process's peak
+    (an upper bound: forked workers share the parent's pages, and both figures count them)."""
+    from sdf.mesh.sparse import worker_count
+
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    workers = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * worker_count()
+    return (own + workers) / (1024 * 1024 if sys.platform == "darwin" else 1024)  # bytes on macOS
 
 
 def run_case(case: dict) -> dict:
@@ -206,10 +211,11 @@ def _header(meta: dict) -> str:
          f"{load(meta['load_end'])} at the end; {meta['wall_s']:.0f} s in all."),
         ("median s: median of `runs` whole meshing calls (ours: `sdf.mesh` with welding and "
          "normals; fogleman/sdf: `generate`, a triangle soup)."),
-        ("samples: grid samples evaluated (ours: normals' 6 per vertex not counted; fogleman: "
+        ("samples: grid samples evaluated (ours: the normals' gradient evaluations not counted; fogleman: "
          "every point passed to its field); primitive evals: Σ samples × primitives in the "
          "(pruned) tree."),
-        ("peak RSS: `ru_maxrss` of the fresh child process of each case; Δ RSS: the peak less "
+        ("peak RSS: `ru_maxrss` of the fresh child process of each case, plus its worker processes' "
+         "peak times their number (an upper bound); Δ RSS: the peak less "
          f"the child's resident set after imports and a warm-up mesh at {WARMUP_RESOLUTION}³."),
         "dense / this, fogleman / this: their median seconds over this row's (> 1: this row is faster).",
     ]

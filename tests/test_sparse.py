@@ -129,16 +129,21 @@ def test_progress_reaches_one_and_is_monotone():
 
 MEMORY_SCRIPT = """
 import resource, sys, sdf
+from sdf.mesh.sparse import worker_count
 mesh = sdf.mesh(sdf.load({"type": "sphere", "radius": 1}), int(sys.argv[1]))
-print(len(mesh.faces), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+own, child = (resource.getrusage(who).ru_maxrss for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+print(len(mesh.faces), own, child, worker_count())
 """
 
 
 def test_sphere_at_768_stays_under_1_5_gb():
+    """Peak RSS of the process plus, as if all peaked at once, each worker process's peak (an
+    upper bound: forked workers share the parent's pages, which both RSS figures count)."""
     out = subprocess.run([sys.executable, "-c", MEMORY_SCRIPT, "768"], check=True,
                          capture_output=True, text=True, timeout=600).stdout.split()
-    triangles, peak_kib = int(out[0]), int(out[1])
+    triangles, own_kib, child_kib, workers = (int(x) for x in out)
     assert triangles > 4_000_000
+    peak_kib = own_kib + workers * child_kib
     assert peak_kib < 1.5 * 1024 * 1024, f"peak RSS {peak_kib / 1024:.0f} MiB"
 
 
