@@ -7,6 +7,7 @@ defaults, flags override them) and shows a progress bar on stderr.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -15,6 +16,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 import sdf
+from sdf.cluster import dask_executor
 from sdf.mesh import METHODS
 
 
@@ -39,8 +41,9 @@ def _mesh(args) -> int:
         def progress(fraction: float) -> None:
             bar.update(round(100 * fraction) - bar.n)
 
-        mesh = sdf.mesh(node, resolution=resolution, bounds=request.get("bounds"),
-                        method=args.method, progress=progress)
+        with dask_executor(args.dask) if args.dask else contextlib.nullcontext() as executor:
+            mesh = sdf.mesh(node, resolution=resolution, bounds=request.get("bounds"),
+                            method=args.method, progress=progress, executor=executor)
         progress(1.0)
     data = mesh.export(fmt)
     if args.output:
@@ -78,6 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("-f", "--format", choices=sorted(sdf.EXPORTERS), help="format (default: from -o, else glb)")
     m.add_argument("-r", "--resolution", type=int, help="cells along the longest side (default 128)")
     m.add_argument("-m", "--method", choices=METHODS, default="auto")
+    m.add_argument("--dask", metavar="ADDRESS",
+                   help="run the sparse mesher's blocks on the Dask scheduler at ADDRESS (tcp://host:8786)")
     m.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
     m.set_defaults(run=_mesh)
     v = sub.add_parser("validate", help="validate a scene and print its node count, depth and bounds")

@@ -49,9 +49,6 @@ async def lifespan(app: FastAPI):
     else:
         svc.cache = MemoryCache(settings.cache_bytes) if settings.cache_bytes else NoCache()
         store = MemoryJobStore()
-    if settings.dask_scheduler:
-        log.warning("SDF_DASK_SCHEDULER is set, but the engine has no distributed block executor yet: "
-                    "meshing stays on the local worker processes")
     svc.pool = Pool(settings.workers, settings.queue,
                     on_restart=lambda reason: svc.metrics.restarts.labels(reason).inc())
     await svc.pool.start()

@@ -16,6 +16,7 @@ import time
 import uuid
 
 from service.cache import Entry
+from service.cluster import scheduler_for
 from service.problems import Problem
 from service.work import task_problem
 from service.workers import Saturated, TaskFailed, TimedOut, WorkerLost
@@ -164,7 +165,8 @@ class Jobs:
                 self._tasks.add(task)
                 task.add_done_callback(self._tasks.discard)
 
-        args = (plan.scene.node, plan.resolution, plan.bounds, plan.format, plan.booleans)
+        args = (plan.scene.node, plan.resolution, plan.bounds, plan.format, plan.booleans,
+                scheduler_for(self.settings, plan.resolution))
         timeout = self.settings.job_timeout_s
         try:
             result = await self.pool.run("mesh", args, timeout, counted=False, on_progress=progressed,

@@ -50,6 +50,7 @@ class Settings(BaseSettings):
     api_key: str | None = Field(None, description="when set, every /v1 call needs header X-API-Key")
     redis_url: str | None = Field(None, description="shared cache and job state; in-process when unset")
     dask_scheduler: str | None = Field(None, description="Dask scheduler for blocks of large meshes")
+    dask_min_resolution: int = Field(384, ge=2, description="smallest resolution meshed on the Dask cluster")
     log_level: str = Field("info", description="level of the JSON logs")
 
     @field_validator("cors_origins", mode="before")

@@ -17,6 +17,7 @@ import traceback
 import numpy as np
 
 import sdf
+from service.cluster import mesh_field
 
 NICE = 5  # workers yield the CPU to the event loop, so /healthz stays fast when cores are full
 PROGRESS_INTERVAL_S = 0.05  # send progress at most this often
@@ -38,9 +39,10 @@ class _Progress:
             self._conn.send(("progress", float(min(max(fraction, 0.0), 1.0))))
 
 
-def mesh_task(node, resolution, bounds, fmt, booleans="field", progress=None) -> dict:
+def mesh_task(node, resolution, bounds, fmt, booleans="field", scheduler=None, progress=None) -> dict:
     """Mesh and export; returns the file and what the response headers need. With
-    ``booleans="exact"`` sharp booleans are built by manifold3d (``sdf.verify.mesh_exact``)."""
+    ``booleans="exact"`` sharp booleans are built by manifold3d (``sdf.verify.mesh_exact``);
+    with a Dask ``scheduler`` address the blocks run on that cluster (``service.cluster``)."""
     start = time.perf_counter()
     box = None if bounds is None else {"min": list(bounds[0]), "max": list(bounds[1])}
     if booleans == "exact":
@@ -48,7 +50,7 @@ def mesh_task(node, resolution, bounds, fmt, booleans="field", progress=None) ->
 
         mesh = mesh_exact(node, resolution, box)
     else:
-        mesh = sdf.mesh(node, resolution=resolution, bounds=box, progress=progress)
+        mesh = mesh_field(node, resolution, box, progress, scheduler)
     meshed = time.perf_counter()
     body = mesh.export(fmt)
     exported = time.perf_counter()

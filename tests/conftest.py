@@ -22,3 +22,27 @@ def pytest_terminal_summary(terminalreporter, config):
     write(f"{'shape':24} {'exact':>10} {'measured':>10} {'rel. error':>11} {'euler':>6}")
     for name, exact, measured, error, euler, expected in sorted(rows):
         write(f"{name:24} {exact:10.5f} {measured:10.5f} {error:+11.3%} {euler:4d}/{expected}")
+
+
+@pytest.fixture(scope="session")
+def dask_cluster():
+    """A Dask LocalCluster of 2 worker processes (one thread each) on loopback, no dashboard."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        yield cluster
+
+
+
+def tasks_executed(cluster) -> int:
+    """How many tasks the cluster's workers have run so far (all workers together)."""
+    from distributed import Client
+
+    with Client(cluster.scheduler_address, set_as_default=False) as client:
+        return sum(client.run(lambda dask_worker: dask_worker.state.executed_count).values())
+
+
+@pytest.fixture(scope="session")
+def dask_tasks_executed():
+    """``tasks_executed(cluster)``, for tests that check work really ran on the cluster."""
+    return tasks_executed

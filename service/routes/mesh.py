@@ -8,6 +8,7 @@ from fastapi.responses import Response
 import sdf
 from service.body import read_model
 from service.cache import Entry
+from service.cluster import scheduler_for
 from service.deps import errors, request_body, require_api_key, services
 from service.models import MeshRequest
 from service.scenes import MeshPlan, plan_mesh
@@ -68,7 +69,8 @@ async def produce(request: Request, plan: MeshPlan, timings: Timings) -> tuple[E
     if cached is not None:
         return cached, "hit"
     result = await run(svc.pool, svc.metrics, "mesh",
-                       (plan.scene.node, plan.resolution, plan.bounds, plan.format, plan.booleans),
+                       (plan.scene.node, plan.resolution, plan.bounds, plan.format, plan.booleans,
+                        scheduler_for(svc.settings, plan.resolution)),
                        svc.settings.request_timeout_s, on_start=lambda: timings.lap("queue"))
     for stage in ("mesh", "export"):
         timings.add(stage, result["timings"][stage])
