@@ -52,7 +52,7 @@ def dask_executor(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> Iterato
         client.close()
 
 
-def shared_executor(address: str, timeout_s: float = CONNECT_TIMEOUT_S):
+def shared_executor(address: str, timeout_s: float | None = None):
     """An executor on one connection per address, kept for the life of the process (the
     service's workers mesh many requests: a new client each time would cost ~0.1 s)."""
     with _lock:
@@ -61,7 +61,7 @@ def shared_executor(address: str, timeout_s: float = CONNECT_TIMEOUT_S):
             _clients.pop(address, None)
             client = None
         if client is None:
-            client = _clients[address] = _connect(address, timeout_s)
+            client = _clients[address] = _connect(address, timeout_s or CONNECT_TIMEOUT_S)
     return client.get_executor(pure=False)
 
 
