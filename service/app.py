@@ -53,6 +53,7 @@ async def lifespan(app: FastAPI):
                     on_restart=lambda reason: svc.metrics.restarts.labels(reason).inc())
     await svc.pool.start()
     svc.jobs = Jobs(store, svc.pool, svc.cache, settings, svc.metrics)
+    await svc.jobs.start()
     svc.metrics.bind(svc.pool, svc.cache, svc.jobs)
     log.info("ready", extra={"fields": {"workers": settings.workers, "queue": settings.queue,
                                         "cache": svc.cache.backend, "jobs": store.backend}})

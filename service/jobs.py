@@ -5,6 +5,11 @@ A job is queued, then running (with the mesher's progress), then done or failed;
 and their results expire ``SDF_JOB_TTL_S`` seconds after they finish. The process that accepted
 a job runs it; jobs wait for a worker in the same FIFO as requests but do not count against
 ``SDF_QUEUE`` (they are bounded by ``SDF_MAX_JOBS`` instead).
+
+With a shared store each replica records a heartbeat (``sdf:replica:<id>``, refreshed every
+``SDF_JOB_HEARTBEAT_S``, expiring after ``MISSED_BEATS`` of them) and stamps its jobs with its id:
+a queued or running job whose owner's heartbeat has expired is reported failed by any replica,
+instead of staying "running" until its time to live.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from service.workers import Saturated, TaskFailed, TimedOut, WorkerLost
 log = logging.getLogger("service.jobs")
 SAVE_INTERVAL_S = 0.25  # progress reaches a shared store at most this often
 FINISHED_KEPT = 1000  # the in-process store keeps at most this many finished jobs
+MISSED_BEATS = 3  # a replica silent for this many heartbeats is taken for dead
 
 
 class MemoryJobStore:
@@ -59,6 +65,15 @@ class MemoryJobStore:
     async def get_result(self, job_id: str) -> Entry | None:
         return self._results.get(job_id)
 
+    async def beat(self, owner: str, ttl_s: float) -> None:
+        pass  # one process: its jobs die with it, and so does this store
+
+    async def alive(self, owner: str) -> bool:
+        return True
+
+    async def forget(self, owner: str) -> None:
+        pass
+
 
 class RedisJobStore:
     backend = "redis"
@@ -80,6 +95,15 @@ class RedisJobStore:
         data = await self._redis.get(f"sdf:job:{job_id}:result")
         return None if data is None else Entry.unpack(data)
 
+    async def beat(self, owner: str, ttl_s: float) -> None:
+        await self._redis.set(f"sdf:replica:{owner}", "1", px=max(1, int(ttl_s * 1000)))
+
+    async def alive(self, owner: str) -> bool:
+        return bool(await self._redis.exists(f"sdf:replica:{owner}"))
+
+    async def forget(self, owner: str) -> None:
+        await self._redis.delete(f"sdf:replica:{owner}")
+
 
 class Jobs:
     """Accepts, runs and reports jobs."""
@@ -90,6 +114,22 @@ class Jobs:
         self.active = 0
         self._live: dict[str, dict] = {}  # jobs running here: fresher than the store
         self._tasks: set[asyncio.Task] = set()
+        self.owner = uuid.uuid4().hex  # this replica, in the jobs it runs and its heartbeat
+        self._heart: asyncio.Task | None = None
+
+    async def start(self) -> None:
+        """Starts the heartbeat (a shared store only: in-process jobs cannot outlive us)."""
+        if self.store.backend != "memory":
+            self._heart = asyncio.create_task(self._beat_forever())
+
+    async def _beat_forever(self) -> None:
+        every = self.settings.job_heartbeat_s
+        while True:
+            try:
+                await self.store.beat(self.owner, every * MISSED_BEATS)
+            except Exception as exc:  # noqa: BLE001 - Redis gone: jobs report 503 meanwhile
+                log.warning("job heartbeat failed: %s", exc)
+            await asyncio.sleep(every)
 
     @property
     def backend(self) -> str:
@@ -108,13 +148,14 @@ class Jobs:
         job = {"id": uuid.uuid4().hex, "status": "queued", "progress": 0.0, "format": plan.format,
                "media_type": media_type, "key": plan.key, "created_at": now, "started_at": None,
                "finished_at": None, "expires_at": None, "vertices": None, "triangles": None,
-               "error": None, "timings": {}}
+               "error": None, "timings": {}, "owner": self.owner}
         cached = await self.cache.get(plan.key)
         if cached is not None:
             self.metrics.cache.labels("hit").inc()
             await self._finish(job, cached)
             return job
         self.metrics.cache.labels("miss").inc()
+        await self.store.beat(self.owner, self.settings.job_heartbeat_s * MISSED_BEATS)
         await self.store.save(job, self._active_ttl())
         self.active += 1
         self._live[job["id"]] = job
@@ -125,7 +166,14 @@ class Jobs:
 
     async def get(self, job_id: str) -> dict | None:
         live = self._live.get(job_id)
-        return dict(live) if live is not None else await self.store.get(job_id)
+        if live is not None:
+            return dict(live)
+        job = await self.store.get(job_id)
+        if (job is not None and job["status"] in ("queued", "running") and job.get("owner")
+                and job["owner"] != self.owner and not await self.store.alive(job["owner"])):
+            await self._fail(job, Problem(503, "the replica running this job stopped before it finished; "
+                                          "submit it again", "worker-lost"))
+        return job
 
     async def result(self, job_id: str) -> Entry | None:
         return await self.store.get_result(job_id)
@@ -191,7 +239,14 @@ class Jobs:
             self._live.pop(job["id"], None)
 
     async def close(self) -> None:
+        if self._heart is not None:
+            self._heart.cancel()
         for task in list(self._tasks):
             task.cancel()
         if self._tasks:
             await asyncio.gather(*self._tasks, return_exceptions=True)
+        if self._heart is not None:
+            try:
+                await self.store.forget(self.owner)
+            except Exception:  # noqa: BLE001 - the key expires by itself
+                pass

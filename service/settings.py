@@ -43,6 +43,8 @@ class Settings(BaseSettings):
     cache_bytes: int = Field(256 * 1024 * 1024, ge=0, description="in-process cache budget; 0 = off")
     cache_ttl_s: int = Field(24 * 3600, ge=1, description="lifetime of a cached result in Redis")
     job_ttl_s: int = Field(3600, ge=1, description="how long finished jobs and results are kept")
+    job_heartbeat_s: float = Field(5.0, gt=0, le=3600, description="how often a replica records that it is "
+                                   "alive (Redis); its unfinished jobs fail after 3 missed beats")
 
     # wiring
     cors_origins: Annotated[list[str], NoDecode] = Field(

@@ -68,7 +68,8 @@ def run_server(env: dict | None = None, startup_s: float = 30.0):
         process.log_path = log.name
         yield base, process
     finally:
-        os.kill(process.pid, signal.SIGTERM)
+        if process.poll() is None:  # a test may have killed it already
+            os.kill(process.pid, signal.SIGTERM)
         try:
             process.wait(15)
         except subprocess.TimeoutExpired:

@@ -114,7 +114,8 @@ def test_every_setting_of_the_contract_is_read_from_the_environment(monkeypatch)
             "SDF_MAX_BODY_BYTES": "2048", "SDF_REQUEST_TIMEOUT_S": "1.5", "SDF_WORKERS": "3", "SDF_QUEUE": "0",
             "SDF_CORS_ORIGINS": "https://x.example", "SDF_API_KEY": "k", "SDF_REDIS_URL": "redis://127.0.0.1:1/0",
             "SDF_DASK_SCHEDULER": "tcp://127.0.0.1:8786", "SDF_CACHE_BYTES": "0", "SDF_JOB_TTL_S": "7",
-            "SDF_JOB_TIMEOUT_S": "8.0", "SDF_MAX_JOBS": "2", "SDF_CACHE_TTL_S": "9", "SDF_LOG_LEVEL": "debug"}
+            "SDF_JOB_TIMEOUT_S": "8.0", "SDF_MAX_JOBS": "2", "SDF_CACHE_TTL_S": "9", "SDF_LOG_LEVEL": "debug",
+            "SDF_DASK_MIN_RESOLUTION": "300", "SDF_JOB_HEARTBEAT_S": "2.5"}
     for key, value in spec.items():
         monkeypatch.setenv(key, value)
     settings = Settings()
