@@ -78,3 +78,60 @@ def run_server(env: dict | None = None, startup_s: float = 30.0):
         log.close()
 
 
+
+
+NGINX_CONF = ROOT / "service" / "deploy" / "nginx.conf"
+
+
+def local_nginx_conf(folder: Path, upstreams: list[str], port: int) -> Path:
+    """docker-compose's nginx.conf with loopback upstreams and port, and its files in ``folder``."""
+    import re
+
+    text = NGINX_CONF.read_text()
+    servers = "\n".join(f"        server {u} max_fails=3 fail_timeout=5s;" for u in upstreams)
+    text, count = re.subn(r"^ *server api:8000.*$", servers, text, flags=re.M)
+    assert count == 1 and "listen 80;" in text, "nginx.conf changed shape: update local_nginx_conf"
+    text = text.replace("listen 80;", f"listen 127.0.0.1:{port};")
+    text = text.replace("pid /tmp/nginx.pid;", f"pid {folder}/nginx.pid;")
+    temp = "".join(f"    {kind}_temp_path {folder}/{kind};\n"
+                   for kind in ("client_body", "proxy", "fastcgi", "uwsgi", "scgi"))
+    text = text.replace("http {\n", "http {\n" + temp, 1)
+    path = folder / "nginx.conf"
+    path.write_text(text)
+    folder.chmod(0o777)  # nginx's workers drop to an unprivileged user when started as root
+    return path
+
+
+@contextlib.contextmanager
+def run_nginx(binary: str, upstreams: list[str]):
+    """nginx in the foreground on a free loopback port in front of ``upstreams``; yields its URL."""
+    folder = Path(tempfile.mkdtemp(prefix="sdf-nginx-"))
+    port = free_port()
+    conf = local_nginx_conf(folder, upstreams, port)
+    log = open(folder / "stderr.log", "w")
+    process = subprocess.Popen([binary, "-c", str(conf), "-p", str(folder), "-g", "daemon off;"],
+                               stdout=log, stderr=subprocess.STDOUT)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 10
+        while True:
+            if process.poll() is not None:
+                raise RuntimeError(f"nginx exited: {(folder / 'stderr.log').read_text()[-2000:]}")
+            try:
+                if httpx.get(base + "/nginx-health", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError("nginx did not start")
+            time.sleep(0.05)
+        yield base
+    finally:
+        if process.poll() is None:
+            os.kill(process.pid, signal.SIGQUIT)  # graceful: the master stops its workers
+        try:
+            process.wait(10)
+        except subprocess.TimeoutExpired:
+            os.kill(process.pid, signal.SIGKILL)
+            process.wait(5)
+        log.close()

@@ -1,0 +1,28 @@
+# The sdf service image: the API (`python -m service`), and the Dask scheduler and workers of
+# docker-compose.yml (`dask scheduler`, `dask worker`: the workers import the same `sdf`).
+# Build: docker build -t sdf-service .   Run: docker run -p 8000:8000 sdf-service
+#
+# The project is installed in place (editable) under /app: the service reads the committed
+# openapi/ folder beside its package, and every process of the image imports the same code.
+
+FROM python:3.11-slim-bookworm AS build
+ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1 PIP_ROOT_USER_ACTION=ignore
+RUN python -m venv /opt/venv
+WORKDIR /app
+COPY pyproject.toml README.md ./
+COPY sdf ./sdf
+COPY service ./service
+COPY openapi ./openapi
+RUN /opt/venv/bin/pip install -e ".[dask]"
+
+FROM python:3.11-slim-bookworm
+ENV PATH=/opt/venv/bin:$PATH PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1
+RUN useradd --system --uid 10001 --create-home --shell /usr/sbin/nologin sdf
+COPY --from=build /opt/venv /opt/venv
+COPY --from=build /app /app
+WORKDIR /app
+USER 10001
+EXPOSE 8000
+HEALTHCHECK --interval=15s --timeout=5s --start-period=30s --retries=3 \
+  CMD ["python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=4)"]
+CMD ["python", "-m", "service", "--host", "0.0.0.0", "--port", "8000"]
