@@ -248,5 +248,5 @@ class Jobs:
         if self._heart is not None:
             try:
                 await self.store.forget(self.owner)
-            except Exception:  # noqa: BLE001 - the key expires by itself
-                pass
+            except Exception as exc:  # noqa: BLE001 - the key expires by itself
+                log.info("could not remove the heartbeat: %s", exc)

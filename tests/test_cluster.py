@@ -51,9 +51,8 @@ def test_cluster_workers_import_this_checkout(dask_cluster):
 
 
 def test_unreachable_scheduler_names_the_address():
-    with pytest.raises(ConnectionError, match="127.0.0.1:9"):
-        with dask_executor("tcp://127.0.0.1:9", timeout_s=1):
-            pass
+    with pytest.raises(ConnectionError, match="127.0.0.1:9"), dask_executor("tcp://127.0.0.1:9", timeout_s=1):
+        pass
 
 
 def test_command_line_meshes_on_the_cluster(dask_cluster, tmp_path):
