@@ -50,13 +50,11 @@ async def lifespan(app: FastAPI):
     else:
         svc.cache = MemoryCache(settings.cache_bytes) if settings.cache_bytes else NoCache()
         store = MemoryJobStore()
-    if settings.dask_scheduler:
-        log.warning("SDF_DASK_SCHEDULER is set, but the engine has no distributed block executor yet: "
-                    "meshing stays on the local worker processes")
     svc.pool = Pool(settings.workers, settings.queue,
                     on_restart=lambda reason: svc.metrics.restarts.labels(reason).inc())
     await svc.pool.start()
     svc.jobs = Jobs(store, svc.pool, svc.cache, settings, svc.metrics)
+    await svc.jobs.start()
     svc.metrics.bind(svc.pool, svc.cache, svc.jobs)
     log.info("ready", extra={"fields": {"workers": settings.workers, "queue": settings.queue,
                                         "cache": svc.cache.backend, "jobs": store.backend}})

@@ -44,6 +44,8 @@ class Settings(BaseSettings):
     cache_bytes: int = Field(256 * 1024 * 1024, ge=0, description="in-process cache budget; 0 = off")
     cache_ttl_s: int = Field(24 * 3600, ge=1, description="lifetime of a cached result in Redis")
     job_ttl_s: int = Field(3600, ge=1, description="how long finished jobs and results are kept")
+    job_heartbeat_s: float = Field(5.0, gt=0, le=3600, description="how often a replica records that it is "
+                                   "alive (Redis); its unfinished jobs fail after 3 missed beats")
 
     # wiring
     cors_origins: Annotated[list[str], NoDecode] = Field(
@@ -51,6 +53,7 @@ class Settings(BaseSettings):
     api_key: str | None = Field(None, description="when set, every /v1 call needs header X-API-Key")
     redis_url: str | None = Field(None, description="shared cache and job state; in-process when unset")
     dask_scheduler: str | None = Field(None, description="Dask scheduler for blocks of large meshes")
+    dask_min_resolution: int = Field(384, ge=2, description="smallest resolution meshed on the Dask cluster")
     log_level: str = Field("info", description="level of the JSON logs")
     playground_job_resolution: int = Field(
         160, ge=2, description="the playground (GET /) meshes at this resolution or above through /v1/jobs")
