@@ -33,6 +33,8 @@ def _mesh(args) -> int:
         raise ValueError(f"unknown format {fmt!r}; use one of {', '.join(sdf.EXPORTERS)}")
     node = sdf.load(request["scene"])
     resolution = args.resolution or request.get("resolution", 128)
+    decimate = args.decimate if args.decimate is not None else request.get("decimate")
+    smooth = args.smooth if args.smooth is not None else request.get("smooth")
     started = time.perf_counter()
     with tqdm(total=100, unit="%", disable=args.quiet, file=sys.stderr,
               bar_format="{l_bar}{bar}| {elapsed}<{remaining}") as bar:
@@ -40,7 +42,7 @@ def _mesh(args) -> int:
             bar.update(round(100 * fraction) - bar.n)
 
         mesh = sdf.mesh(node, resolution=resolution, bounds=request.get("bounds"),
-                        method=args.method, progress=progress)
+                        method=args.method, progress=progress, decimate=decimate, smooth=smooth)
         progress(1.0)
     data = mesh.export(fmt)
     if args.output:
@@ -78,6 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("-f", "--format", choices=sorted(sdf.EXPORTERS), help="format (default: from -o, else glb)")
     m.add_argument("-r", "--resolution", type=int, help="cells along the longest side (default 128)")
     m.add_argument("-m", "--method", choices=METHODS, default="auto")
+    m.add_argument("--decimate", type=float, metavar="FRACTION",
+                   help="keep about this fraction of the triangles, in (0, 1]; the mesh stays closed, "
+                        "manifold and of the same volume")
+    m.add_argument("--smooth", type=int, metavar="N", help="Taubin smoothing iterations (volume-preserving)")
     m.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
     m.set_defaults(run=_mesh)
     v = sub.add_parser("validate", help="validate a scene and print its node count, depth and bounds")

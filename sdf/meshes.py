@@ -189,7 +189,9 @@ class Mesh:
             raise ValueError(f"manifold3d rejected the mesh: {status.name}")
 
     def report(self) -> dict:
-        """Counts and measures as a JSON-ready dict (``bounds`` is None when empty)."""
+        """Counts and measures as a JSON-ready dict (``bounds`` is None when empty): vertices,
+        triangles, volume, area, Euler characteristic, genus, components, bounds, min/max edge
+        length, ``closed`` (:meth:`is_closed`) and ``manifold`` (manifold3d accepts it)."""
         lo, hi = self.bounds
         lengths = self._edge_lengths
         return {
@@ -204,4 +206,14 @@ class Mesh:
             "min_edge_length": float(lengths.min()) if lengths.size else 0.0,
             "max_edge_length": float(lengths.max()) if lengths.size else 0.0,
             "closed": self.is_closed(),
+            "manifold": self._manifold3d_accepts(),
         }
+
+    def _manifold3d_accepts(self) -> bool:
+        if len(self.faces) == 0:
+            return False
+        try:
+            self.check_manifold3d()
+        except ValueError:
+            return False
+        return True

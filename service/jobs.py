@@ -164,12 +164,14 @@ class Jobs:
                 self._tasks.add(task)
                 task.add_done_callback(self._tasks.discard)
 
-        args = (plan.scene.node, plan.resolution, plan.bounds, plan.format, plan.booleans)
+        args = (plan.scene.node, plan.resolution, plan.bounds, plan.format, plan.booleans,
+                plan.decimate, plan.smooth)
         timeout = self.settings.job_timeout_s
         try:
             result = await self.pool.run("mesh", args, timeout, counted=False, on_progress=progressed,
                                          on_start=started)
             entry = Entry(result["body"], {"vertices": result["vertices"], "triangles": result["triangles"],
+                                           "volume": result["volume"], "area": result["area"],
                                            "media_type": job["media_type"], "format": plan.format,
                                            "timings": result["timings"]})
             await self.cache.put(plan.key, entry)

@@ -56,24 +56,12 @@ class MeshRequest(_Envelope):
         "manifold3d from their children's meshes, so intersection curves stay crisp (smooth booleans "
         "and everything else stay in the field); the mesh is still closed and manifold")
     decimate: float | None = Field(
-        None, gt=0, le=1, description="fraction of triangles to keep; only 1 (keep all) for now")
-    smooth: int | None = Field(None, ge=0, description="smoothing iterations; only 0 for now")
-
-    @field_validator("decimate")
-    @classmethod
-    def _decimate_available(cls, value):
-        if value is not None and value != 1:
-            raise ValueError(f"decimate={value} is not available yet on this server; leave it out "
-                             "(or send 1 to keep every triangle)")
-        return value
-
-    @field_validator("smooth")
-    @classmethod
-    def _smooth_available(cls, value):
-        if value:
-            raise ValueError(f"smooth={value} is not available yet on this server; leave it out "
-                             "(or send 0)")
-        return value
+        None, gt=0, le=1, description="fraction of triangles to keep, in (0, 1]; the decimated mesh "
+        "is still closed and manifold, of the same genus and components, and its volume is restored to "
+        "the undecimated mesh's", examples=[0.1])
+    smooth: int | None = Field(
+        None, ge=0, description="iterations of Taubin smoothing (volume-preserving; done before "
+        "decimating); at most the server's SDF_MAX_SMOOTH_ITERATIONS (413 past it)", examples=[10])
 
 
 class EvaluateRequest(_Envelope):

@@ -43,6 +43,8 @@ class MeshPlan:
     format: str
     key: str  # content address of the request: the ETag and the cache key
     booleans: str = "field"  # "field" or "exact" (sharp booleans by manifold3d)
+    decimate: float | None = None  # fraction of triangles to keep (None: all)
+    smooth: int | None = None  # Taubin iterations (None: none)
 
 
 @lru_cache(maxsize=1)
@@ -129,9 +131,19 @@ def content_key(op: str, **parts) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def _check_smooth(smooth: int | None, settings: Settings) -> None:
+    if smooth is not None and smooth > settings.max_smooth_iterations:
+        limit = settings.max_smooth_iterations
+        raise over_limit("max_smooth_iterations", limit,
+                         f"smooth {smooth} is over the limit of {limit} iterations; ask for fewer, or use a "
+                         "server with a higher SDF_MAX_SMOOTH_ITERATIONS",
+                         errors=[{"pointer": "/smooth", "message": f"at most {limit}", "kind": "limit"}])
+
+
 async def plan_mesh(request: MeshRequest, settings: Settings) -> MeshPlan:
     """Everything a worker needs to mesh, checked; 413/422 problems otherwise."""
     resolution = resolution_for(request.resolution, settings)
+    _check_smooth(request.smooth, settings)
     scene = await check_scene(request.scene, settings)
     bounds = None if request.bounds is None else (request.bounds.min, request.bounds.max)
     _check_bounds(scene, bounds)  # given bounds are finite and ordered already (service.models.Bounds)
@@ -140,7 +152,7 @@ async def plan_mesh(request: MeshRequest, settings: Settings) -> MeshPlan:
                       format=request.format, booleans=request.booleans,
                       decimate=request.decimate or 1.0, smooth=request.smooth or 0)
     return MeshPlan(scene=scene, resolution=resolution, bounds=bounds, format=request.format, key=key,
-                    booleans=request.booleans)
+                    booleans=request.booleans, decimate=request.decimate, smooth=request.smooth)
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,8 @@ class Settings(BaseSettings):
     max_nodes: int = Field(10_000, ge=1, description="most nodes in one scene")
     max_depth: int = Field(128, ge=1, description="deepest nesting of nodes (the root alone is 1)")
     max_points: int = Field(100_000, ge=1, description="most points in one /v1/evaluate request")
+    max_smooth_iterations: int = Field(100, ge=0, description="most Taubin smoothing iterations a "
+                                       "request may ask for")
     max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024, description="largest request body, bytes")
     request_timeout_s: float = Field(60.0, gt=0, description="time limit of a request's work")
     job_timeout_s: float = Field(600.0, gt=0, description="time limit of one job's work")

@@ -38,9 +38,11 @@ class _Progress:
             self._conn.send(("progress", float(min(max(fraction, 0.0), 1.0))))
 
 
-def mesh_task(node, resolution, bounds, fmt, booleans="field", progress=None) -> dict:
-    """Mesh and export; returns the file and what the response headers need. With
-    ``booleans="exact"`` sharp booleans are built by manifold3d (``sdf.verify.mesh_exact``)."""
+def mesh_task(node, resolution, bounds, fmt, booleans="field", decimate=None, smooth=None,
+              progress=None) -> dict:
+    """Mesh, post-process and export; returns the file and what the response headers need. With
+    ``booleans="exact"`` sharp booleans are built by manifold3d (``sdf.verify.mesh_exact``);
+    ``smooth`` and ``decimate`` go through ``sdf.post.postprocess`` (timed as stage "post")."""
     start = time.perf_counter()
     box = None if bounds is None else {"min": list(bounds[0]), "max": list(bounds[1])}
     if booleans == "exact":
@@ -50,10 +52,26 @@ def mesh_task(node, resolution, bounds, fmt, booleans="field", progress=None) ->
     else:
         mesh = sdf.mesh(node, resolution=resolution, bounds=box, progress=progress)
     meshed = time.perf_counter()
+    if decimate or smooth:
+        mesh = _postprocess(mesh, node, resolution, box, booleans, decimate, smooth)
+    post = time.perf_counter()
     body = mesh.export(fmt)
     exported = time.perf_counter()
     return {"body": body, "vertices": len(mesh.vertices), "triangles": len(mesh.faces),
-            "timings": {"mesh": meshed - start, "export": exported - meshed}}
+            "volume": mesh.volume, "area": mesh.area,
+            "timings": {"mesh": meshed - start, "post": post - meshed, "export": exported - post}}
+
+
+def _postprocess(mesh, node, resolution, box, booleans, decimate, smooth):
+    """``sdf.post.postprocess`` with normals from the field, at the step that ``sdf.mesh`` uses;
+    an exact-boolean mesh is not the field's zero set at its crisp edges: normals from the mesh."""
+    from sdf.mesh.grid import make_grid, mesh_bounds
+    from sdf.post import postprocess
+
+    if booleans == "exact":
+        return postprocess(mesh, decimate, smooth)
+    eps = make_grid(*mesh_bounds(node, resolution, box), resolution).normal_eps
+    return postprocess(mesh, decimate, smooth, node=node, eps=eps)
 
 
 def _json_numbers(array: np.ndarray) -> list:

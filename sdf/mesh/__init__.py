@@ -10,6 +10,7 @@ from sdf.mesh.dense import mesh_dense
 from sdf.mesh.grid import make_grid, mesh_bounds
 from sdf.mesh.sparse import SparseStats, mesh_sparse
 from sdf.meshes import Mesh
+from sdf.post import check_options, postprocess
 
 METHODS = ("auto", "dense", "sparse")
 
@@ -22,14 +23,17 @@ def _check(resolution: int, method: str) -> None:
 
 
 def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto",
-         progress=None, dtype=np.float64, executor=None, stats: SparseStats | None = None) -> Mesh:
+         progress=None, dtype=np.float64, executor=None, stats: SparseStats | None = None,
+         decimate: float | None = None, smooth: int | None = None) -> Mesh:
     """Polygonize ``node`` over ``bounds`` with ``resolution`` cells along the longest side.
 
     The mesh is closed (capped at the bounds), outward-oriented, welded, without degenerate
     triangles, with normals from the field gradient. ``progress`` is called with the fraction of
     the work done. ``"sparse"`` (and ``"auto"``) prunes by interval bounds and gives the same
     mesh as ``"dense"``; its blocks run on ``executor`` (a thread pool of 2 by default), and
-    ``stats`` (a SparseStats) receives what the pruning saved.
+    ``stats`` (a SparseStats) receives what the pruning saved. ``smooth`` (Taubin iterations)
+    and ``decimate`` (fraction of triangles to keep, in (0, 1]) post-process the mesh with
+    :func:`sdf.post.postprocess`: it stays closed, manifold and of the same volume.
 
     >>> from sdf.nodes import Sphere
     >>> m = mesh(Sphere(radius=1.0), resolution=32)
@@ -37,6 +41,7 @@ def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto",
     4.2
     """
     _check(resolution, method)
+    check_options(decimate, smooth)
     lo, hi = mesh_bounds(node, int(resolution), bounds)
     grid = make_grid(lo, hi, int(resolution))
     if method == "dense":
@@ -47,4 +52,7 @@ def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto",
         return Mesh.empty()
     if normals is None:
         normals = field_normals(node, vertices, grid.normal_eps)
-    return Mesh(vertices=vertices, faces=faces, normals=normals)
+    out = Mesh(vertices=vertices, faces=faces, normals=normals)
+    if decimate or smooth:
+        out = postprocess(out, decimate, smooth, node=node, eps=grid.normal_eps)
+    return out

@@ -14,13 +14,16 @@ from service.scenes import MeshPlan, plan_mesh
 from service.work import Timings, run
 
 router = APIRouter(prefix="/v1", tags=["mesh"], dependencies=[Depends(require_api_key)])
-EXPOSED = ("ETag", "X-Mesh-Vertices", "X-Mesh-Triangles", "Server-Timing", "X-Cache", "X-Request-ID",
-           "Location", "Retry-After", "Content-Disposition")
+EXPOSED = ("ETag", "X-Mesh-Vertices", "X-Mesh-Triangles", "X-Mesh-Volume", "X-Mesh-Area", "Server-Timing",
+           "X-Cache", "X-Request-ID", "Location", "Retry-After", "Content-Disposition")
 
 _MESH_HEADERS = {
     "ETag": {"description": "content address of the canonical request", "schema": {"type": "string"}},
     "X-Mesh-Vertices": {"schema": {"type": "integer"}},
     "X-Mesh-Triangles": {"schema": {"type": "integer"}},
+    "X-Mesh-Volume": {"description": "volume enclosed by the mesh (after decimate/smooth)",
+                      "schema": {"type": "number"}},
+    "X-Mesh-Area": {"description": "surface area of the mesh", "schema": {"type": "number"}},
     "Server-Timing": {"description": "time of each stage", "schema": {"type": "string"}},
     "X-Cache": {"description": "hit or miss", "schema": {"type": "string"}},
 }
@@ -54,6 +57,8 @@ def file_response(entry: Entry, key: str, timings: Timings, cache: str) -> Respo
     fmt = entry.meta.get("format", "glb")
     headers = {"ETag": etag_of(key), "X-Mesh-Vertices": str(entry.meta.get("vertices", 0)),
                "X-Mesh-Triangles": str(entry.meta.get("triangles", 0)), "X-Cache": cache,
+               **{f"X-Mesh-{k.title()}": repr(float(entry.meta[k])) for k in ("volume", "area")
+                  if k in entry.meta},
                "Server-Timing": timings.header(),
                "Content-Disposition": f'inline; filename="mesh.{fmt}"'}
     return Response(entry.body, media_type=entry.meta["media_type"], headers=headers)
@@ -68,13 +73,15 @@ async def produce(request: Request, plan: MeshPlan, timings: Timings) -> tuple[E
     if cached is not None:
         return cached, "hit"
     result = await run(svc.pool, svc.metrics, "mesh",
-                       (plan.scene.node, plan.resolution, plan.bounds, plan.format, plan.booleans),
+                       (plan.scene.node, plan.resolution, plan.bounds, plan.format, plan.booleans,
+                        plan.decimate, plan.smooth),
                        svc.settings.request_timeout_s, on_start=lambda: timings.lap("queue"))
-    for stage in ("mesh", "export"):
+    for stage in ("mesh", "post", "export"):
         timings.add(stage, result["timings"][stage])
         svc.metrics.stage.labels(stage).observe(result["timings"][stage])
     timings.restart()
     entry = Entry(result["body"], {"vertices": result["vertices"], "triangles": result["triangles"],
+                                   "volume": result["volume"], "area": result["area"],
                                    "media_type": sdf.MEDIA_TYPES[plan.format], "format": plan.format,
                                    "timings": result["timings"]})
     await svc.cache.put(plan.key, entry)

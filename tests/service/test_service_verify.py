@@ -133,9 +133,3 @@ def test_exact_booleans_as_a_job_match_the_direct_answer(client):
     assert result.status_code == direct.status_code == 200
     assert result.headers["etag"] == direct.headers["etag"]
     assert result.content == direct.content
-
-
-def test_decimate_and_smooth_are_still_not_available(client):
-    for key, value in (("decimate", 0.5), ("smooth", 2)):
-        r = client.post("/v1/mesh", json={"scene": SPHERE, "resolution": 16, "booleans": "exact", key: value})
-        assert r.status_code == 422 and r.json()["errors"][0]["pointer"] == f"/{key}"
