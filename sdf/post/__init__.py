@@ -15,8 +15,8 @@ from numbers import Integral, Real
 
 from sdf.gradient import normals as field_normals
 from sdf.meshes import Mesh
-from sdf.post.decimate import collapse, sound
-from sdf.post.smooth import taubin
+from sdf.post.decimators import collapse, sound
+from sdf.post.smoothing import taubin
 from sdf.post.volume import restore_volume, vertex_normals
 
 __all__ = ["check_options", "decimate", "postprocess", "smooth"]
