@@ -13,7 +13,7 @@ COPY pyproject.toml README.md ./
 COPY sdf ./sdf
 COPY service ./service
 COPY openapi ./openapi
-RUN /opt/venv/bin/pip install -e ".[dask]"
+RUN /opt/venv/bin/pip install -e ".[dask,meshlab]"
 
 FROM python:3.11-slim-bookworm
 ENV PATH=/opt/venv/bin:$PATH PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1

@@ -19,6 +19,8 @@ import sdf
 from sdf.cluster import dask_executor
 from sdf.mesh import METHODS
 
+tqdm.monitor_interval = 0  # no monitor thread: a one-thread process may fork the mesher's workers
+
 
 def _read_request(path: str) -> dict:
     text = sys.stdin.read() if path == "-" else Path(path).read_text()
@@ -35,6 +37,8 @@ def _mesh(args) -> int:
         raise ValueError(f"unknown format {fmt!r}; use one of {', '.join(sdf.EXPORTERS)}")
     node = sdf.load(request["scene"])
     resolution = args.resolution or request.get("resolution", 128)
+    decimate = args.decimate if args.decimate is not None else request.get("decimate")
+    smooth = args.smooth if args.smooth is not None else request.get("smooth")
     started = time.perf_counter()
     with tqdm(total=100, unit="%", disable=args.quiet, file=sys.stderr,
               bar_format="{l_bar}{bar}| {elapsed}<{remaining}") as bar:
@@ -43,7 +47,8 @@ def _mesh(args) -> int:
 
         with dask_executor(args.dask) if args.dask else contextlib.nullcontext() as executor:
             mesh = sdf.mesh(node, resolution=resolution, bounds=request.get("bounds"),
-                            method=args.method, progress=progress, executor=executor)
+                            method=args.method, progress=progress, executor=executor,
+                            decimate=decimate, smooth=smooth)
         progress(1.0)
     data = mesh.export(fmt)
     if args.output:
@@ -83,6 +88,10 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("-m", "--method", choices=METHODS, default="auto")
     m.add_argument("--dask", metavar="ADDRESS",
                    help="run the sparse mesher's blocks on the Dask scheduler at ADDRESS (tcp://host:8786)")
+    m.add_argument("--decimate", type=float, metavar="FRACTION",
+                   help="keep about this fraction of the triangles, in (0, 1]; the mesh stays closed, "
+                        "manifold and of the same volume")
+    m.add_argument("--smooth", type=int, metavar="N", help="Taubin smoothing iterations (volume-preserving)")
     m.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
     m.set_defaults(run=_mesh)
     v = sub.add_parser("validate", help="validate a scene and print its node count, depth and bounds")

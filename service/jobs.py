@@ -214,12 +214,13 @@ class Jobs:
                 task.add_done_callback(self._tasks.discard)
 
         args = (plan.scene.node, plan.resolution, plan.bounds, plan.format, plan.booleans,
-                scheduler_for(self.settings, plan.resolution))
+                plan.decimate, plan.smooth, scheduler_for(self.settings, plan.resolution))
         timeout = self.settings.job_timeout_s
         try:
             result = await self.pool.run("mesh", args, timeout, counted=False, on_progress=progressed,
                                          on_start=started)
             entry = Entry(result["body"], {"vertices": result["vertices"], "triangles": result["triangles"],
+                                           "volume": result["volume"], "area": result["area"],
                                            "media_type": job["media_type"], "format": plan.format,
                                            "timings": result["timings"]})
             await self.cache.put(plan.key, entry)

@@ -51,15 +51,34 @@ def _mesh(node, resolution, bounds, booleans, progress, scheduler=None) -> sdf.M
     return mesh_field(node, resolution, box, progress, scheduler)
 
 
-def mesh_task(node, resolution, bounds, fmt, booleans="field", scheduler=None, progress=None) -> dict:
-    """Mesh and export; returns the file and what the response headers need."""
+def mesh_task(node, resolution, bounds, fmt, booleans="field", decimate=None, smooth=None,
+              scheduler=None, progress=None) -> dict:
+    """Mesh, post-process and export; returns the file and what the response headers need.
+    ``smooth`` and ``decimate`` go through ``sdf.post.postprocess`` (timed as stage "post")."""
     start = time.perf_counter()
     mesh = _mesh(node, resolution, bounds, booleans, progress, scheduler)
     meshed = time.perf_counter()
+    box = None if bounds is None else {"min": list(bounds[0]), "max": list(bounds[1])}
+    if decimate or smooth:
+        mesh = _postprocess(mesh, node, resolution, box, booleans, decimate, smooth)
+    post = time.perf_counter()
     body = mesh.export(fmt)
     exported = time.perf_counter()
     return {"body": body, "vertices": len(mesh.vertices), "triangles": len(mesh.faces),
-            "timings": {"mesh": meshed - start, "export": exported - meshed}}
+            "volume": mesh.volume, "area": mesh.area,
+            "timings": {"mesh": meshed - start, "post": post - meshed, "export": exported - post}}
+
+
+def _postprocess(mesh, node, resolution, box, booleans, decimate, smooth):
+    """``sdf.post.postprocess`` with normals from the field, at the step that ``sdf.mesh`` uses;
+    an exact-boolean mesh is not the field's zero set at its crisp edges: normals from the mesh."""
+    from sdf.mesh.grid import make_grid, mesh_bounds
+    from sdf.post import postprocess
+
+    if booleans == "exact":
+        return postprocess(mesh, decimate, smooth)
+    eps = make_grid(*mesh_bounds(node, resolution, box), resolution).normal_eps
+    return postprocess(mesh, decimate, smooth, node=node, eps=eps)
 
 
 def render_task(node, resolution, bounds, booleans, view: dict, progress=None) -> dict:
