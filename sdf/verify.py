@@ -14,7 +14,9 @@ own error is bounded by the grid step h, which gives the tolerances:
   of the symmetric difference is at most half a cell layer over the surface, h/2 × area.
 
 Smooth booleans and blends are reported as not comparable (their field is not a boolean of the
-children's), never skipped silently.
+children's), never skipped silently; so is a boolean whose result is thinner than the grid can
+resolve (mean thickness 2·V/area below 2·h, e.g. the sliver between two nearly coincident
+surfaces), where neither mesh is within a cell of the true surface.
 """
 
 from __future__ import annotations
@@ -90,6 +92,9 @@ def _grid_bounds(node: n.Node, resolution: int, region):
     return own[0] - margin, own[1] + margin
 
 
+UNRESOLVED_CELLS = 2  # results with a mean thickness below this many cells are not comparable
+
+
 def check_boolean(node: n.Node, resolution: int, bounds) -> dict:
     """Field mesh of one sharp boolean against manifold3d's boolean of its children's meshes."""
     field = field_mesh(node, resolution, bounds)
@@ -104,8 +109,13 @@ def check_boolean(node: n.Node, resolution: int, bounds) -> dict:
     area = exact.surface_area()
     tolerance = {"distance": 3 * math.sqrt(3) * step, "volume": 0.5 * step * area}
     exact_volume = exact.volume()
+    thickness = 2.0 * exact_volume / max(area, 1e-300)
+    resolved = thickness >= UNRESOLVED_CELLS * step
     return {
-        "comparable": True,
+        "comparable": resolved,
+        **({} if resolved else {"reason": f"the result is thinner than the grid resolves (mean thickness "
+                                          f"2·V/area = {thickness:.3g} < {UNRESOLVED_CELLS}·h = "
+                                          f"{UNRESOLVED_CELLS * step:.3g}): raise the resolution"}),
         "field_volume": field.volume,
         "exact_volume": exact_volume,
         "relative_difference": abs(field.volume - exact_volume) / max(abs(exact_volume), 1e-300),
@@ -113,7 +123,8 @@ def check_boolean(node: n.Node, resolution: int, bounds) -> dict:
         "distance": distance,
         "step": step,
         "tolerance": tolerance,
-        "agrees": bool(distance["p99"] <= tolerance["distance"] and symmetric <= tolerance["volume"]),
+        "agrees": bool(distance["p99"] <= tolerance["distance"] and symmetric <= tolerance["volume"])
+        if resolved else None,
     }
 
 

@@ -189,7 +189,8 @@ class VerifyBoolean(BaseModel):
 
     pointer: str = Field(description="JSON Pointer to the boolean in the request, e.g. /scene/children/0")
     type: str = Field(description="union, intersection, difference or blend")
-    comparable: bool = Field(description="false for smooth booleans, blends and unbounded booleans")
+    comparable: bool = Field(description="false for smooth booleans, blends, unbounded booleans and "
+                             "results thinner than the grid resolves")
     agrees: bool | None = Field(description="the field mesh and manifold3d's boolean agree within the "
                                 "tolerance; null when not comparable")
     reason: str | None = Field(None, description="why the node is not comparable")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import manifold3d
 import numpy as np
-from hypothesis import Phase, given, note, settings
+from hypothesis import Phase, assume, given, note, settings
 from hypothesis import strategies as st
 
 import sdf
@@ -65,9 +65,24 @@ def test_every_boolean_of_random_csg_trees_agrees_with_manifold3d(scene):
     scene = _jitter(scene)
     note(json.dumps(scene))
     report = verify(sdf.load(scene), resolution=96)
+    unresolved = [e for e in report["booleans"] if "thinner than the grid" in (e.get("reason") or "")]
+    assume(report["checked"] >= 1 or not unresolved)  # only slivers: nothing to compare at 96³
     assert report["checked"] >= 1
     for entry in report["booleans"]:
-        assert entry["agrees"], entry
+        assert entry["agrees"] or entry in unresolved, entry
+
+
+def test_a_sliver_below_the_grid_is_reported_as_unresolved_not_as_agreeing():
+    """The difference of two nearly coincident tori is a shell far thinner than a cell: neither
+    mesh is within a cell of it, so it is not comparable at this resolution (and says why)."""
+    torus = {"type": "torus", "minor_radius": 0.5732}
+    scene = {"type": "difference", "children": [
+        {**torus, "major_radius": 0.7992, "center": [-0.3678, 0.9879, 0.4907]},
+        {**torus, "major_radius": 0.8233, "center": [-0.3541, 0.995, 0.4814]}]}
+    entry = verify(sdf.load(scene), resolution=96)["booleans"][0]
+    assert entry["comparable"] is False and entry["agrees"] is None
+    assert "raise the resolution" in entry["reason"]
+    assert entry["exact_volume"] > 0  # the measures are still reported
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
