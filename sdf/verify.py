@@ -15,8 +15,8 @@ own error is bounded by the grid step h, which gives the tolerances:
 
 Smooth booleans and blends are reported as not comparable (their field is not a boolean of the
 children's), never skipped silently; so is a boolean whose result is thinner than the grid can
-resolve (mean thickness 2·V/area below 2·h, e.g. the sliver between two nearly coincident
-surfaces), where neither mesh is within a cell of the true surface.
+resolve (mean thickness 2·V/area — the thickness of a sheet, 2r/3 for a ball — below h/2, e.g.
+the sliver between two nearly coincident surfaces), where the field mesh loses whole parts of it.
 """
 
 from __future__ import annotations
@@ -92,7 +92,7 @@ def _grid_bounds(node: n.Node, resolution: int, region):
     return own[0] - margin, own[1] + margin
 
 
-UNRESOLVED_CELLS = 2  # results with a mean thickness below this many cells are not comparable
+UNRESOLVED_CELLS = 0.5  # results with a mean thickness below this many cells are not comparable
 
 
 def check_boolean(node: n.Node, resolution: int, bounds) -> dict:
@@ -110,7 +110,7 @@ def check_boolean(node: n.Node, resolution: int, bounds) -> dict:
     tolerance = {"distance": 3 * math.sqrt(3) * step, "volume": 0.5 * step * area}
     exact_volume = exact.volume()
     thickness = 2.0 * exact_volume / max(area, 1e-300)
-    resolved = thickness >= UNRESOLVED_CELLS * step
+    resolved = area == 0 or thickness >= UNRESOLVED_CELLS * step  # an empty result compares
     return {
         "comparable": resolved,
         **({} if resolved else {"reason": f"the result is thinner than the grid resolves (mean thickness "
