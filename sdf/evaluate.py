@@ -154,13 +154,36 @@ def _superellipsoid(node: n.Superellipsoid, p):
 LATTICE_GRADIENT = {n.Gyroid: 1.529, n.SchwarzP: 1.312, n.Diamond: 1.493}
 
 
+# Lattice sines and cosines are taken in float32, of the angle reduced to [−π, π] in the points'
+# precision: numpy's SIMD float32 trig is about 7× faster than its float64 trig here, and each
+# value is within LATTICE_TRIG_ERROR of the exact one (the cast: π·2⁻²⁴; float32 sin and cos:
+# under 1.5 ulp). g sums products of two or three of them, so it is within LATTICE_G_ERROR.
+LATTICE_TRIG_DTYPE = np.float32  # (tests of the gradient rules set float64: exact references)
+LATTICE_TRIG_ERROR = 3e-7
+LATTICE_G_ERROR = {n.Gyroid: 6 * LATTICE_TRIG_ERROR, n.SchwarzP: 3 * LATTICE_TRIG_ERROR,
+                   n.Diamond: 12 * LATTICE_TRIG_ERROR}
+
+
+def lattice_trig(angle: np.ndarray, need_sin: bool = True) -> tuple[np.ndarray | None, np.ndarray]:
+    """sin and cos of ``angle`` within LATTICE_TRIG_ERROR, in its dtype (sin None if not needed)."""
+    reduced = (angle - TAU * np.rint(angle * (1.0 / TAU))).astype(LATTICE_TRIG_DTYPE)
+    cos = np.cos(reduced).astype(angle.dtype, copy=False)
+    return (np.sin(reduced).astype(angle.dtype, copy=False) if need_sin else None), cos
+
+
+def lattice_error(node: n.Lattice) -> float:
+    """Bound on |computed − exact| of the lattice's field (from LATTICE_G_ERROR)."""
+    return LATTICE_G_ERROR[type(node)] * node.period / (TAU * LATTICE_GRADIENT[type(node)])
+
+
 def lattice_function(node: n.Lattice, x, y, z):
-    """The triply periodic function g of the lattice at angles x, y, z (radians)."""
-    if isinstance(node, n.Gyroid):
-        return np.sin(x) * np.cos(y) + np.sin(y) * np.cos(z) + np.sin(z) * np.cos(x)
+    """The triply periodic function g of the lattice at angles x, y, z (radians), within
+    LATTICE_G_ERROR."""
     if isinstance(node, n.SchwarzP):
-        return np.cos(x) + np.cos(y) + np.cos(z)
-    sx, sy, sz, cx, cy, cz = np.sin(x), np.sin(y), np.sin(z), np.cos(x), np.cos(y), np.cos(z)
+        return lattice_trig(x, False)[1] + lattice_trig(y, False)[1] + lattice_trig(z, False)[1]
+    (sx, cx), (sy, cy), (sz, cz) = lattice_trig(x), lattice_trig(y), lattice_trig(z)
+    if isinstance(node, n.Gyroid):
+        return sx * cy + sy * cz + sz * cx
     return sx * sy * sz + sx * cy * cz + cx * sy * cz + cx * cy * sz
 
 

@@ -21,7 +21,7 @@ from sdf import nodes as n
 from sdf.batch import BATCH_EVALUATORS, _parameters
 from sdf.evaluate import (
     AXIS_INDEX, CHUNK, IDENTITY, LATTICE_GRADIENT, TAU, boolean_rows, child_values, evaluate, field,
-    reduce_min, widest,
+    lattice_trig, reduce_min, widest,
 )
 
 _OFFSETS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
@@ -156,7 +156,7 @@ def _torus(node: n.Torus, p, eps):
 def _lattice_function_gradient(node: n.Lattice, x, y, z) -> tuple[np.ndarray, np.ndarray]:
     """g and ∇g (with respect to the angles) of the lattice's periodic function, from one set
     of sines and cosines; g is written as sdf.evaluate.lattice_function writes it."""
-    sx, sy, sz, cx, cy, cz = np.sin(x), np.sin(y), np.sin(z), np.cos(x), np.cos(y), np.cos(z)
+    (sx, cx), (sy, cy), (sz, cz) = lattice_trig(x), lattice_trig(y), lattice_trig(z)
     if isinstance(node, n.Gyroid):
         value = sx * cy + sy * cz + sz * cx
         grad = (cx * cy - sz * sx, cy * cz - sx * sy, cz * cx - sy * sz)

@@ -16,7 +16,9 @@ import numpy as np
 from sdf import nodes as n
 from sdf.batch import BATCH_EVALUATORS, batched_values
 from sdf.curves import closest_distance
-from sdf.evaluate import AXIS_INDEX, LATTICE_GRADIENT, TAPER_MIN_SCALE, field, superellipsoid_gauge
+from sdf.evaluate import (
+    AXIS_INDEX, LATTICE_GRADIENT, TAPER_MIN_SCALE, field, lattice_error, superellipsoid_gauge,
+)
 from sdf.kernels import kernel_value
 
 Interval = tuple[np.ndarray, np.ndarray]
@@ -46,7 +48,9 @@ def _exact(node: n.Sphere | n.Box | n.Cylinder | n.Cone | n.Capsule | n.Torus | 
 
 @_interval.register
 def _lattice(node: n.Lattice, center, half):
-    return _lipschitz_interval(node, center, half, math.sqrt(3.0) / LATTICE_GRADIENT[type(node)])
+    lo, hi = _lipschitz_interval(node, center, half, math.sqrt(3.0) / LATTICE_GRADIENT[type(node)])
+    slack = 2.0 * lattice_error(node)  # the centre's and any point's rounding (float32 trig)
+    return lo - slack, hi + slack
 
 
 def _abs_range(lo, hi) -> Interval:

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
-from hypothesis import given
+import pytest
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import sdf
@@ -11,6 +14,9 @@ from sdf.gradient import central_difference, value_gradient
 from tests import trees
 
 PROPERTY = trees.property_settings(60)
+WITH_FIXTURE = settings(PROPERTY, suppress_health_check=[*PROPERTY.suppress_health_check,
+                                                         HealthCheck.function_scoped_fixture])
+EVALUATION = importlib.import_module("sdf.evaluate")  # the module (sdf.evaluate is the function)
 
 
 def _analytic_tree():
@@ -37,9 +43,15 @@ def _analytic_tree():
     return st.recursive(st.one_of(trees.exact_primitives, trees.lattice, trees.plane), extend, max_leaves=6)
 
 
-@PROPERTY
+@pytest.fixture
+def exact_lattice_trig(monkeypatch):
+    """float64 lattice trig: fine central differences need a field without float32 rounding."""
+    monkeypatch.setattr(EVALUATION, "LATTICE_TRIG_DTYPE", np.float64)
+
+
+@WITH_FIXTURE
 @given(_analytic_tree(), st.integers(0, 2**16))
-def test_analytic_gradient_matches_central_differences(scene, seed):
+def test_analytic_gradient_matches_central_differences(exact_lattice_trig, scene, seed):
     node = sdf.load(scene)
     p = np.random.default_rng(seed).uniform(-2.0, 2.0, (1500, 3))
     values, grads = value_gradient(node, p)

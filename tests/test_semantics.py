@@ -14,6 +14,7 @@ from scipy.special import comb
 import sdf
 import trees
 from sdf import nodes as n
+from sdf.evaluate import LATTICE_G_ERROR, lattice_error
 from sdf.slope import lipschitz
 
 KERNELS = ["wyvill", "blinn", "metaball", "soft_object"]
@@ -450,10 +451,12 @@ def test_lattice_period_offset_and_network(kind):
     period, offset = 0.7, 0.3
     node = sdf.load({"type": kind, "period": period, "offset": offset})
     p = np.random.default_rng(17).uniform(-2, 2, (5000, 3))
+    error = lattice_error(node)  # float32 trig (sdf.evaluate.LATTICE_TRIG_ERROR)
     for shift in np.eye(3):
-        np.testing.assert_allclose(node(p + period * shift), node(p), atol=1e-9)
+        np.testing.assert_allclose(node(p + period * shift), node(p), atol=2 * error)
     g = _tpms(kind, p, period)
-    clear = np.abs(g - offset) > 1e-9
+    np.testing.assert_allclose(node(p), (g - offset) * error / LATTICE_G_ERROR[type(node)], atol=error)
+    clear = np.abs(g - offset) > LATTICE_G_ERROR[type(node)]
     np.testing.assert_array_equal(np.sign(node(p))[clear], np.sign(g - offset)[clear])  # solid: g < offset
 
 

@@ -172,6 +172,27 @@ def region_tree(root: n.Node, keeps: list) -> n.Node:
     return restrict(root, np.logical_or.reduce(keeps))
 
 
+def _leaf_cells(starts: np.ndarray, samples: np.ndarray) -> np.ndarray:
+    """Cell mask, (samples − 1) per axis, of the leaves starting at ``starts`` (multiples of
+    LEAF_CELLS), without a Python loop over the leaves."""
+    b = LEAF_CELLS
+    slots = np.zeros(tuple(-(-(samples - 1) // b)), dtype=bool)
+    slots[tuple((starts // b).T)] = True
+    cells = slots.repeat(b, axis=0).repeat(b, axis=1).repeat(b, axis=2)
+    return cells[tuple(slice(0, s - 1) for s in samples)]
+
+
+def _cell_corners(cells: np.ndarray) -> np.ndarray:
+    """Sample mask (one more per axis) of every corner of the given cells."""
+    out = np.zeros(tuple(s + 1 for s in cells.shape), dtype=bool)
+    out[:-1, :-1, :-1] = cells
+    for axis in range(3):  # a sample is a corner of cell c or c − 1 on each axis: dilate by one
+        head, tail = [slice(None)] * 3, [slice(None)] * 3
+        head[axis], tail[axis] = slice(1, None), slice(None, -1)
+        out[tuple(head)] |= out[tuple(tail)].copy()
+    return out
+
+
 def _region_task(origin: np.ndarray, trees: list, leaf_sets: list, grid: Grid, dtype,
                  normal_tree: n.Node):
     """Samples the leaves of one region (each group with its pruned tree, every sample once),
@@ -185,17 +206,14 @@ def _region_task(origin: np.ndarray, trees: list, leaf_sets: list, grid: Grid, d
     volume = np.full(shape, grid.pad_value, dtype=dtype)
     done = np.zeros(shape, dtype=bool)
     cells = np.zeros(shape, dtype=bool)  # skimage's mask: cell c is processed if cells[c + 1]
-    b = LEAF_CELLS
     samples = primitives = 0
     for tree, starts in zip(trees, leaf_sets):
         starts = starts - origin
-        lo, hi = starts.min(axis=0), np.minimum(starts.max(axis=0) + b + 1, shape)
+        lo, hi = starts.min(axis=0), np.minimum(starts.max(axis=0) + LEAF_CELLS + 1, shape)
         box = tuple(slice(lo[a], hi[a]) for a in range(3))  # the group's leaves lie in here
-        need = np.zeros(tuple(hi - lo), dtype=bool)
-        for i, j, k in starts - lo:
-            need[i : i + b + 1, j : j + b + 1, k : k + b + 1] = True
-        for i, j, k in starts:
-            cells[i + 1 : i + b + 1, j + 1 : j + b + 1, k + 1 : k + b + 1] = True
+        leaf_cells = _leaf_cells(starts - lo, hi - lo)
+        cells[tuple(slice(lo[a] + 1, hi[a]) for a in range(3))] |= leaf_cells
+        need = _cell_corners(leaf_cells)
         need &= ~done[box]  # a sample shared with an earlier group is valid for either tree
         index = np.nonzero(need)
         points = np.stack([local[a][index[a] + lo[a]] for a in range(3)], axis=1)
