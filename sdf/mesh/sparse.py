@@ -114,6 +114,33 @@ def top_blocks(grid: Grid) -> tuple[np.ndarray, int]:
     return np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, 3), size
 
 
+def _prune_leaves(tree: n.Node, starts: np.ndarray, mask: np.ndarray, root_keep, grid: Grid, axes,
+                  stats: SparseStats) -> list:
+    """Leaves grouped by the tree pruned for each: [(tree, starts, keep)] (see ``find_leaves``).
+
+    Pruning happens at the leaf level only: coarser blocks just drop the boxes without surface,
+    with the whole tree (finer trees at every level multiplied the groups, and a group's
+    numpy calls cost the same for 6 boxes as for 600). A tree that collapses to one n-ary child
+    is pruned again inside that child, on the same leaves."""
+    if SHARE_SIBLING_TREES:
+        mask = _sibling_union(mask, starts)
+    relative = _restricts(tree, root_keep)
+    groups = []
+    for keep, idx in prune_masks(tree, mask):
+        variant, boxes, keep_in_root = restrict(tree, keep), starts[idx], root_keep
+        if relative:
+            keep_in_root = root_keep.copy()
+            keep_in_root[root_keep] = keep
+        if isinstance(variant, NARY) and any(variant is child for child in tree.children):  # collapsed
+            center, half, _ = _box_of(boxes, LEAF_CELLS, grid, axes)
+            stats.interval_boxes += len(boxes)
+            _, _, inner = assess(variant, center, half)
+            groups.extend(_prune_leaves(variant, boxes, inner, keep_in_root, grid, axes, stats))
+        else:
+            groups.append((variant, boxes, keep_in_root))
+    return groups
+
+
 def find_leaves(node: n.Node, grid: Grid, stats: SparseStats, starts: np.ndarray | None = None,
                 size: int | None = None) -> list[tuple[n.Node, np.ndarray, np.ndarray | None]]:
     """Leaf blocks that may hold surface, grouped by their pruned tree: [(tree, starts, keep)],
@@ -136,21 +163,13 @@ def find_leaves(node: n.Node, grid: Grid, stats: SparseStats, starts: np.ndarray
             stats.interval_boxes += len(block_starts)
             lo, hi, mask = assess(tree, center, half)
             crossing = _may_cross(lo, hi, pad, band)
-            if crossing.any():
-                kept = block_starts[crossing]
-                if mask is None:
-                    kept_groups.append((tree, kept, root_keep))
-                    continue
-                mask = mask[:, crossing]
-                if size == LEAF_CELLS and SHARE_SIBLING_TREES:
-                    mask = _sibling_union(mask, kept)
-                relative = _restricts(tree, root_keep)
-                for keep, idx in prune_masks(tree, mask):
-                    keep_in_root = root_keep
-                    if relative:
-                        keep_in_root = root_keep.copy()
-                        keep_in_root[root_keep] = keep
-                    kept_groups.append((restrict(tree, keep), kept[idx], keep_in_root))
+            if not crossing.any():
+                continue
+            kept = block_starts[crossing]
+            if mask is None or size > LEAF_CELLS:
+                kept_groups.append((tree, kept, root_keep))
+            else:
+                kept_groups.extend(_prune_leaves(tree, kept, mask[:, crossing], root_keep, grid, axes, stats))
         stats.levels.append(sum(len(s) for _, s, _ in kept_groups))
         if size == LEAF_CELLS:
             return kept_groups
