@@ -1,8 +1,9 @@
 """Meshing on a Dask distributed cluster: an executor for ``sdf.mesh(..., executor=...)``.
 
-The sparse mesher submits one task per 64-cell region to any ``concurrent.futures``-style
-executor and welds the results by exact edge keys, so running its regions on Dask workers gives
-the same mesh, bit for bit, as running them on local threads. This module only connects:
+The sparse mesher submits one task per top block (pruning, sampling, extraction and normals of
+its regions) to any ``concurrent.futures``-style executor and welds the results by exact edge
+keys, so running its blocks on Dask workers gives the same mesh, bit for bit, as running them
+locally. This module only connects:
 
 >>> with dask_executor("tcp://scheduler:8786") as pool:          # doctest: +SKIP
 ...     m = sdf.mesh(node, resolution=512, executor=pool)
@@ -43,7 +44,7 @@ def dask_executor(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> Iterato
     on exit. Raises ``ConnectionError`` naming the address when the scheduler does not answer.
 
     Tasks are submitted with ``pure=False``: the mesher's arguments are not hashed (they are
-    never resubmitted), which saves tokenising every region's trees.
+    never resubmitted), which saves tokenising every task's tree.
     """
     client = _connect(address, timeout_s)
     try:

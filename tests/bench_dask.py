@@ -1,4 +1,4 @@
-"""Benchmark: a scene meshed locally (the default 2-thread pool) and on a Dask cluster.
+"""Benchmark: a scene meshed locally (sdf.mesh's default executor) and on a Dask cluster.
 
     python tests/bench_dask.py                                  # S3 at 512³, LocalCluster of 2
     python tests/bench_dask.py --scene S5_capsules --resolution 256 --repeats 5
@@ -7,7 +7,7 @@
 Prints one row per setting (median, min and max of the repeats) and checks that the meshes are
 identical. Not collected by pytest (no test_ prefix). On a shared 2-core machine a LocalCluster of
 2 workers competes for the same cores as the local pool: it measures the overhead of shipping
-regions and their surfaces, not a speed-up; the gain comes from workers on other machines.
+blocks and their surfaces, not a speed-up; the gain comes from workers on other machines.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ def main(argv=None) -> int:
     def local():
         return sdf.mesh(node, args.resolution, request["bounds"])
 
-    rows = [("local, 2 threads", *_timed(args.repeats, local))]
+    rows = [("local, default executor", *_timed(args.repeats, local))]
     cluster = None
     if args.scheduler is None:
         from distributed import LocalCluster

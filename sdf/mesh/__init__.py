@@ -30,7 +30,8 @@ def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto",
     The mesh is closed (capped at the bounds), outward-oriented, welded, without degenerate
     triangles, with normals from the field gradient. ``progress`` is called with the fraction of
     the work done. ``"sparse"`` (and ``"auto"``) prunes by interval bounds and gives the same
-    mesh as ``"dense"``; its blocks run on ``executor`` (a thread pool of 2 by default), and
+    mesh as ``"dense"``; its blocks run on ``executor`` (by default forked worker processes for
+    big grids, threads otherwise: ``sdf.mesh.sparse.default_executor``), and
     ``stats`` (a SparseStats) receives what the pruning saved. ``smooth`` (Taubin iterations)
     and ``decimate`` (fraction of triangles to keep, in (0, 1]) post-process the mesh with
     :func:`sdf.post.postprocess`: it stays closed, manifold and of the same volume.
