@@ -83,6 +83,16 @@ def run_server(env: dict | None = None, startup_s: float = 30.0):
 NGINX_CONF = ROOT / "service" / "deploy" / "nginx.conf"
 
 
+def poll_job(base: str, location: str, tries: int = 600, pause_s: float = 0.05) -> dict:
+    """Polls a live server's job until it is done or failed; its last status."""
+    for _ in range(tries):
+        status = httpx.get(base + location, timeout=10).json()
+        if status["status"] in ("done", "failed"):
+            break
+        time.sleep(pause_s)
+    return status
+
+
 def local_nginx_conf(folder: Path, upstreams: list[str], port: int) -> Path:
     """docker-compose's nginx.conf with loopback upstreams and port, and its files in ``folder``."""
     import re

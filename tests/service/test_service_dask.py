@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import time
 
 import httpx
 import pytest
 
 import sdf
 from service import cluster
-from svc_helpers import free_port, run_server
+from svc_helpers import free_port, poll_job, run_server
 
 pytest.importorskip("distributed")
 TORUS = {"type": "torus", "major_radius": 1, "minor_radius": 0.3}
@@ -29,11 +28,7 @@ def test_large_meshes_run_on_the_cluster_small_ones_locally(dask_cluster, dask_t
         assert large.content == expected
         job = httpx.post(base + "/v1/jobs", json={"scene": {**TORUS, "minor_radius": 0.25}, "resolution": 72},
                          timeout=30).headers["location"]
-        for _ in range(600):
-            status = httpx.get(base + job, timeout=10).json()
-            if status["status"] in ("done", "failed"):
-                break
-            time.sleep(0.05)
+        status = poll_job(base, job)
         assert status["status"] == "done", status
 
 

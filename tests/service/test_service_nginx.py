@@ -7,12 +7,11 @@ import os
 import re
 import shutil
 import subprocess
-import time
 
 import httpx
 import pytest
 
-from svc_helpers import local_nginx_conf, run_nginx, run_server
+from svc_helpers import local_nginx_conf, poll_job, run_nginx, run_server
 
 TORUS = {"type": "torus", "major_radius": 1, "minor_radius": 0.3}
 
@@ -58,10 +57,6 @@ def test_nginx_spreads_requests_over_replicas_that_share_redis(nginx, redis_url)
             assert [r.content for r in again] == [r.content for r in first]
             location = httpx.post(lb + "/v1/jobs", json={"scene": TORUS, "resolution": 40},
                                   timeout=30).headers["location"]
-            for _ in range(600):
-                job = httpx.get(lb + location, timeout=10).json()
-                if job["status"] in ("done", "failed"):
-                    break
-                time.sleep(0.05)
+            job = poll_job(lb, location)
             assert job["status"] == "done", job
             assert httpx.get(lb + job["result"], timeout=30).status_code == 200
