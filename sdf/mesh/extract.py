@@ -125,22 +125,65 @@ def extract_masked(values: np.ndarray, mask: np.ndarray, start: tuple[int, int, 
     return edge_surface(verts, faces, lambda i: _at(values, i), starts, grid, axes)
 
 
-def weld(blocks: list[BlockSurface]) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """One indexed mesh from block surfaces: shared edge keys become one vertex.
+def weld_keyed(blocks: list[BlockSurface]) -> BlockSurface | None:
+    """One surface from block surfaces, shared edge keys made one vertex, keys kept (sorted):
+    a surface that ``join`` can weld again to its neighbours. None if no block has a face.
 
-    Returns vertices, faces and the blocks' normals (None unless every block computed them).
-    """
+    Its normals are the blocks' own (None unless every block computed them)."""
     blocks = [b for b in blocks if b is not None and len(b.faces)]
     if not blocks:
-        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), None
+        return None
     keys = np.concatenate([b.keys for b in blocks])
     offsets = np.cumsum([0] + [len(b.keys) for b in blocks[:-1]])
     faces = np.concatenate([b.faces + o for b, o in zip(blocks, offsets)])
-    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    unique, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
     faces = inverse.reshape(-1)[faces]
     keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
     positions = np.concatenate([b.positions for b in blocks])[first]
     normals = None
     if all(b.normals is not None for b in blocks):
         normals = np.concatenate([b.normals for b in blocks])[first]
-    return positions, faces[keep], normals
+    return BlockSurface(keys=unique, positions=positions, faces=faces[keep], normals=normals)
+
+
+def weld(blocks: list[BlockSurface]) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """One indexed mesh from block surfaces: shared edge keys become one vertex.
+
+    Returns vertices, faces and the blocks' normals (None unless every block computed them).
+    """
+    surface = weld_keyed(blocks)
+    if surface is None:
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), None
+    return surface.positions, surface.faces, surface.normals
+
+
+def on_faces(keys: np.ndarray, low: np.ndarray, high: np.ndarray, grid: Grid) -> np.ndarray:
+    """Which edge keys lie on a face of the sample box [low, high] (padded indices): the only
+    vertices that a neighbouring box can share. Cell-interior vertices never do."""
+    nx, ny, nz = grid.padded_shape
+    g = np.stack([keys // (ny * nz) % nx, keys // nz % ny, keys % nz], axis=1)
+    edge = keys < 3 * nx * ny * nz
+    return edge & np.any((g == low) | (g == high), axis=1)
+
+
+def join(parts: list[tuple[BlockSurface, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """One indexed mesh from welded parts (``weld_keyed``) and, per part, which vertices lie on
+    its boundary (``on_faces``): only those can repeat in another part, so only they are
+    matched, and the rest of the work is one gather of the faces."""
+    parts = [(s, seam) for s, seam in parts if s is not None]
+    if not parts:
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), None
+    keys = np.concatenate([s.keys for s, _ in parts])
+    seam = np.flatnonzero(np.concatenate([m for _, m in parts]))
+    owner = np.arange(len(keys))
+    _, first, inverse = np.unique(keys[seam], return_index=True, return_inverse=True)
+    owner[seam] = seam[first][inverse.reshape(-1)]  # each seam vertex → its first occurrence
+    kept = owner == np.arange(len(keys))
+    index = (np.cumsum(kept) - 1)[owner]
+    offsets = np.cumsum([0] + [len(s.keys) for s, _ in parts[:-1]])
+    faces = index[np.concatenate([s.faces + o for (s, _), o in zip(parts, offsets)])]
+    positions = np.concatenate([s.positions for s, _ in parts])[kept]
+    normals = None
+    if all(s.normals is not None for s, _ in parts):
+        normals = np.concatenate([s.normals for s, _ in parts])[kept]
+    return positions, faces, normals

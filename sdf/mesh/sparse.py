@@ -28,7 +28,7 @@ import numpy as np
 from sdf import nodes as n
 from sdf.evaluate import evaluate
 from sdf.gradient import normals as field_normals
-from sdf.mesh.extract import ZERO_BAND, extract_masked, mirror_pad, nudge_zeros, weld
+from sdf.mesh.extract import ZERO_BAND, extract_masked, join, mirror_pad, nudge_zeros, on_faces, weld_keyed
 from sdf.mesh.grid import Grid
 from sdf.prune import MARGIN, assess, flatten, primitive_count, prune_masks, restrict
 
@@ -274,7 +274,8 @@ def _regions(groups: list) -> dict[tuple, tuple[list, list, list]]:
 def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
     """One top block, end to end: its leaves, then each of its regions sampled and extracted.
 
-    Returns the region surfaces and the block's SparseStats."""
+    Returns the block's welded surface (or None), which of its vertices lie on the block's faces
+    (the only ones another block can share) and the block's SparseStats."""
     stats = SparseStats()
     groups = find_leaves(root, grid, stats, start[None, :], size)
     stats.leaves = sum(len(starts) for _, starts, _ in groups)
@@ -285,7 +286,11 @@ def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
         surfaces.append(surface)
         stats.samples += samples
         stats.primitive_evaluations += primitives
-    return surfaces, stats
+    surface = weld_keyed(surfaces)
+    if surface is None:
+        return None, None, stats
+    high = np.minimum(start + size, np.asarray(grid.padded_shape) - 1)
+    return surface, on_faces(surface.keys, start, high, grid), stats
 
 
 PROCESS_MIN_SAMPLES = 96**3  # grids below this run on threads: forking costs more than it saves
@@ -325,7 +330,8 @@ def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
     """Vertices, faces and normals of the zero set over ``grid``, evaluating only near it.
 
     Each top block is one task on ``executor`` (by default ``default_executor``'s choice):
-    pruning, sampling, extraction and normals all run in the tasks; only the weld is serial."""
+    pruning, sampling, extraction, normals and the weld of the block's regions all run in the
+    tasks; the parent only matches the vertices on the blocks' faces."""
     stats = stats if stats is not None else SparseStats()
     root = flatten(node)
     starts, size = top_blocks(grid)
@@ -333,14 +339,14 @@ def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
     pool, own = (executor, False) if executor is not None else (default_executor(grid), True)
     try:
         futures = [pool.submit(_block_task, root, start, size, grid, dtype) for start in starts]
-        blocks = []
+        parts = []
         for done, future in enumerate(futures, 1):
-            surfaces, part = future.result()
-            blocks.extend(surfaces)
+            surface, seam, part = future.result()
+            parts.append((surface, seam))
             _add(stats, part)
             if progress:
                 progress(done / len(futures))
     finally:
         if own:
             pool.shutdown(wait=True, cancel_futures=True)
-    return weld(blocks)
+    return join(parts)
