@@ -17,6 +17,11 @@ RUN /opt/venv/bin/pip install -e ".[dask,meshlab]"
 
 FROM python:3.11-slim-bookworm
 ENV PATH=/opt/venv/bin:$PATH PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1
+# libosmesa6: the offscreen OpenGL that VTK loads for POST /v1/render (a container has no display).
+# Unpinned on purpose: Debian's security updates of the GL stack matter more than byte-equal images.
+# hadolint ignore=DL3008
+RUN apt-get update && apt-get install -y --no-install-recommends libosmesa6 \
+    && rm -rf /var/lib/apt/lists/*
 RUN useradd --system --uid 10001 --create-home --shell /usr/sbin/nologin sdf
 COPY --from=build /opt/venv /opt/venv
 COPY --from=build /app /app
