@@ -2,12 +2,12 @@
 
 The padded grid is cut into a few top blocks, one executor task each. Inside a task, blocks are
 refined coarse to fine: a block whose interval bounds show that every sample has the same sign
-(after the zero nudge) holds no triangle and is dropped; inside the others the tree is pruned to
-the children that can matter there. The surviving 8-cell leaves are gathered into 64-cell
-regions: each region samples its leaves once (each group with its own pruned tree), extracts
-them with one masked marching-cubes call and takes normals from the union of its groups' trees.
-Regions are welded by exact edge keys, so the mesh — vertices, faces and normals — equals the
-dense one bit for bit.
+(after the zero nudge) holds no triangle and is dropped. Each surviving 8-cell leaf gets the tree
+pruned to the children that can matter there, and the leaves are gathered into 64-cell regions:
+each region samples its leaves once (each group with its own pruned tree), extracts them with
+one masked marching-cubes call and takes normals from the union of its groups' trees. A task
+welds its regions by exact edge keys; the parent joins the tasks at their faces' vertices. The
+mesh — vertices, faces and normals — equals the dense one bit for bit.
 
 The knobs are the module constants: LEAF_CELLS (pruning granularity), REGION_CELLS (extraction
 batch) and SHARE_SIBLING_TREES (fewer evaluation groups for a few more children per sample).
@@ -20,8 +20,8 @@ import multiprocessing
 import os
 import threading
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
-from itertools import zip_longest
 from dataclasses import dataclass, field
+from itertools import zip_longest
 
 import numpy as np
 
