@@ -28,7 +28,9 @@ import numpy as np
 from sdf import nodes as n
 from sdf.evaluate import evaluate
 from sdf.gradient import normals as field_normals
-from sdf.mesh.extract import ZERO_BAND, extract_masked, join, mirror_pad, nudge_zeros, on_faces, weld_keyed
+from sdf.mesh.extract import (
+    ZERO_BAND, extract_masked, join, mirror_pad, nudge_zeros, on_faces, weld_keyed,
+)
 from sdf.mesh.grid import Grid
 from sdf.prune import MARGIN, assess, flatten, primitive_count, prune_masks, restrict
 
