@@ -28,8 +28,10 @@ def _analytic_tree():
         return st.one_of(
             *[st.builds(lambda c, k, t=t: {"type": t, "children": c, "smooth": k}, two, smooth)
               for t in ("union", "intersection", "difference")],
-            st.builds(lambda c, t: {"type": "shell", "child": c, "thickness": t}, children, st.floats(0.02, 0.3)),
-            st.builds(lambda c, d: {"type": "offset", "child": c, "distance": d}, children, st.floats(-0.1, 0.3)),
+            st.builds(lambda c, t: {"type": "shell", "child": c, "thickness": t}, children,
+                      st.floats(0.02, 0.3)),
+            st.builds(lambda c, d: {"type": "offset", "child": c, "distance": d}, children,
+                      st.floats(-0.1, 0.3)),
             st.builds(lambda a, b, t: {"type": "morph", "children": [a, b], "t": t}, children, children,
                       st.floats(0, 1)),
             st.builds(lambda c: {"type": "complement", "child": c}, children),
@@ -38,7 +40,8 @@ def _analytic_tree():
             st.builds(lambda c, t, r, s: {"type": "transform", "child": c, "translate": t,
                                           **({"rotate": r} if r else {}), "scale": s},
                       children, trees.vec, st.one_of(st.none(), trees.rotation),
-                      st.one_of(trees.size.map(lambda x: 0.5 + x), trees.sizes.map(lambda v: [0.4 + x for x in v]))),
+                      st.one_of(trees.size.map(lambda x: 0.5 + x),
+                                trees.sizes.map(lambda v: [0.4 + x for x in v]))),
         )
     return st.recursive(st.one_of(trees.exact_primitives, trees.lattice, trees.plane), extend, max_leaves=6)
 
