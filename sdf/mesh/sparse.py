@@ -2,7 +2,7 @@
 
 The padded grid is cut into a few top blocks, one executor task each. Inside a task, blocks are
 refined coarse to fine: a block whose interval bounds show that every sample has the same sign
-(after the zero nudge) holds no triangle and is dropped. Each surviving 8-cell leaf gets the tree
+(after the zero nudge) holds no triangle and is dropped. Each surviving leaf gets the tree
 pruned to the children that can matter there, and the leaves are gathered into 64-cell regions:
 each region samples its leaves once (each group with its own pruned tree), extracts them with
 one masked marching-cubes call and takes normals from the union of its groups' trees. A task
@@ -34,7 +34,9 @@ from sdf.mesh.extract import (
 from sdf.mesh.grid import Grid
 from sdf.prune import MARGIN, assess, flatten, primitive_count, prune_masks, restrict
 
-LEAF_CELLS = 8  # cells per leaf block edge: smaller prunes more, larger costs less per block
+LEAF_CELLS = 4  # cells per leaf block edge: smaller prunes more, larger costs less per block
+                # (4 against 8 at 256³: S2 0.63 → 0.55 s, S4 1.39 → 1.23, S5 1.62 → 1.40,
+                # S3 0.99 → 1.13; at 64³ S5 0.61 → 0.25)
 
 
 @dataclass
