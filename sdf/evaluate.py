@@ -33,10 +33,16 @@ def evaluate(node: n.Node, points, dtype=None, chunk: int = CHUNK) -> np.ndarray
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"points must have shape (N, 3), got {pts.shape}")
     out = np.empty(len(pts), dtype=pts.dtype)
-    chunk = max(1024, chunk // max(1, widest(node) // 8))  # batches are (children × chunk) arrays
+    chunk = chunk_size(node, chunk)
     for start in range(0, len(pts), chunk):
         out[start : start + chunk] = field(node, pts[start : start + chunk])
     return out
+
+
+def chunk_size(node: n.Node, chunk: int = CHUNK) -> int:
+    """Points per chunk for ``node``: batches are (children × chunk) arrays, so wide nodes take
+    fewer points at a time."""
+    return max(1024, chunk // max(1, widest(node) // 8))
 
 
 @lru_cache(maxsize=1024)

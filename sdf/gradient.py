@@ -20,8 +20,8 @@ import numpy as np
 from sdf import nodes as n
 from sdf.batch import BATCH_EVALUATORS, _parameters
 from sdf.evaluate import (
-    AXIS_INDEX, CHUNK, IDENTITY, LATTICE_GRADIENT, TAU, boolean_rows, child_values, evaluate, field,
-    lattice_trig, reduce_min, widest,
+    AXIS_INDEX, IDENTITY, LATTICE_GRADIENT, TAU, boolean_rows, child_values, chunk_size, evaluate,
+    field, lattice_trig, reduce_min,
 )
 
 _OFFSETS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
@@ -45,7 +45,7 @@ def value_gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> tuple
     """Field (N,) and gradient (N, 3) of ``node`` at ``points``, chunked like ``evaluate``."""
     p = np.asarray(points, dtype=np.float64)
     values, grads = np.empty(len(p)), np.empty_like(p)
-    chunk = max(1024, CHUNK // max(1, widest(node) // 8))
+    chunk = chunk_size(node)
     for start in range(0, len(p), chunk):
         part = slice(start, start + chunk)
         values[part], grads[part] = _vg(node, p[part], eps)
@@ -90,10 +90,8 @@ def _vg(node: n.Node, p: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray
 def _batched_gradient(children: tuple[n.Node, ...], rows: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Gradient of sphere or capsule ``children[rows[i]]`` at ``p[i]`` (all of one type)."""
     q = _parameters(children)[rows]
-    if isinstance(children[0], n.Sphere):
-        d = p - q[:, 0:3]
-    else:
-        d = p - q[:, 0:3]
+    d = p - q[:, 0:3]
+    if isinstance(children[0], n.Capsule):  # from the closest point of the segment
         h = np.clip(_dot(d, q[:, 3:6]) * q[:, 6], 0.0, 1.0)
         d = d - h[:, None] * q[:, 3:6]
     return _unit(d, np.sqrt(_dot(d, d)))
@@ -215,13 +213,8 @@ def _two_smallest(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @_vg.register
 def _boolean(node: n.Union | n.Intersection | n.Difference, p, eps):
-    values = child_values(node, p)
-    rows = boolean_rows(node, values)
-    sign = np.ones(len(node.children))  # d(row)/d(child): intersections and differences negate
-    if isinstance(node, n.Intersection):
-        sign[:] = -1.0
-    elif isinstance(node, n.Difference):
-        sign[0] = -1.0
+    rows = boolean_rows(node, child_values(node, p))
+    sign = boolean_rows(node, np.ones((len(node.children), 1)))[:, 0]  # d(row)/d(child)
     first, second = _two_smallest(rows)
     columns = np.arange(len(p))
     g = _children_gradient(node.children, first, p, eps) * sign[first][:, None]

@@ -175,10 +175,11 @@ def join(parts: list[tuple[BlockSurface, np.ndarray]]) -> tuple[np.ndarray, np.n
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), None
     keys = np.concatenate([s.keys for s, _ in parts])
     seam = np.flatnonzero(np.concatenate([m for _, m in parts]))
-    owner = np.arange(len(keys))
+    ids = np.arange(len(keys))
+    owner = ids.copy()
     _, first, inverse = np.unique(keys[seam], return_index=True, return_inverse=True)
     owner[seam] = seam[first][inverse.reshape(-1)]  # each seam vertex → its first occurrence
-    kept = owner == np.arange(len(keys))
+    kept = owner == ids
     index = (np.cumsum(kept) - 1)[owner]
     offsets = np.cumsum([0] + [len(s.keys) for s, _ in parts[:-1]])
     faces = index[np.concatenate([s.faces + o for (s, _), o in zip(parts, offsets)])]

@@ -97,17 +97,6 @@ def _sibling_union(mask: np.ndarray, starts: np.ndarray) -> np.ndarray:
 NARY = (n.Union, n.Intersection, n.Difference, n.Blend)
 
 
-def _restricts(tree: n.Node, keep: np.ndarray | None) -> bool:
-    """Are ``tree``'s children, in order, the root's children that ``keep`` marks?
-
-    Every tree here comes from the root by order-keeping restrictions (sdf.prune), so this
-    holds while the tree is n-ary with one child per mark; it fails once a restriction
-    collapsed to a single child (whose own children the next masks would refer to). A
-    difference without its first child is an intersection of the complements of the rest, one
-    per mark, so it still holds there."""
-    return keep is not None and isinstance(tree, NARY) and len(tree.children) == int(keep.sum())
-
-
 def top_blocks(grid: Grid) -> tuple[np.ndarray, int]:
     """Starts and size of the coarsest blocks: two to four per axis, a power-of-two multiple
     of LEAF_CELLS (and of REGION_CELLS, so each holds whole regions)."""
@@ -118,28 +107,26 @@ def top_blocks(grid: Grid) -> tuple[np.ndarray, int]:
     return np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, 3), size
 
 
-def _prune_leaves(tree: n.Node, starts: np.ndarray, mask: np.ndarray, root_keep, grid: Grid, axes,
-                  stats: SparseStats) -> list:
+def _prune_leaves(tree: n.Node, starts: np.ndarray, mask: np.ndarray, grid: Grid, axes,
+                  stats: SparseStats, root_keep: np.ndarray | None = None) -> list:
     """Leaves grouped by the tree pruned for each: [(tree, starts, keep)] (see ``find_leaves``).
 
     Pruning happens at the leaf level only: coarser blocks just drop the boxes without surface,
     with the whole tree (finer trees at every level multiplied the groups, and a group's
     numpy calls cost the same for 6 boxes as for 600). A tree that collapses to one n-ary child
-    is pruned again inside that child, on the same leaves."""
+    is pruned again inside that child, on the same leaves; ``root_keep`` is then the root's
+    restriction above it."""
     if SHARE_SIBLING_TREES:
         mask = _sibling_union(mask, starts)
-    relative = _restricts(tree, root_keep)
     groups = []
     for keep, idx in prune_masks(tree, mask):
-        variant, boxes, keep_in_root = restrict(tree, keep), starts[idx], root_keep
-        if relative:
-            keep_in_root = root_keep.copy()
-            keep_in_root[root_keep] = keep
+        variant, boxes = restrict(tree, keep), starts[idx]
+        keep_in_root = keep if root_keep is None else root_keep
         if isinstance(variant, NARY) and any(variant is child for child in tree.children):  # collapsed
             center, half, _ = _box_of(boxes, LEAF_CELLS, grid, axes)
             stats.interval_boxes += len(boxes)
             _, _, inner = assess(variant, center, half)
-            groups.extend(_prune_leaves(variant, boxes, inner, keep_in_root, grid, axes, stats))
+            groups.extend(_prune_leaves(variant, boxes, inner, grid, axes, stats, keep_in_root))
         else:
             groups.append((variant, boxes, keep_in_root))
     return groups
@@ -150,35 +137,29 @@ def find_leaves(node: n.Node, grid: Grid, stats: SparseStats, starts: np.ndarray
     """Leaf blocks that may hold surface, grouped by their pruned tree: [(tree, starts, keep)],
     refined from the given blocks of ``size`` cells (by default every top block).
 
-    ``keep`` marks the children of the n-ary root that ``tree`` keeps, or once a restriction
-    has collapsed to one child and pruned inside it, those of the last root-level restriction
-    (a superset of ``tree``, valid over the same blocks); None for a root that is not n-ary.
-    A region takes the union of its groups' trees from them (see ``region_tree``)."""
+    ``keep`` marks the children of the n-ary root that the leaves keep (a superset of ``tree``'s
+    where a restriction collapsed to one child and was pruned inside it); None for a root that
+    is not n-ary. A region takes the union of its groups' trees from them (``region_tree``)."""
     axes = grid.axes()
     limit = np.asarray(grid.padded_shape) - 1
     if starts is None:
         starts, size = top_blocks(grid)
-    groups = [(node, starts, np.ones(len(node.children), bool) if isinstance(node, NARY) else None)]
     band = ZERO_BAND * grid.step
     while True:
-        kept_groups = []
-        for tree, block_starts, root_keep in groups:
-            center, half, pad = _box_of(block_starts, size, grid, axes)
-            stats.interval_boxes += len(block_starts)
-            lo, hi, mask = assess(tree, center, half)
-            crossing = _may_cross(lo, hi, pad, band)
-            if not crossing.any():
-                continue
-            kept = block_starts[crossing]
-            if mask is None or size > LEAF_CELLS:
-                kept_groups.append((tree, kept, root_keep))
-            else:
-                kept_groups.extend(_prune_leaves(tree, kept, mask[:, crossing], root_keep, grid, axes, stats))
-        stats.levels.append(sum(len(s) for _, s, _ in kept_groups))
+        center, half, pad = _box_of(starts, size, grid, axes)
+        stats.interval_boxes += len(starts)
+        lo, hi, mask = assess(node, center, half)
+        crossing = _may_cross(lo, hi, pad, band)
+        starts = starts[crossing]
+        stats.levels.append(len(starts))
+        if not len(starts):
+            return []
         if size == LEAF_CELLS:
-            return kept_groups
+            if mask is None:
+                return [(node, starts, None)]
+            return _prune_leaves(node, starts, mask[:, crossing], grid, axes, stats)
         size //= 2
-        groups = [(tree, _children(s, size, limit), keep) for tree, s, keep in kept_groups]
+        starts = _children(starts, size, limit)
 
 
 REGION_CELLS = 64  # leaves are extracted together per region of this many cells: one masked
