@@ -6,12 +6,11 @@ import numpy as np
 
 from sdf import nodes as n
 from sdf.evaluate import evaluate
-from sdf.mesh.extract import extract_block, mirror_pad, nudge_zeros, weld
+from sdf.mesh.extract import extract_blocks, mirror_pad, nudge_zeros, weld
 from sdf.mesh.grid import Grid
 
 SLAB_POINTS = 1 << 20  # samples evaluated per call (bounded memory for the points array)
-BLOCK_CELLS = 64  # cells per block edge for extraction; equal to sparse.REGION_CELLS so that
-                  # cell-interior vertices get the same float32 coordinates from scikit-image
+BLOCK_CELLS = 64  # cells per block edge for extraction (bounds the extractor's work arrays)
 
 
 def sample_grid(node: n.Node, grid: Grid, dtype=np.float64, progress=None) -> np.ndarray:
@@ -51,7 +50,8 @@ def mesh_dense(node: n.Node, grid: Grid, dtype=np.float64, progress=None):
     blocks = []
     for count, (i, j, k) in enumerate(starts, 1):
         block = values[i : i + BLOCK_CELLS + 1, j : j + BLOCK_CELLS + 1, k : k + BLOCK_CELLS + 1]
-        blocks.append(extract_block(block, (i, j, k), grid, axes))
+        surface, _ = extract_blocks(block[None], np.array([[i, j, k]]), grid, axes)
+        blocks.append(surface)
         if progress:
             progress(0.8 + 0.2 * count / len(starts))
     return weld(blocks)

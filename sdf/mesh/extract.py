@@ -1,7 +1,7 @@
-"""Marching cubes on blocks of the padded grid, welded by exact edge keys.
+"""Marching cubes on batches of sample blocks of the padded grid, welded by exact edge keys.
 
-scikit-image extracts each block; its float32 vertices only tell *which* grid edge a vertex lies
-on. The position is then recomputed in float64 from the two samples of that edge, and the edge's
+The triangles come from ``sdf.mesh.cubes`` (Lewiner's cases as scikit-image computes them). A
+vertex's position is computed in float64 from the two samples of its grid edge, and the edge's
 global index is the weld key, so blocks of any size give bit-identical vertices and need no
 epsilon to weld (MEASUREMENTS.md: seams).
 """
@@ -11,8 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from skimage.measure import marching_cubes
 
+from sdf.mesh import cubes
 from sdf.mesh.grid import Grid
 
 ZERO_BAND = 1e-3  # samples with |f| below ZERO_BAND · step are moved outside (exact-zero pitfall)
@@ -49,80 +49,82 @@ def mirror_pad(values: np.ndarray, grid: Grid, low: list[bool], high: list[bool]
     return values
 
 
-def edge_surface(verts: np.ndarray, faces: np.ndarray, samples, starts: np.ndarray, grid: Grid,
-                 axes: list[np.ndarray]) -> BlockSurface:
-    """Exact vertices and weld keys from marching-cubes output in block-local index units.
+def _strides(shape) -> np.ndarray:
+    """Flat-index step of one sample along each axis of a C-ordered array of ``shape``."""
+    return np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
 
-    ``samples(index)`` returns the block values at local indices (V, 3) of each vertex's block;
-    ``starts`` (V, 3) is the padded global index of each vertex's block origin.
 
-    Most vertices lie on a grid edge (one fractional coordinate, a sign change along it): their
-    key is the edge and their position is recomputed in float64 from its two samples. Lewiner's
-    marching cubes also adds a vertex inside some ambiguous cells (MC33's tunnels): it belongs
-    to that cell alone, is keyed by the cell and keeps scikit-image's position (identical in
-    every caller as long as blocks start at the same multiples of their size).
-    """
-    rounded = np.round(verts)
-    frac = np.abs(verts - rounded)
-    axis = np.argmax(frac, axis=1)
-    rows = np.arange(len(verts))
-    low = rounded.astype(np.int64)
-    low[rows, axis] = np.floor(verts[rows, axis]).astype(np.int64)
-    high = low.copy()
-    high[rows, axis] += 1
-    v0 = samples(low).astype(np.float64)
-    v1 = samples(high).astype(np.float64)
-    on_edge = (np.count_nonzero(frac, axis=1) == 1) & ((v0 < 0) != (v1 < 0))
-    g = low + starts
-    positions = np.stack([axes[i][g[:, i]] for i in range(3)], axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        positions[rows, axis] += np.where(on_edge, v0 / (v0 - v1), 0.0) * grid.step
+def extract_blocks(values: np.ndarray, origins: np.ndarray, grid: Grid, axes: list[np.ndarray],
+                   canonical=None) -> tuple[BlockSurface | None, np.ndarray | None]:
+    """Surface of a batch of equal sample blocks (B, m0, m1, m2) whose first samples have the
+    padded indices ``origins`` (B, 3), and the block of each vertex.
+
+    A sample past the padded grid must hold a positive value (the pad value), so that no cell
+    past the grid crosses. The triangles are Lewiner's (``sdf.mesh.cubes``: scikit-image's
+    tables and tests); a vertex on a grid edge is placed in float64 from the edge's two samples
+    and keyed by the edge, so any blocking of the grid gives bit-identical vertices and needs no
+    epsilon to weld (MEASUREMENTS.md: seams). A cell-centre vertex is keyed by its cell.
+    Vertices are shared within a block. Blocks that overlap (share face samples) may pass
+    ``canonical``: a function from vertex slots (4 × flat sample index + axis, 3 for a centre)
+    to the slot of the same vertex in the one block that should hold it; the batch's vertices
+    are then unique. Otherwise ``weld_one`` merges the copies of different blocks."""
+    b, *shape = values.shape
+    flat = values.reshape(-1)
+    block_size = int(np.prod(shape))
+    strides = _strides(shape)
+    corner_step = cubes.CORNERS @ strides
+    index = cubes.cube_indices(values)
+    crossing = np.flatnonzero((index != 0) & (index != 255))
+    if not len(crossing):
+        return None, None
+    blk, i, j, k = np.unravel_index(crossing, index.shape)
+    base = blk * block_size + i * strides[0] + j * strides[1] + k  # each cell's corner-0 sample
+    corners = flat[base[:, None] + corner_step[None, :]]
+    cell_of, edges = cubes.triangulate(corners, index.reshape(-1)[crossing])
+    # a vertex's slot: 4 × its lower sample + its edge's axis (3 for a cell centre)
+    slot_step = corner_step[cubes.EDGE_LOW_OF] * 4 + cubes.EDGE_AXIS_OF
+    slots = (base * 4)[cell_of][:, None] + slot_step[edges]
+    present = np.zeros(flat.size * 4, dtype=bool)
+    present[slots] = True
+    used = np.flatnonzero(present)
+    number = np.empty(flat.size * 4, dtype=np.int32)  # only the used entries are ever read
+    number[used] = np.arange(len(used), dtype=np.int32)
+    faces = number[slots]
+    if canonical is not None:
+        chosen = canonical(used)
+        present[:] = False
+        present[chosen] = True
+        used = np.flatnonzero(present)
+        number[used] = np.arange(len(used), dtype=np.int32)
+        faces = number[chosen][faces]
+    sample, axis = used >> 2, used & 3
+    blk, rest = np.divmod(sample, block_size)
+    i, rest = np.divmod(rest, strides[0])
+    j, k = np.divmod(rest, strides[1])
+    g = origins[blk] + np.stack([i, j, k], axis=1)
+    positions = np.stack([axes[a][g[:, a]] for a in range(3)], axis=1)
     nx, ny, nz = grid.padded_shape
-    keys = ((axis * nx + g[:, 0]) * ny + g[:, 1]) * nz + g[:, 2]
-    inside = np.flatnonzero(~on_edge)
-    if len(inside):
-        cell = np.floor(verts[inside]).astype(np.int64)
-        g_cell = cell + starts[inside]
-        offset = (verts[inside] - cell).astype(np.float64) * grid.step
-        positions[inside] = np.stack([axes[i][g_cell[:, i]] for i in range(3)], axis=1) + offset
-        keys[inside] = 3 * nx * ny * nz + (g_cell[:, 0] * ny + g_cell[:, 1]) * nz + g_cell[:, 2]
-    return BlockSurface(keys=keys, positions=positions, faces=faces.astype(np.int64))
+    keys = ((axis * nx + g[:, 0]) * ny + g[:, 1]) * nz + g[:, 2]  # axis 3: 3·N + cell index
+    edge = np.flatnonzero(axis < 3)
+    v0 = flat[sample[edge]].astype(np.float64)
+    v1 = flat[sample[edge] + strides[axis[edge]]].astype(np.float64)
+    positions[edge, axis[edge]] += v0 / (v0 - v1) * grid.step
+    centre = np.flatnonzero(axis == 3)
+    if len(centre):
+        offsets = cubes.centre_offsets(flat[sample[centre][:, None] + corner_step[None, :]])
+        positions[centre] += offsets * grid.step
+    return BlockSurface(keys=keys, positions=positions, faces=faces), blk
 
 
-def _at(values: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """Samples at local indices, clamped to the block: a float32 vertex that rounds onto the
-    block's last sample has no sample past it (its edge is then degenerate: not on an edge)."""
-    top = np.asarray(values.shape, dtype=np.int64) - 1
-    i = np.minimum(index, top)
-    return values[i[:, 0], i[:, 1], i[:, 2]]
-
-
-def crosses(values: np.ndarray) -> bool:
-    """Does the block change sign (skimage raises on blocks without a crossing)?"""
-    return values.min() < 0 < values.max()
-
-
-def extract_block(values: np.ndarray, start: tuple[int, int, int], grid: Grid,
-                  axes: list[np.ndarray]) -> BlockSurface | None:
-    """Surface of one block of samples whose first sample has padded index ``start``."""
-    if not crosses(values):
-        return None
-    verts, faces, _, _ = marching_cubes(values, level=0.0, allow_degenerate=True)
-    starts = np.broadcast_to(np.asarray(start, dtype=np.int64), verts.shape)
-    return edge_surface(verts, faces, lambda i: _at(values, i), starts, grid, axes)
-
-
-def extract_masked(values: np.ndarray, mask: np.ndarray, start: tuple[int, int, int], grid: Grid,
-                   axes: list[np.ndarray]) -> BlockSurface | None:
-    """Surface of the cells of one block that ``mask`` selects (one marching-cubes call)."""
-    if not crosses(values):
-        return None
-    try:
-        verts, faces, _, _ = marching_cubes(values, level=0.0, allow_degenerate=True, mask=mask)
-    except RuntimeError:  # skimage's way of saying that no selected cell crosses the level
-        return None
-    starts = np.broadcast_to(np.asarray(start, dtype=np.int64), verts.shape)
-    return edge_surface(verts, faces, lambda i: _at(values, i), starts, grid, axes)
+def weld_one(surface: BlockSurface) -> tuple[BlockSurface, np.ndarray]:
+    """The surface with vertices of equal keys made one (keys sorted), and the index of each
+    kept vertex in the input. A triangle whose vertices merge is dropped."""
+    unique, first, inverse = np.unique(surface.keys, return_index=True, return_inverse=True)
+    faces = inverse.reshape(-1)[surface.faces]
+    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    normals = None if surface.normals is None else surface.normals[first]
+    return BlockSurface(keys=unique, positions=surface.positions[first], faces=faces[keep],
+                        normals=normals), first
 
 
 def weld_keyed(blocks: list[BlockSurface]) -> BlockSurface | None:
@@ -133,17 +135,15 @@ def weld_keyed(blocks: list[BlockSurface]) -> BlockSurface | None:
     blocks = [b for b in blocks if b is not None and len(b.faces)]
     if not blocks:
         return None
-    keys = np.concatenate([b.keys for b in blocks])
     offsets = np.cumsum([0] + [len(b.keys) for b in blocks[:-1]])
-    faces = np.concatenate([b.faces + o for b, o in zip(blocks, offsets)])
-    unique, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
-    faces = inverse.reshape(-1)[faces]
-    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
-    positions = np.concatenate([b.positions for b in blocks])[first]
     normals = None
     if all(b.normals is not None for b in blocks):
-        normals = np.concatenate([b.normals for b in blocks])[first]
-    return BlockSurface(keys=unique, positions=positions, faces=faces[keep], normals=normals)
+        normals = np.concatenate([b.normals for b in blocks])
+    merged = BlockSurface(keys=np.concatenate([b.keys for b in blocks]),
+                          positions=np.concatenate([b.positions for b in blocks]),
+                          faces=np.concatenate([b.faces + o for b, o in zip(blocks, offsets)]),
+                          normals=normals)
+    return weld_one(merged)[0]
 
 
 def weld(blocks: list[BlockSurface]) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:

@@ -2,15 +2,16 @@
 
 The padded grid is cut into a few top blocks, one executor task each. Inside a task, blocks are
 refined coarse to fine: a block whose interval bounds show that every sample has the same sign
-(after the zero nudge) holds no triangle and is dropped. Each surviving leaf gets the tree
-pruned to the children that can matter there, and the leaves are gathered into 64-cell regions:
-each region samples its leaves once (each group with its own pruned tree), extracts them with
-one masked marching-cubes call and takes normals from the union of its groups' trees. A task
-welds its regions by exact edge keys; the parent joins the tasks at their faces' vertices. The
-mesh — vertices, faces and normals — equals the dense one bit for bit.
+(after the zero nudge) holds no triangle and is dropped. Each surviving leaf (LEAF_CELLS cells a
+side) gets the tree pruned to the children that can matter there. A task then samples all its
+leaves at once, each sample once (a leaf evaluates the samples it owns and copies its face
+samples from the neighbour that owns them), extracts every leaf in one vectorized
+marching-cubes call (``sdf.mesh.cubes``), welds them by exact edge keys and takes normals from
+each leaf's pruned tree; the parent joins the tasks at their faces' vertices. The mesh —
+vertices, faces and normals — equals the dense one bit for bit.
 
-The knobs are the module constants: LEAF_CELLS (pruning granularity), REGION_CELLS (extraction
-batch) and SHARE_SIBLING_TREES (fewer evaluation groups for a few more children per sample).
+The knobs are the module constants: LEAF_CELLS (pruning granularity), TOP_MIN_CELLS (task size)
+and SHARE_SIBLING_TREES (fewer evaluation groups for a few more children per sample).
 """
 
 from __future__ import annotations
@@ -28,9 +29,7 @@ import numpy as np
 from sdf import nodes as n
 from sdf.evaluate import evaluate
 from sdf.gradient import normals as field_normals
-from sdf.mesh.extract import (
-    ZERO_BAND, extract_masked, join, mirror_pad, nudge_zeros, on_faces, weld_keyed,
-)
+from sdf.mesh.extract import ZERO_BAND, extract_blocks, join, nudge_zeros, on_faces
 from sdf.mesh.grid import Grid
 from sdf.prune import MARGIN, assess, flatten, primitive_count, prune_masks, restrict
 
@@ -97,49 +96,46 @@ def _sibling_union(mask: np.ndarray, starts: np.ndarray) -> np.ndarray:
 NARY = (n.Union, n.Intersection, n.Difference, n.Blend)
 
 
+TOP_MIN_CELLS = 64  # top blocks (tasks) span at least this many cells a side
+
+
 def top_blocks(grid: Grid) -> tuple[np.ndarray, int]:
     """Starts and size of the coarsest blocks: two to four per axis, a power-of-two multiple
-    of LEAF_CELLS (and of REGION_CELLS, so each holds whole regions)."""
+    of LEAF_CELLS and at least TOP_MIN_CELLS."""
     limit = np.asarray(grid.padded_shape) - 1  # a block must start before the last sample
     levels = max(0, math.ceil(math.log2(max(limit.max() / LEAF_CELLS, 1))) - 2)
-    size = max(LEAF_CELLS << levels, REGION_CELLS)
+    size = max(LEAF_CELLS << levels, TOP_MIN_CELLS)
     ranges = [np.arange(0, limit[i], size) for i in range(3)]
     return np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, 3), size
 
 
 def _prune_leaves(tree: n.Node, starts: np.ndarray, mask: np.ndarray, grid: Grid, axes,
-                  stats: SparseStats, root_keep: np.ndarray | None = None) -> list:
-    """Leaves grouped by the tree pruned for each: [(tree, starts, keep)] (see ``find_leaves``).
+                  stats: SparseStats) -> list:
+    """Leaves grouped by the tree pruned for each: [(tree, starts)] (see ``find_leaves``).
 
     Pruning happens at the leaf level only: coarser blocks just drop the boxes without surface,
     with the whole tree (finer trees at every level multiplied the groups, and a group's
     numpy calls cost the same for 6 boxes as for 600). A tree that collapses to one n-ary child
-    is pruned again inside that child, on the same leaves; ``root_keep`` is then the root's
-    restriction above it."""
+    is pruned again inside that child, on the same leaves."""
     if SHARE_SIBLING_TREES:
         mask = _sibling_union(mask, starts)
     groups = []
     for keep, idx in prune_masks(tree, mask):
         variant, boxes = restrict(tree, keep), starts[idx]
-        keep_in_root = keep if root_keep is None else root_keep
         if isinstance(variant, NARY) and any(variant is child for child in tree.children):  # collapsed
             center, half, _ = _box_of(boxes, LEAF_CELLS, grid, axes)
             stats.interval_boxes += len(boxes)
             _, _, inner = assess(variant, center, half)
-            groups.extend(_prune_leaves(variant, boxes, inner, grid, axes, stats, keep_in_root))
+            groups.extend(_prune_leaves(variant, boxes, inner, grid, axes, stats))
         else:
-            groups.append((variant, boxes, keep_in_root))
+            groups.append((variant, boxes))
     return groups
 
 
 def find_leaves(node: n.Node, grid: Grid, stats: SparseStats, starts: np.ndarray | None = None,
-                size: int | None = None) -> list[tuple[n.Node, np.ndarray, np.ndarray | None]]:
-    """Leaf blocks that may hold surface, grouped by their pruned tree: [(tree, starts, keep)],
-    refined from the given blocks of ``size`` cells (by default every top block).
-
-    ``keep`` marks the children of the n-ary root that the leaves keep (a superset of ``tree``'s
-    where a restriction collapsed to one child and was pruned inside it); None for a root that
-    is not n-ary. A region takes the union of its groups' trees from them (``region_tree``)."""
+                size: int | None = None) -> list[tuple[n.Node, np.ndarray]]:
+    """Leaf blocks that may hold surface, grouped by their pruned tree: [(tree, starts)],
+    refined from the given blocks of ``size`` cells (by default every top block)."""
     axes = grid.axes()
     limit = np.asarray(grid.padded_shape) - 1
     if starts is None:
@@ -156,124 +152,224 @@ def find_leaves(node: n.Node, grid: Grid, stats: SparseStats, starts: np.ndarray
             return []
         if size == LEAF_CELLS:
             if mask is None:
-                return [(node, starts, None)]
+                return [(node, starts)]
             return _prune_leaves(node, starts, mask[:, crossing], grid, axes, stats)
         size //= 2
         starts = _children(starts, size, limit)
 
 
-REGION_CELLS = 64  # leaves are extracted together per region of this many cells: one masked
-                   # marching-cubes call per region instead of one per leaf (2–3× less overhead)
+_OWN = np.stack(np.meshgrid(*[np.arange(LEAF_CELLS)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+_UPPER = [d for d in np.ndindex(2, 2, 2) if any(d)]  # the neighbours that own a leaf's far faces
 
 
-def region_tree(root: n.Node, keeps: list) -> n.Node:
-    """The root restricted to every child that some group of a region keeps. A group's tree
-    drops only children that cannot change the field (so neither its gradient) over its
-    blocks, so this superset gives the same normals, bit for bit, in one call instead of one
-    per group."""
-    if keeps[0] is None:
-        return root
-    return restrict(root, np.logical_or.reduce(keeps))
+def _far_face(d: tuple) -> np.ndarray:
+    """Offsets (n, 3) of a leaf's samples that upper neighbour d owns: index LEAF_CELLS on d's
+    axes, 0 … LEAF_CELLS − 1 on the others (each far sample belongs to exactly one d)."""
+    ranges = [[LEAF_CELLS] if d[a] else range(LEAF_CELLS) for a in range(3)]
+    return np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
-def _leaf_cells(starts: np.ndarray, samples: np.ndarray) -> np.ndarray:
-    """Cell mask, (samples − 1) per axis, of the leaves starting at ``starts`` (multiples of
-    LEAF_CELLS), without a Python loop over the leaves."""
+_FAR = {d: _far_face(d) for d in _UPPER}
+
+
+def _points(index: np.ndarray, axes_ext: list[np.ndarray]) -> np.ndarray:
+    """World positions (N, 3) of padded sample indices (N, 3)."""
+    return np.stack([axes_ext[a][index[:, a]] for a in range(3)], axis=1)
+
+
+def _own_points(starts: np.ndarray, axes_ext: list[np.ndarray], dtype) -> np.ndarray:
+    """World positions of each leaf's own b³ samples, (L·b³, 3) in C order of (leaf, i, j, k)."""
     b = LEAF_CELLS
-    slots = np.zeros(tuple(-(-(samples - 1) // b)), dtype=bool)
-    slots[tuple((starts // b).T)] = True
-    cells = slots.repeat(b, axis=0).repeat(b, axis=1).repeat(b, axis=2)
-    return cells[tuple(slice(0, s - 1) for s in samples)]
-
-
-def _cell_corners(cells: np.ndarray) -> np.ndarray:
-    """Sample mask (one more per axis) of every corner of the given cells."""
-    out = np.zeros(tuple(s + 1 for s in cells.shape), dtype=bool)
-    out[:-1, :-1, :-1] = cells
-    for axis in range(3):  # a sample is a corner of cell c or c − 1 on each axis: dilate by one
-        head, tail = [slice(None)] * 3, [slice(None)] * 3
-        head[axis], tail[axis] = slice(1, None), slice(None, -1)
-        out[tuple(head)] |= out[tuple(tail)].copy()
-    return out
-
-
-def _region_task(origin: np.ndarray, trees: list, leaf_sets: list, grid: Grid, dtype,
-                 normal_tree: n.Node):
-    """Samples the leaves of one region (each group with its pruned tree, every sample once),
-    extracts them with one masked marching-cubes call and takes normals from ``normal_tree``.
-
-    Returns the surface (or None), the samples evaluated and the primitive evaluations."""
-    axes = grid.axes()
-    last = np.asarray(grid.padded_shape) - 1
-    shape = tuple(np.minimum(origin + REGION_CELLS, last) - origin + 1)
-    local = [axes[i][origin[i] : origin[i] + shape[i]] for i in range(3)]
-    volume = np.full(shape, grid.pad_value, dtype=dtype)
-    done = np.zeros(shape, dtype=bool)
-    cells = np.zeros(shape, dtype=bool)  # skimage's mask: cell c is processed if cells[c + 1]
-    samples = primitives = 0
-    for tree, starts in zip(trees, leaf_sets):
-        starts = starts - origin
-        lo, hi = starts.min(axis=0), np.minimum(starts.max(axis=0) + LEAF_CELLS + 1, shape)
-        box = tuple(slice(lo[a], hi[a]) for a in range(3))  # the group's leaves lie in here
-        leaf_cells = _leaf_cells(starts - lo, hi - lo)
-        cells[tuple(slice(lo[a] + 1, hi[a]) for a in range(3))] |= leaf_cells
-        need = _cell_corners(leaf_cells)
-        need &= ~done[box]  # a sample shared with an earlier group is valid for either tree
-        index = np.nonzero(need)
-        points = np.stack([local[a][index[a] + lo[a]] for a in range(3)], axis=1)
-        volume[box][index] = evaluate(tree, points, dtype=dtype)
-        done[box] |= need
-        samples += len(points)
-        primitives += len(points) * primitive_count(tree)
-    low = [origin[a] == 0 for a in range(3)]  # which faces of the region are the grid's pad
-    high = [origin[a] + shape[a] - 1 == last[a] for a in range(3)]
+    points = np.empty((len(starts), b, b, b, 3), dtype=np.float64)
     for a in range(3):
-        if low[a]:
-            volume[(slice(None),) * a + (0,)] = grid.pad_value
-        if high[a]:
-            volume[(slice(None),) * a + (-1,)] = grid.pad_value
-    nudge_zeros(volume, grid)
-    mirror_pad(volume, grid, low, high)
-    surface = extract_masked(volume, cells, tuple(origin), grid, axes)
-    if surface is not None:
-        surface.normals = field_normals(normal_tree, surface.positions, grid.normal_eps)
-    return surface, samples, primitives
+        coordinate = axes_ext[a][starts[:, a, None] + np.arange(b)]  # (L, b)
+        shape = [len(starts), 1, 1, 1]
+        shape[a + 1] = b
+        points[..., a] = coordinate.reshape(shape)
+    return points.reshape(-1, 3)
 
 
-def _regions(groups: list) -> dict[tuple, tuple[list, list, list]]:
-    """The leaf groups split by region: {region key: (trees, leaf starts, keeps)}."""
-    regions: dict[tuple, tuple[list, list, list]] = {}
-    for tree, starts, keep in groups:
-        keys = starts // REGION_CELLS
-        order = np.lexsort(keys.T[::-1])
-        keys, starts = keys[order], starts[order]
-        bounds = np.flatnonzero(np.any(np.diff(keys, axis=0) != 0, axis=1)) + 1
-        for chunk in np.split(starts, bounds):
-            trees, leaf_sets, keeps = regions.setdefault(tuple(chunk[0] // REGION_CELLS), ([], [], []))
-            trees.append(tree)
-            leaf_sets.append(chunk)
-            keeps.append(keep)
-    return regions
+_OFFSETS = [tuple(int(x) - 1 for x in d) for d in np.ndindex(3, 3, 3)]  # all neighbour offsets
+
+
+class LeafTable:
+    """The leaves of one top block and, for each, the index of the leaf at every neighbour
+    offset in {−1, 0, 1}³ (−1: no leaf there, or outside the block), from a dense table of the
+    block's leaves with a margin of one leaf on every side."""
+
+    def __init__(self, starts: np.ndarray, origin: np.ndarray, size: int):
+        self.starts = starts
+        table = np.full((size // LEAF_CELLS + 2,) * 3, -1, dtype=np.int64)
+        cell = (starts - origin) // LEAF_CELLS + 1
+        table[tuple(cell.T)] = np.arange(len(starts))
+        steps = np.array([table.shape[1] * table.shape[2], table.shape[2], 1])
+        flat = cell @ steps
+        self.near = table.reshape(-1)[flat[:, None] + (np.asarray(_OFFSETS) @ steps)[None, :]]
+
+    def neighbours(self) -> dict[tuple, np.ndarray]:
+        """For each upper neighbour offset d, the leaf at starts + d·LEAF_CELLS (or −1)."""
+        return {d: self.near[:, _OFFSETS.index(d)] for d in _UPPER}
+
+    def canonical(self, slots: np.ndarray) -> np.ndarray:
+        """``extract_blocks``' slots made canonical: a vertex on an edge shared by up to four
+        leaves goes to the first of them that exists, in one fixed order (``_SHARED_EDGES``), so
+        every leaf that holds it names the same slot."""
+        m3 = (LEAF_CELLS + 1) ** 3
+        leaf, local = np.divmod(slots, 4 * m3)
+        shared = np.flatnonzero(_SHARED_EDGES.count[local] > 0)  # the rest are the leaf's own
+        if not len(shared):
+            return slots
+        leaf, local = leaf[shared], local[shared]
+        choice = np.full(len(shared), -1, dtype=np.int64)
+        chosen = np.empty(len(shared), dtype=np.int64)
+        for k in range(4):
+            offset = _SHARED_EDGES.offset[local, k]
+            found = np.where(offset >= 0, self.near[leaf, np.maximum(offset, 0)], -1)
+            take = (choice < 0) & (found >= 0)
+            choice[take], chosen[take] = found[take], _SHARED_EDGES.slot[local[take], k]
+        out = slots.copy()
+        out[shared] = choice * 4 * m3 + chosen
+        return out
+
+
+
+
+class _SharedEdges:
+    """For each slot of a leaf (4 × local sample + axis) whose edge lies on a face that the leaf
+    shares with the leaves above it: the leaves that hold the same edge, as neighbour offsets
+    (indices into _OFFSETS), with the edge's slot in each, in the canonical order: the leaf
+    that owns the edge's lower sample first, then the ones below it on the edge's other axes.
+    ``count`` is 0 for the slots that are always the leaf's own (a leaf always holds those
+    first in that order)."""
+
+    def __init__(self, b: int):
+        m = b + 1
+        self.offset = np.full((4 * m**3, 4), -1, dtype=np.int64)
+        self.slot = np.zeros((4 * m**3, 4), dtype=np.int64)
+        self.count = np.zeros(4 * m**3, dtype=np.int64)
+        for p in np.ndindex(m, m, m):
+            for axis in range(3):
+                if p[axis] == b or not any(p[o] == b for o in range(3) if o != axis):
+                    continue  # no such edge, or the leaf owns it
+                options = []  # per other axis: (offset, local) primary then secondary
+                for o in range(3):
+                    if o == axis:
+                        options.append([(0, p[o])])
+                    elif p[o] == b:
+                        options.append([(1, 0), (0, b)])
+                    elif p[o] == 0:
+                        options.append([(0, 0), (-1, b)])
+                    else:
+                        options.append([(0, p[o])])
+                local = 4 * np.ravel_multi_index(p, (m, m, m)) + axis
+                picks = [(i, j, k) for i in range(len(options[0])) for j in range(len(options[1]))
+                         for k in range(len(options[2]))]
+                for rank, pick in enumerate(sorted(picks)):
+                    d = tuple(options[a][pick[a]][0] for a in range(3))
+                    q = tuple(options[a][pick[a]][1] for a in range(3))
+                    self.offset[local, rank] = _OFFSETS.index(d)
+                    self.slot[local, rank] = 4 * np.ravel_multi_index(q, (m, m, m)) + axis
+                self.count[local] = len(picks)
+
+
+_SHARED_EDGES = _SharedEdges(LEAF_CELLS)
+
+
+def sample_leaves(groups: list, grid: Grid, axes, dtype, stats: SparseStats, origin: np.ndarray,
+                  size: int):
+    """Every sample of every leaf of one top block, (L, b + 1, b + 1, b + 1) for b = LEAF_CELLS,
+    each evaluated once: a leaf evaluates its own b³ samples with its group's tree and copies its
+    far faces from the neighbour leaves that own them (evaluating those itself only where the
+    neighbour is not a leaf). Then the pad, exactly as the dense grid gets it (``_pad_leaves``).
+
+    Returns the values, the leaves' LeafTable and each leaf's group index."""
+    b = LEAF_CELLS
+    sizes = [len(leaf_starts) for _, leaf_starts in groups]
+    starts = np.concatenate([leaf_starts for _, leaf_starts in groups])
+    group_of = np.repeat(np.arange(len(groups)), sizes)
+    first = np.cumsum([0] + sizes)
+    # past the grid's last sample the axes go on: such samples belong to no extracted cell
+    axes_ext = [np.concatenate([ax, ax[-1] + grid.step * np.arange(1, b + 1)]) for ax in axes]
+    values = np.empty((len(starts), b + 1, b + 1, b + 1), dtype=dtype)
+
+    def run(tree, points):
+        stats.samples += len(points)
+        stats.primitive_evaluations += len(points) * primitive_count(tree)
+        return nudge_zeros(evaluate(tree, points, dtype=dtype), grid)
+
+    for g, (tree, leaf_starts) in enumerate(groups):
+        own = run(tree, _own_points(leaf_starts, axes_ext, dtype))
+        values[first[g] : first[g + 1], :b, :b, :b] = own.reshape(-1, b, b, b)
+    far_leaf, far_offset = [], []
+    leaves = LeafTable(starts, origin, size)
+    for d, neighbour in leaves.neighbours().items():
+        have = neighbour >= 0
+        near = tuple(0 if d[a] else slice(0, b) for a in range(3))
+        far = tuple(b if d[a] else slice(0, b) for a in range(3))
+        values[(np.flatnonzero(have),) + far] = values[(neighbour[have],) + near]
+        lonely = np.flatnonzero(~have)
+        far_leaf.append(np.repeat(lonely, len(_FAR[d])))
+        far_offset.append(np.tile(_FAR[d], (len(lonely), 1)))
+    far_leaf, far_offset = np.concatenate(far_leaf), np.concatenate(far_offset)
+    order = np.argsort(far_leaf, kind="stable")  # by leaf, so by group
+    far_leaf, far_offset = far_leaf[order], far_offset[order]
+    cut = np.searchsorted(far_leaf, first)
+    for g, (tree, _) in enumerate(groups):
+        leaf, offset = far_leaf[cut[g] : cut[g + 1]], far_offset[cut[g] : cut[g + 1]]
+        if len(leaf):
+            points = _points(starts[leaf] + offset, axes_ext)
+            values[leaf, offset[:, 0], offset[:, 1], offset[:, 2]] = run(tree, points)
+    _pad_leaves(values, starts, grid)
+    return values, leaves, group_of
+
+
+def _pad_leaves(values: np.ndarray, starts: np.ndarray, grid: Grid) -> None:
+    """The dense grid's pad treatment on the leaves that reach the pad, in place: pad samples
+    (and those past the grid) set to ``pad_value``, then each pad face mirrored as
+    ``mirror_pad`` does it (low then high face, axis by axis, so that the pad's edges and
+    corners come out as in the dense grid). The inner samples are already nudged."""
+    last = np.asarray(grid.padded_shape) - 1
+    touching = np.flatnonzero(np.any((starts == 0) | (starts + LEAF_CELLS >= last), axis=1))
+    if not len(touching):
+        return
+    part, part_starts = values[touching], starts[touching]
+    local = np.arange(LEAF_CELLS + 1)
+    for a in range(3):
+        index = part_starts[:, a, None] + local
+        leaf, layer = np.nonzero((index == 0) | (index >= last[a]))
+        np.moveaxis(part, a + 1, 1)[leaf, layer] = grid.pad_value
+    for a in range(3):
+        along = np.moveaxis(part, a + 1, 1)  # a view: writes land in ``part``
+        low = np.flatnonzero(part_starts[:, a] == 0)
+        along[low, 0] = np.maximum(grid.pad_value, -along[low, 1])
+        layer = last[a] - part_starts[:, a]
+        high = np.flatnonzero((layer >= 1) & (layer <= LEAF_CELLS))
+        along[high, layer[high]] = np.maximum(grid.pad_value, -along[high, layer[high] - 1])
+    values[touching] = part
 
 
 def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
-    """One top block, end to end: its leaves, then each of its regions sampled and extracted.
+    """One top block, end to end: its leaves, their samples, one extraction, the weld of the
+    leaves by edge keys and the normals (each vertex from its leaf's pruned tree).
 
     Returns the block's welded surface (or None), which of its vertices lie on the block's faces
     (the only ones another block can share) and the block's SparseStats."""
     stats = SparseStats()
     groups = find_leaves(root, grid, stats, start[None, :], size)
-    stats.leaves = sum(len(starts) for _, starts, _ in groups)
-    surfaces = []
-    for key, (trees, leaf_sets, keeps) in _regions(groups).items():
-        surface, samples, primitives = _region_task(np.asarray(key) * REGION_CELLS, trees, leaf_sets,
-                                                    grid, dtype, region_tree(root, keeps))
-        surfaces.append(surface)
-        stats.samples += samples
-        stats.primitive_evaluations += primitives
-    surface = weld_keyed(surfaces)
+    stats.leaves = sum(len(leaf_starts) for _, leaf_starts in groups)
+    if not groups:
+        return None, None, stats
+    axes = grid.axes()
+    values, leaves, group_of = sample_leaves(groups, grid, axes, dtype, stats, start, size)
+    surface, leaf_of = extract_blocks(values, leaves.starts, grid, axes, leaves.canonical)
     if surface is None:
         return None, None, stats
+    vertex_group = group_of[leaf_of]
+    surface.normals = np.empty_like(surface.positions)
+    for g, (tree, _) in enumerate(groups):
+        mine = np.flatnonzero(vertex_group == g)
+        if len(mine):
+            surface.normals[mine] = field_normals(tree, surface.positions[mine], grid.normal_eps)
     high = np.minimum(start + size, np.asarray(grid.padded_shape) - 1)
     return surface, on_faces(surface.keys, start, high, grid), stats
 

@@ -1,0 +1,119 @@
+"""The vectorized Lewiner port against scikit-image itself: same triangles, same winding."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from skimage.measure import marching_cubes
+
+from sdf.mesh import cubes
+
+
+def _volume(rng: np.random.Generator, shape, kind: str) -> np.ndarray:
+    """Values kept away from zero (|v| ≥ 0.5), so no vertex rounds onto a sample."""
+    if kind == "noise":  # independent signs: every case, most subcases
+        sign = rng.choice([-1.0, 1.0], size=shape)
+    else:  # a smooth random field: the cases real surfaces make
+        k = rng.normal(size=(4, 3)) * 0.7
+        grid = np.stack(np.meshgrid(*[np.arange(s) for s in shape], indexing="ij"), axis=-1)
+        sign = np.sign(sum(np.sin(grid @ k[i] + i) for i in range(4)) + 0.3)
+        sign[sign == 0] = 1.0
+    return sign * rng.uniform(0.5, 1.5, size=shape)
+
+
+def _our_faces(volume: np.ndarray) -> set:
+    shape = np.asarray(volume.shape)
+    cells = np.stack(np.meshgrid(*[np.arange(s - 1) for s in shape], indexing="ij"), axis=-1).reshape(-1, 3)
+    corners = volume[tuple((cells[:, None, :] + cubes.CORNERS[None]).transpose(2, 0, 1))]
+    cell_of, edges = cubes.triangulate(corners)
+    keys = []
+    for e in range(3):
+        ids = edges[:, e]
+        centre = ids == cubes.CENTRE
+        safe = np.where(centre, 0, ids)
+        low = cells[cell_of] + np.where(centre[:, None], 0, cubes.EDGE_LOW[safe])
+        axis = np.where(centre, 3, cubes.EDGE_AXIS[safe])
+        keys.append(list(zip(axis.tolist(), map(tuple, low.tolist()))))
+    return {_rotated(tri) for tri in zip(*keys)}
+
+
+def _skimage_faces(volume: np.ndarray, positions: dict | None = None) -> set:
+    """scikit-image's triangles as edge keys (and, into ``positions``, each key's vertex)."""
+    verts, faces, _, _ = marching_cubes(volume, level=0.0, allow_degenerate=True)
+    frac = np.abs(verts - np.round(verts)) > 1e-4
+    keys = []
+    for v, f in zip(verts, frac):
+        if f.sum() == 1:  # on the edge along the fractional axis
+            axis = int(np.argmax(f))
+            low = np.round(v).astype(int)
+            low[axis] = int(np.floor(v[axis]))
+            keys.append((axis, tuple(low.tolist())))
+        else:  # Lewiner's cell-centre vertex
+            keys.append((3, tuple(np.floor(v).astype(int).tolist())))
+    if positions is not None:
+        positions.update(zip(keys, verts.astype(np.float64)))
+    return {_rotated(tuple(keys[i] for i in face)) for face in faces}
+
+
+def _rotated(tri: tuple) -> tuple:
+    """The triangle started at its smallest vertex: the same key for the same winding."""
+    i = min(range(3), key=lambda k: tri[k])
+    return tri[i:] + tri[:i]
+
+
+@pytest.mark.parametrize("kind", ["noise", "smooth"])
+@pytest.mark.parametrize("seed", range(4))
+def test_triangles_equal_scikit_images(kind, seed):
+    volume = _volume(np.random.default_rng(seed), (18, 17, 16), kind)
+    ours, theirs = _our_faces(volume), _skimage_faces(volume)
+    assert len(theirs) > 100
+    assert ours == theirs
+
+
+def test_noise_reaches_every_case_and_ambiguous_subcase():
+    """The comparison above is only as good as the cases it meets: count them."""
+    volume = _volume(np.random.default_rng(0), (18, 17, 16), "noise")
+    cells = np.stack(np.meshgrid(*[np.arange(s - 1) for s in volume.shape], indexing="ij"), axis=-1).reshape(-1, 3)
+    corners = volume[tuple((cells[:, None, :] + cubes.CORNERS[None]).transpose(2, 0, 1))]
+    case = cubes.T["CASES"][cubes.cube_index(corners), 0]
+    assert set(case.tolist()) >= set(range(1, 15))
+    _, edges = cubes.triangulate(corners)
+    assert np.any(edges == cubes.CENTRE)  # the subcases with a centre vertex were taken too
+
+
+def test_centre_vertex_matches_scikit_image_position():
+    rng = np.random.default_rng(5)
+    volume = _volume(rng, (18, 17, 16), "noise")
+    verts, _, _, _ = marching_cubes(volume, level=0.0, allow_degenerate=True)
+    centres = verts[np.sum(np.abs(verts - np.round(verts)) > 1e-4, axis=1) > 1]
+    cells = np.floor(centres).astype(int)
+    corners = volume[tuple((cells[:, None, :] + cubes.CORNERS[None]).transpose(2, 0, 1))]
+    assert len(centres) > 10
+    np.testing.assert_allclose(cells + cubes.centre_offsets(corners), centres, atol=1e-5)
+
+
+@pytest.mark.parametrize("name, resolution", [("THIN_CHAIN", 48), ("FINE_GYROID", 24)])
+def test_dense_grid_extracts_as_scikit_image_does(name, resolution):
+    """End to end on real fields: one extraction of a whole sampled grid against scikit-image's
+    marching cubes of the same array (faces by edge, vertices within float32 rounding)."""
+    import test_examples
+
+    import sdf
+    from sdf.mesh.dense import sample_grid
+    from sdf.mesh.extract import extract_blocks
+    from sdf.mesh.grid import make_grid, mesh_bounds
+
+    node = sdf.load(getattr(test_examples, name))
+    grid = make_grid(*mesh_bounds(node, resolution), resolution)
+    values = sample_grid(node, grid)
+    surface, _ = extract_blocks(values[None], np.zeros((1, 3), dtype=np.int64), grid, grid.axes())
+    n = np.asarray(values.shape)
+    edge = surface.keys < 3 * n.prod()
+    axis = np.where(edge, surface.keys // n.prod(), 3)
+    low = np.stack(np.unravel_index(surface.keys % n.prod(), tuple(n)), axis=1)
+    keys = list(zip(axis.tolist(), map(tuple, low.tolist())))
+    ours = {_rotated(tuple(keys[i] for i in face)) for face in surface.faces}
+    theirs = {}
+    assert ours == _skimage_faces(values, theirs)
+    index = (surface.positions - [axis[0] for axis in grid.axes()]) / grid.step  # in sample units
+    np.testing.assert_allclose(index, [theirs[key] for key in keys], atol=2e-4)
