@@ -31,7 +31,7 @@ def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto",
     triangles, with normals from the field gradient. ``progress`` is called with the fraction of
     the work done. ``"sparse"`` (and ``"auto"``) prunes by interval bounds and gives the same
     mesh as ``"dense"``; its blocks run on ``executor`` (by default forked worker processes for
-    big grids, threads otherwise: ``sdf.mesh.sparse.default_executor``), and
+    big grids of big trees, threads otherwise: ``sdf.mesh.sparse.default_executor``), and
     ``stats`` (a SparseStats) receives what the pruning saved. ``smooth`` (Taubin iterations)
     and ``decimate`` (fraction of triangles to keep, in (0, 1]) post-process the mesh with
     :func:`sdf.post.postprocess`: it stays closed, manifold and of the same volume.

@@ -62,13 +62,45 @@ def cube_index(corners: np.ndarray) -> np.ndarray:
 
 def cube_indices(values: np.ndarray) -> np.ndarray:
     """The case index of every cell of sample blocks (B, m0, m1, m2) → (B, m0−1, m1−1, m2−1),
-    built axis by axis: pairs along z, then faces along y, then cubes along x."""
+    built axis by axis: pairs along z, then faces along y, then cubes along x. Blocks of at most
+    8 samples along z (the sparse mesher's leaves) take a table of row pairs instead."""
+    if values.shape[-1] <= 8:
+        return _small_cube_indices(values)
     above = (values > 0).view(np.uint8)
     low, high = above[..., :-1], above[..., 1:]
     pair_near = low | (high << 1)  # corners 0, 1 (and 4, 5 shifted by 4)
     pair_far = (low << 3) | (high << 2)  # corners 3, 2 (and 7, 6)
     face = pair_near[:, :, :-1] | pair_far[:, :, 1:]
     return face[:, :-1] | (face[:, 1:] << 4)
+
+
+_ROW_PAIRS: dict[int, np.ndarray] = {}
+
+
+def _row_pair_table(m: int) -> np.ndarray:
+    """For rows of m samples along z as bit masks (bit k: sample k above), the low four bits of
+    every cell's index from a row (y) and the next one (y + 1): cell k in byte k of a word."""
+    if m not in _ROW_PAIRS:
+        word = np.uint32 if m <= 5 else np.uint64
+        rows = np.arange(1 << m, dtype=np.uint64)
+        near, far = rows[:, None], rows[None, :]
+        table = np.zeros((1 << m, 1 << m), dtype=np.uint64)
+        for k in range(m - 1):
+            bit = lambda r, i: (r >> np.uint64(k + i)) & np.uint64(1)
+            code = bit(near, 0) | bit(near, 1) << np.uint64(1) | bit(far, 1) << np.uint64(2) | bit(far, 0) << np.uint64(3)
+            table |= code << np.uint64(8 * k)
+        _ROW_PAIRS[m] = table.reshape(-1).astype(word)
+    return _ROW_PAIRS[m]
+
+
+def _small_cube_indices(values: np.ndarray) -> np.ndarray:
+    m = values.shape[-1]
+    above = (values > 0).reshape(-1, m).view(np.uint8)
+    rows = (above @ (1 << np.arange(m)).astype(np.uint16)).reshape(values.shape[:-1])  # (B, m0, m1)
+    table = _row_pair_table(m)
+    face = table[(rows[:, :, :-1] << m) | rows[:, :, 1:]]  # (B, m0, m1 − 1)
+    cube = face[:, :-1] | (face[:, 1:] << table.dtype.type(4))  # the next x layer: corners 4–7
+    return cube.view(np.uint8).reshape(*cube.shape, table.itemsize)[..., : m - 1]
 
 
 def _face_test(v: np.ndarray, face: np.ndarray) -> np.ndarray:
@@ -153,15 +185,16 @@ def triangulate(corners: np.ndarray, index: np.ndarray | None = None) -> tuple[n
     v = corners.astype(np.float32).astype(np.float64)
     case, config = T["CASES"][cube_index(v) if index is None else index].T
     out = _Triangles()
-    simple = {1: "TILING1", 2: "TILING2", 5: "TILING5", 8: "TILING8", 9: "TILING9",
-              11: "TILING11", 14: "TILING14"}
-    for c, name in simple.items():
-        cells = np.flatnonzero(case == c)
-        out.add(cells, T[name][config[cells]])
-    for c in (3, 4, 6, 7, 10, 12, 13):
-        cells = np.flatnonzero(case == c)
-        if len(cells):
+    order = np.argsort(case, kind="stable")  # cells grouped by case, in order within each
+    bounds = np.searchsorted(case[order], np.arange(16))
+    for c in range(1, 15):
+        cells = order[bounds[c] : bounds[c + 1]]
+        if not len(cells):
+            continue
+        if c in AMBIGUOUS:
             AMBIGUOUS[c](out, cells, v[cells], config[cells])
+        else:
+            out.add(cells, T[f"TILING{c}"][config[cells]])
     cells, edges = out.result()
     return cells, edges[:, ::-1]  # scikit-image flips the LUT's winding for 'descent'
 

@@ -24,6 +24,7 @@ class BlockSurface:
     positions: np.ndarray  # (V, 3) float64
     faces: np.ndarray  # (F, 3) int64, indices into this block's vertices
     normals: np.ndarray | None = None  # (V, 3) when the block computed them
+    samples: np.ndarray | None = None  # (V, 3) padded index of each vertex's edge (or cell)
 
 
 def nudge_zeros(values: np.ndarray, grid: Grid) -> np.ndarray:
@@ -113,7 +114,7 @@ def extract_blocks(values: np.ndarray, origins: np.ndarray, grid: Grid, axes: li
     if len(centre):
         offsets = cubes.centre_offsets(flat[sample[centre][:, None] + corner_step[None, :]])
         positions[centre] += offsets * grid.step
-    return BlockSurface(keys=keys, positions=positions, faces=faces), blk
+    return BlockSurface(keys=keys, positions=positions, faces=faces, samples=g), blk
 
 
 def weld_one(surface: BlockSurface) -> tuple[BlockSurface, np.ndarray]:
@@ -157,22 +158,24 @@ def weld(blocks: list[BlockSurface]) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return surface.positions, surface.faces, surface.normals
 
 
-def on_faces(keys: np.ndarray, low: np.ndarray, high: np.ndarray, grid: Grid) -> np.ndarray:
-    """Which edge keys lie on a face of the sample box [low, high] (padded indices): the only
-    vertices that a neighbouring box can share. Cell-interior vertices never do."""
-    nx, ny, nz = grid.padded_shape
-    g = np.stack([keys // (ny * nz) % nx, keys // nz % ny, keys % nz], axis=1)
-    edge = keys < 3 * nx * ny * nz
-    return edge & np.any((g == low) | (g == high), axis=1)
+def on_faces(surface: BlockSurface, low: np.ndarray, high: np.ndarray, grid: Grid) -> np.ndarray:
+    """Which vertices of ``surface`` (from ``extract_blocks``) lie on a face of the sample box
+    [low, high] (padded indices): the only ones that a neighbouring box can share.
+    Cell-centre vertices never do."""
+    edge = surface.keys < 3 * int(np.prod(grid.padded_shape))
+    return edge & np.any((surface.samples == low) | (surface.samples == high), axis=1)
 
 
 def join(parts: list[tuple[BlockSurface, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """One indexed mesh from welded parts (``weld_keyed``) and, per part, which vertices lie on
-    its boundary (``on_faces``): only those can repeat in another part, so only they are
-    matched, and the rest of the work is one gather of the faces."""
+    """One indexed mesh from welded parts (``weld_keyed``, or ``extract_blocks`` with canonical
+    slots) and, per part, which vertices lie on its boundary (``on_faces``): only those can
+    repeat in another part, so only they are matched; the rest is one gather per part, written
+    straight into the output arrays."""
     parts = [(s, seam) for s, seam in parts if s is not None]
     if not parts:
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), None
+    sizes = [len(s.keys) for s, _ in parts]
+    offsets = np.cumsum([0] + sizes)
     keys = np.concatenate([s.keys for s, _ in parts])
     seam = np.flatnonzero(np.concatenate([m for _, m in parts]))
     ids = np.arange(len(keys))
@@ -181,10 +184,19 @@ def join(parts: list[tuple[BlockSurface, np.ndarray]]) -> tuple[np.ndarray, np.n
     owner[seam] = seam[first][inverse.reshape(-1)]  # each seam vertex → its first occurrence
     kept = owner == ids
     index = (np.cumsum(kept) - 1)[owner]
-    offsets = np.cumsum([0] + [len(s.keys) for s, _ in parts[:-1]])
-    faces = index[np.concatenate([s.faces + o for (s, _), o in zip(parts, offsets)])]
-    positions = np.concatenate([s.positions for s, _ in parts])[kept]
-    normals = None
-    if all(s.normals is not None for s, _ in parts):
-        normals = np.concatenate([s.normals for s, _ in parts])[kept]
+    count = int(index[-1]) + 1 if kept[-1] else int(np.count_nonzero(kept))
+    with_normals = all(s.normals is not None for s, _ in parts)
+    positions = np.empty((count, 3))
+    normals = np.empty((count, 3)) if with_normals else None
+    faces = np.empty((sum(len(s.faces) for s, _ in parts), 3), dtype=np.int64)
+    row = vertex = 0
+    for (s, _), lo, hi in zip(parts, offsets[:-1], offsets[1:]):
+        np.take(index[lo:hi], s.faces, out=faces[row : row + len(s.faces)])
+        row += len(s.faces)
+        mine = kept[lo:hi]
+        n = int(np.count_nonzero(mine))
+        np.compress(mine, s.positions, axis=0, out=positions[vertex : vertex + n])
+        if with_normals:
+            np.compress(mine, s.normals, axis=0, out=normals[vertex : vertex + n])
+        vertex += n
     return positions, faces, normals

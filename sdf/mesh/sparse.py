@@ -163,13 +163,18 @@ _UPPER = [d for d in np.ndindex(2, 2, 2) if any(d)]  # the neighbours that own a
 
 
 def _far_face(d: tuple) -> np.ndarray:
-    """Offsets (n, 3) of a leaf's samples that upper neighbour d owns: index LEAF_CELLS on d's
-    axes, 0 … LEAF_CELLS − 1 on the others (each far sample belongs to exactly one d)."""
-    ranges = [[LEAF_CELLS] if d[a] else range(LEAF_CELLS) for a in range(3)]
-    return np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, 3)
+    """Flat indices, in a leaf's (b + 1)³ samples, of those that upper neighbour d owns: index
+    b on d's axes, 0 … b − 1 on the others (each far sample belongs to exactly one d)."""
+    b = LEAF_CELLS
+    ranges = [[b] if d[a] else range(b) for a in range(3)]
+    local = np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, 3)
+    return np.ravel_multi_index(local.T, (b + 1,) * 3)
 
 
 _FAR = {d: _far_face(d) for d in _UPPER}
+_SHIFT = {d: int(np.ravel_multi_index(tuple(LEAF_CELLS * np.asarray(d)), (LEAF_CELLS + 1,) * 3))
+          for d in _UPPER}  # far sample − _SHIFT[d]: the same sample in the neighbour's own part
+_LOCAL = np.stack(np.unravel_index(np.arange((LEAF_CELLS + 1) ** 3), (LEAF_CELLS + 1,) * 3), axis=1)
 
 
 def _points(index: np.ndarray, axes_ext: list[np.ndarray]) -> np.ndarray:
@@ -300,25 +305,23 @@ def sample_leaves(groups: list, grid: Grid, axes, dtype, stats: SparseStats, ori
     for g, (tree, leaf_starts) in enumerate(groups):
         own = run(tree, _own_points(leaf_starts, axes_ext, dtype))
         values[first[g] : first[g + 1], :b, :b, :b] = own.reshape(-1, b, b, b)
-    far_leaf, far_offset = [], []
+    flat, m3 = values.reshape(-1), (b + 1) ** 3
+    far_leaf, far_local = [], []
     leaves = LeafTable(starts, origin, size)
     for d, neighbour in leaves.neighbours().items():
-        have = neighbour >= 0
-        near = tuple(0 if d[a] else slice(0, b) for a in range(3))
-        far = tuple(b if d[a] else slice(0, b) for a in range(3))
-        values[(np.flatnonzero(have),) + far] = values[(neighbour[have],) + near]
-        lonely = np.flatnonzero(~have)
+        have = np.flatnonzero(neighbour >= 0)
+        flat[(have * m3)[:, None] + _FAR[d]] = flat[(neighbour[have] * m3)[:, None] + (_FAR[d] - _SHIFT[d])]
+        lonely = np.flatnonzero(neighbour < 0)
         far_leaf.append(np.repeat(lonely, len(_FAR[d])))
-        far_offset.append(np.tile(_FAR[d], (len(lonely), 1)))
-    far_leaf, far_offset = np.concatenate(far_leaf), np.concatenate(far_offset)
+        far_local.append(np.tile(_FAR[d], len(lonely)))
+    far_leaf, far_local = np.concatenate(far_leaf), np.concatenate(far_local)
     order = np.argsort(far_leaf, kind="stable")  # by leaf, so by group
-    far_leaf, far_offset = far_leaf[order], far_offset[order]
+    far_leaf, far_local = far_leaf[order], far_local[order]
     cut = np.searchsorted(far_leaf, first)
     for g, (tree, _) in enumerate(groups):
-        leaf, offset = far_leaf[cut[g] : cut[g + 1]], far_offset[cut[g] : cut[g + 1]]
+        leaf, local = far_leaf[cut[g] : cut[g + 1]], far_local[cut[g] : cut[g + 1]]
         if len(leaf):
-            points = _points(starts[leaf] + offset, axes_ext)
-            values[leaf, offset[:, 0], offset[:, 1], offset[:, 2]] = run(tree, points)
+            flat[leaf * m3 + local] = run(tree, _points(starts[leaf] + _LOCAL[local], axes_ext))
     _pad_leaves(values, starts, grid)
     return values, leaves, group_of
 
@@ -371,10 +374,17 @@ def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
         if len(mine):
             surface.normals[mine] = field_normals(tree, surface.positions[mine], grid.normal_eps)
     high = np.minimum(start + size, np.asarray(grid.padded_shape) - 1)
-    return surface, on_faces(surface.keys, start, high, grid), stats
+    seam = on_faces(surface, start, high, grid)
+    surface.samples = None  # the parent needs keys, positions, normals and faces only
+    return surface, seam, stats
 
 
 PROCESS_MIN_SAMPLES = 96**3  # grids below this run on threads: forking costs more than it saves
+THREAD_MAX_PRIMITIVES = 4  # trees this small run on threads at any size: their blocks are a few
+                           # big numpy calls that release the GIL (256³, 2 cores: S1 0.27 → 0.21 s,
+                           # S4 0.95 → 0.82 s); bigger trees spend their time in many small calls
+                           # that hold it (S2 0.39 s on processes against 0.50 on threads, S5 1.5
+                           # against 2.8)
 
 
 def worker_count() -> int:
@@ -385,16 +395,19 @@ def worker_count() -> int:
         return max(1, min(16, os.cpu_count() or 1))
 
 
-def default_executor(grid: Grid) -> Executor:
-    """Worker processes for big grids, threads otherwise.
+def default_executor(grid: Grid, node: n.Node | None = None) -> Executor:
+    """Worker processes for big grids of big trees, threads otherwise.
 
-    scikit-image's marching cubes and numpy's small operations hold the GIL, so threads overlap
-    little; forked workers inherit every import and need no start-up. Fork is used only where it
-    is safe: a platform that has it, a process with one thread, and not a daemon (a daemon — the
+    A small tree's block is a few big numpy calls that release the GIL, so threads overlap
+    well and save the fork and the copy of the results back to the parent. A
+    big tree's block makes many small calls that hold the GIL; forked workers run those in
+    parallel, inherit every import and need no start-up. Fork is used only where it is safe: a
+    platform that has it, a process with one thread, and not a daemon (a daemon — the
     service's own workers — may not have children; its parallelism is across requests)."""
     workers = worker_count()
     big = math.prod(grid.padded_shape) >= PROCESS_MIN_SAMPLES
-    if (big and workers > 1 and "fork" in multiprocessing.get_all_start_methods()
+    small_tree = node is not None and primitive_count(node) <= THREAD_MAX_PRIMITIVES
+    if (big and not small_tree and workers > 1 and "fork" in multiprocessing.get_all_start_methods()
             and threading.active_count() == 1 and not multiprocessing.current_process().daemon):
         return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
     return ThreadPoolExecutor(workers)
@@ -417,7 +430,7 @@ def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
     root = flatten(node)
     starts, size = top_blocks(grid)
     stats.dense_primitive_evaluations = math.prod(grid.samples) * primitive_count(node)
-    pool, own = (executor, False) if executor is not None else (default_executor(grid), True)
+    pool, own = (executor, False) if executor is not None else (default_executor(grid, root), True)
     try:
         futures = [pool.submit(_block_task, root, start, size, grid, dtype) for start in starts]
         parts = []
