@@ -16,6 +16,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 import sdf
+from sdf.allocator import keep_freed_memory
 from sdf.cluster import dask_executor
 from sdf.mesh import METHODS
 
@@ -105,6 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    keep_freed_memory()
     if argv[:1] == ["bench"]:  # the benchmark parses its own options
         return _bench(argparse.Namespace(rest=argv[1:]))
     args = build_parser().parse_args(argv)

@@ -32,9 +32,11 @@ def main(argv: list[str] | None = None) -> int:
 
     import uvicorn
 
+    from sdf.allocator import keep_freed_memory
     from service.observe import log_config
     from service.settings import get_settings
 
+    keep_freed_memory()  # the mesh workers inherit it
     level = args.log_level or get_settings().log_level
     uvicorn.run("service.app:create_app", factory=True, host=args.host, port=args.port,
                 access_log=False, log_config=log_config(level), log_level=level.lower(),

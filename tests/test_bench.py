@@ -55,3 +55,18 @@ def test_peer_script_matches_our_grid(tmp_path, capsys):
             for line in capsys.readouterr().out.splitlines() if line.startswith("| S1_sphere")]
     assert [r[2] for r in rows] == ["sparse", "fogleman/sdf"]
     assert rows[0][7] == rows[1][7]  # a sphere on the same samples: the same triangles
+
+
+def test_allocator_pad_is_set_for_this_process_and_its_children(monkeypatch):
+    """glibc accepts the top pad, and a child started afterwards sees it in its environment."""
+    import subprocess
+    import sys
+
+    from sdf import allocator
+
+    monkeypatch.delenv(allocator.ENV, raising=False)
+    assert allocator.keep_freed_memory(allocator.TOP_PAD) is sys.platform.startswith("linux")
+    child = subprocess.run([sys.executable, "-c", f"import os; print(os.environ['{allocator.ENV}'])"],
+                           capture_output=True, text=True, check=True)
+    assert int(child.stdout) == allocator.TOP_PAD
+    assert allocator.keep_freed_memory() is False  # set already: glibc applied it at start-up

@@ -34,7 +34,7 @@ EDGE_LOW_OF = np.array([int(np.flatnonzero((CORNERS == low).all(axis=1))[0]) for
 EDGE_AXIS_OF = np.append(EDGE_AXIS, 3)
 
 EPS = float(np.spacing(1.0))  # scikit-image's FLT_EPSILON (a double epsilon despite the name)
-T = {name: _to_array(getattr(_luts, name)).astype(np.int64)
+T = {name: _to_array(getattr(_luts, name)).astype(np.int16)  # small ints: 16 bits sort by radix
      for name in dir(_luts) if name.isupper()}
 BITS = 1 << np.arange(8)
 
@@ -182,8 +182,7 @@ def triangulate(corners: np.ndarray, index: np.ndarray | None = None) -> tuple[n
     or 12 for the cell centre), wound as scikit-image winds them with its default
     ``gradient_direction`` (outward for a field negative inside). The tests run on the values
     rounded to float32, as scikit-image sees them."""
-    v = corners.astype(np.float32).astype(np.float64)
-    case, config = T["CASES"][cube_index(v) if index is None else index].T
+    case, config = T["CASES"][cube_index(corners) if index is None else index].T
     out = _Triangles()
     order = np.argsort(case, kind="stable")  # cells grouped by case, in order within each
     bounds = np.searchsorted(case[order], np.arange(16))
@@ -192,7 +191,8 @@ def triangulate(corners: np.ndarray, index: np.ndarray | None = None) -> tuple[n
         if not len(cells):
             continue
         if c in AMBIGUOUS:
-            AMBIGUOUS[c](out, cells, v[cells], config[cells])
+            v = corners[cells].astype(np.float32).astype(np.float64)
+            AMBIGUOUS[c](out, cells, v, config[cells])
         else:
             out.add(cells, T[f"TILING{c}"][config[cells]])
     cells, edges = out.result()
