@@ -61,9 +61,11 @@ def gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> np.ndarray:
 def normals(node: n.Node, points: np.ndarray, eps: float) -> np.ndarray:
     """Unit outward normals from the field gradient (zero gradients fall back to +z)."""
     g = gradient(node, points, eps)
-    length = np.linalg.norm(g, axis=1, keepdims=True)
-    fallback = np.array([0.0, 0.0, 1.0])
-    return np.where(length > 0, g / np.where(length > 0, length, 1.0), fallback)
+    length = np.sqrt(_dot(g, g))
+    flat = ~(length > 0)
+    unit = g / np.where(flat, 1.0, length)[:, None]
+    unit[flat] = (0.0, 0.0, 1.0)
+    return unit
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -166,16 +166,16 @@ def on_faces(surface: BlockSurface, low: np.ndarray, high: np.ndarray, grid: Gri
     return edge & np.any((surface.samples == low) | (surface.samples == high), axis=1)
 
 
-def join(parts: list[tuple[BlockSurface, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+def join(parts: list[tuple[BlockSurface, np.ndarray]], map_parts=map) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """One indexed mesh from welded parts (``weld_keyed``, or ``extract_blocks`` with canonical
     slots) and, per part, which vertices lie on its boundary (``on_faces``): only those can
-    repeat in another part, so only they are matched; the rest is one gather per part, written
-    straight into the output arrays."""
+    repeat in another part, so only they are matched. The rest is one gather per part, written
+    straight into the output arrays; ``map_parts`` (a thread pool's ``map``) may run those
+    concurrently."""
     parts = [(s, seam) for s, seam in parts if s is not None]
     if not parts:
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), None
-    sizes = [len(s.keys) for s, _ in parts]
-    offsets = np.cumsum([0] + sizes)
+    offsets = np.cumsum([0] + [len(s.keys) for s, _ in parts])
     keys = np.concatenate([s.keys for s, _ in parts])
     seam = np.flatnonzero(np.concatenate([m for _, m in parts]))
     ids = np.arange(len(keys))
@@ -184,19 +184,20 @@ def join(parts: list[tuple[BlockSurface, np.ndarray]]) -> tuple[np.ndarray, np.n
     owner[seam] = seam[first][inverse.reshape(-1)]  # each seam vertex → its first occurrence
     kept = owner == ids
     index = (np.cumsum(kept) - 1)[owner]
-    count = int(index[-1]) + 1 if kept[-1] else int(np.count_nonzero(kept))
+    rows = np.cumsum([0] + [len(s.faces) for s, _ in parts])
+    vertices = np.concatenate([[0], np.cumsum([np.count_nonzero(kept[lo:hi])
+                                               for lo, hi in zip(offsets[:-1], offsets[1:])])])
     with_normals = all(s.normals is not None for s, _ in parts)
-    positions = np.empty((count, 3))
-    normals = np.empty((count, 3)) if with_normals else None
-    faces = np.empty((sum(len(s.faces) for s, _ in parts), 3), dtype=np.int64)
-    row = vertex = 0
-    for (s, _), lo, hi in zip(parts, offsets[:-1], offsets[1:]):
-        np.take(index[lo:hi], s.faces, out=faces[row : row + len(s.faces)])
-        row += len(s.faces)
-        mine = kept[lo:hi]
-        n = int(np.count_nonzero(mine))
-        np.compress(mine, s.positions, axis=0, out=positions[vertex : vertex + n])
+    positions = np.empty((vertices[-1], 3))
+    normals = np.empty((vertices[-1], 3)) if with_normals else None
+    faces = np.empty((rows[-1], 3), dtype=np.int64)
+
+    def fill(i: int) -> None:
+        s, lo, hi, v = parts[i][0], offsets[i], offsets[i + 1], slice(vertices[i], vertices[i + 1])
+        np.take(index[lo:hi], s.faces, out=faces[rows[i] : rows[i + 1]])
+        np.compress(kept[lo:hi], s.positions, axis=0, out=positions[v])
         if with_normals:
-            np.compress(mine, s.normals, axis=0, out=normals[vertex : vertex + n])
-        vertex += n
+            np.compress(kept[lo:hi], s.normals, axis=0, out=normals[v])
+
+    list(map_parts(fill, range(len(parts))))
     return positions, faces, normals

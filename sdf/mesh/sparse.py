@@ -50,16 +50,20 @@ class SparseStats:
     levels: list = field(default_factory=list)  # boxes kept per level
 
 
-def _box_of(starts: np.ndarray, size: int, grid: Grid, axes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _box_of(starts: np.ndarray, size: int, grid: Grid, axes=None,
+            probes: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """World centre and half-extent of each block, and whether it holds pad samples.
 
-    The box spans the block's whole index range grown by the normals' probe step, so the tree
-    pruned for it also gives the dense mesher's values at every normal probe of its vertices.
-    """
+    The box spans the block's whole index range and, with ``probes``, the normals' probe step
+    beyond it, so the tree pruned for it also gives the dense mesher's values at every normal
+    probe of its vertices; whether a block holds surface needs only its samples. (Sample k of an
+    axis lies at origin + step·(k − 1), as ``Grid.axes`` places it.)"""
     n_real = np.asarray(grid.samples)
     last = np.minimum(starts + size, n_real + 1)
-    lo = np.stack([axes[i][starts[:, i]] for i in range(3)], axis=1) - grid.normal_eps
-    hi = np.stack([axes[i][last[:, i]] for i in range(3)], axis=1) + grid.normal_eps
+    origin = np.asarray(grid.origin)
+    grow = grid.normal_eps if probes else 0.0
+    lo = origin + grid.step * (starts - 1) - grow
+    hi = origin + grid.step * (last - 1) + grow
     touches_pad = np.any((starts == 0) | (starts + size >= n_real + 1), axis=1)
     return (lo + hi) / 2, (hi - lo) / 2, touches_pad
 
@@ -142,7 +146,7 @@ def find_leaves(node: n.Node, grid: Grid, stats: SparseStats, starts: np.ndarray
         starts, size = top_blocks(grid)
     band = ZERO_BAND * grid.step
     while True:
-        center, half, pad = _box_of(starts, size, grid, axes)
+        center, half, pad = _box_of(starts, size, grid, axes, probes=False)
         stats.interval_boxes += len(starts)
         lo, hi, mask = assess(node, center, half)
         crossing = _may_cross(lo, hi, pad, band)
@@ -153,7 +157,11 @@ def find_leaves(node: n.Node, grid: Grid, stats: SparseStats, starts: np.ndarray
         if size == LEAF_CELLS:
             if mask is None:
                 return [(node, starts)]
-            return _prune_leaves(node, starts, mask[:, crossing], grid, axes, stats)
+            # the pruned trees must also hold at the normal probes past the leaves' samples
+            center, half, _ = _box_of(starts, size, grid, axes)
+            stats.interval_boxes += len(starts)
+            _, _, mask = assess(node, center, half)
+            return _prune_leaves(node, starts, mask, grid, axes, stats)
         size //= 2
         starts = _children(starts, size, limit)
 
@@ -424,8 +432,9 @@ def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
     """Vertices, faces and normals of the zero set over ``grid``, evaluating only near it.
 
     Each top block is one task on ``executor`` (by default ``default_executor``'s choice):
-    pruning, sampling, extraction, normals and the weld of the block's regions all run in the
-    tasks; the parent only matches the vertices on the blocks' faces."""
+    pruning, sampling, extraction, normals and the weld of the block's leaves all run in the
+    tasks; the parent only matches the vertices on the blocks' faces (and lets a thread pool
+    of its own fill the output arrays)."""
     stats = stats if stats is not None else SparseStats()
     root = flatten(node)
     starts, size = top_blocks(grid)
@@ -440,7 +449,7 @@ def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
             _add(stats, part)
             if progress:
                 progress(done / len(futures))
+        return join(parts, pool.map if own and isinstance(pool, ThreadPoolExecutor) else map)
     finally:
         if own:
             pool.shutdown(wait=True, cancel_futures=True)
-    return join(parts)
