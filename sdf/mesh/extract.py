@@ -22,7 +22,7 @@ ZERO_BAND = 1e-3  # samples with |f| below ZERO_BAND · step are moved outside (
 class BlockSurface:
     keys: np.ndarray  # (V,) int64 global edge keys
     positions: np.ndarray  # (V, 3) float64
-    faces: np.ndarray  # (F, 3) int64, indices into this block's vertices
+    faces: np.ndarray  # (F, 3) integer indices into this block's vertices
     normals: np.ndarray | None = None  # (V, 3) when the block computed them
     samples: np.ndarray | None = None  # (V, 3) padded index of each vertex's edge (or cell)
 
@@ -117,34 +117,22 @@ def extract_blocks(values: np.ndarray, origins: np.ndarray, grid: Grid, axes: li
     return BlockSurface(keys=keys, positions=positions, faces=faces, samples=g), blk
 
 
-def weld_one(surface: BlockSurface) -> tuple[BlockSurface, np.ndarray]:
-    """The surface with vertices of equal keys made one (keys sorted), and the index of each
-    kept vertex in the input. A triangle whose vertices merge is dropped."""
-    unique, first, inverse = np.unique(surface.keys, return_index=True, return_inverse=True)
-    faces = inverse.reshape(-1)[surface.faces]
-    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
-    normals = None if surface.normals is None else surface.normals[first]
-    return BlockSurface(keys=unique, positions=surface.positions[first], faces=faces[keep],
-                        normals=normals), first
-
-
 def weld_keyed(blocks: list[BlockSurface]) -> BlockSurface | None:
-    """One surface from block surfaces, shared edge keys made one vertex, keys kept (sorted):
-    a surface that ``join`` can weld again to its neighbours. None if no block has a face.
-
-    Its normals are the blocks' own (None unless every block computed them)."""
+    """One surface from block surfaces, shared edge keys made one vertex, keys kept (sorted).
+    None if no block has a face. Its normals are the blocks' own (None unless every block
+    computed them)."""
     blocks = [b for b in blocks if b is not None and len(b.faces)]
     if not blocks:
         return None
     offsets = np.cumsum([0] + [len(b.keys) for b in blocks[:-1]])
+    keys = np.concatenate([b.keys for b in blocks])
+    unique, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    faces = inverse.reshape(-1)[np.concatenate([b.faces + o for b, o in zip(blocks, offsets)])]
     normals = None
     if all(b.normals is not None for b in blocks):
-        normals = np.concatenate([b.normals for b in blocks])
-    merged = BlockSurface(keys=np.concatenate([b.keys for b in blocks]),
-                          positions=np.concatenate([b.positions for b in blocks]),
-                          faces=np.concatenate([b.faces + o for b, o in zip(blocks, offsets)]),
-                          normals=normals)
-    return weld_one(merged)[0]
+        normals = np.concatenate([b.normals for b in blocks])[first]
+    positions = np.concatenate([b.positions for b in blocks])[first]
+    return BlockSurface(keys=unique, positions=positions, faces=faces, normals=normals)
 
 
 def weld(blocks: list[BlockSurface]) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
@@ -167,8 +155,7 @@ def on_faces(surface: BlockSurface, low: np.ndarray, high: np.ndarray, grid: Gri
 
 
 def join(parts: list[tuple[BlockSurface, np.ndarray]], map_parts=map) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """One indexed mesh from welded parts (``weld_keyed``, or ``extract_blocks`` with canonical
-    slots) and, per part, which vertices lie on its boundary (``on_faces``): only those can
+    """One indexed mesh from welded parts (``extract_blocks`` with canonical slots) and, per part, which vertices lie on its boundary (``on_faces``): only those can
     repeat in another part, so only they are matched. The rest is one gather per part, written
     straight into the output arrays; ``map_parts`` (a thread pool's ``map``) may run those
     concurrently."""
