@@ -105,8 +105,6 @@ class LeafTable:
         return out
 
 
-
-
 class _SharedEdges:
     """For each slot of a leaf (4 × local sample + axis) whose edge lies on a face that the leaf
     shares with the leaves above it: the leaves that hold the same edge, as neighbour offsets

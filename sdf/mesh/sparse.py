@@ -165,10 +165,11 @@ def find_leaves(node: n.Node, grid: Grid, stats: SparseStats, starts: np.ndarray
 
 
 def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
-    """One top block, end to end: its leaves, their samples, one extraction, the weld of the
-    leaves by edge keys and the normals (each vertex from its leaf's pruned tree).
+    """One top block, end to end: its leaves, their samples, one extraction (each vertex in one
+    canonical leaf slot, so the block's surface comes out welded) and the normals (each vertex
+    from its leaf's pruned tree).
 
-    Returns the block's welded surface (or None), which of its vertices lie on the block's faces
+    Returns the block's surface (or None), which of its vertices lie on the block's faces
     (the only ones another block can share) and the block's SparseStats."""
     stats = SparseStats()
     groups = find_leaves(root, grid, stats, start[None, :], size)
