@@ -54,8 +54,16 @@ def value_gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> tuple
 
 def gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> np.ndarray:
     """∇f at ``points`` (N, 3) → (N, 3); analytic where the node allows, else central
-    differences with step ``eps``."""
-    return value_gradient(node, points, eps)[1]
+    differences with step ``eps``. (A boolean root skips its own value: only its children's
+    are needed to pick the winner.)"""
+    if not isinstance(node, BOOLEANS):
+        return value_gradient(node, points, eps)[1]
+    p = np.asarray(points, dtype=np.float64)
+    grads = np.empty_like(p)
+    chunk = chunk_size(node)
+    for start in range(0, len(p), chunk):
+        grads[start : start + chunk] = _boolean_rows_gradient(node, p[start : start + chunk], eps)[1]
+    return grads
 
 
 def normals(node: n.Node, points: np.ndarray, eps: float) -> np.ndarray:
@@ -213,8 +221,8 @@ def _two_smallest(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return first, np.argmin(masked, axis=0)
 
 
-@_vg.register
-def _boolean(node: n.Union | n.Intersection | n.Difference, p, eps):
+def _boolean_rows_gradient(node: n.Union | n.Intersection | n.Difference, p, eps):
+    """The boolean's rows (``boolean_rows`` of its children's values) and its gradient."""
     rows = boolean_rows(node, child_values(node, p))
     sign = boolean_rows(node, np.ones((len(node.children), 1)))[:, 0]  # d(row)/d(child)
     first, second = _two_smallest(rows)
@@ -229,8 +237,17 @@ def _boolean(node: n.Union | n.Intersection | n.Difference, p, eps):
             hb = h[blended][:, None]
             g2 = _children_gradient(node.children, second[blended], p[blended], eps)
             g[blended] = (1.0 - 0.5 * hb) * g[blended] + 0.5 * hb * (g2 * sign[second[blended]][:, None])
-    f = reduce_min(rows, k)  # as sdf.evaluate's _boolean
-    return (f, g) if isinstance(node, n.Union) else (-f, -g)
+    return rows, (g if isinstance(node, n.Union) else -g)
+
+
+@_vg.register
+def _boolean(node: n.Union | n.Intersection | n.Difference, p, eps):
+    rows, g = _boolean_rows_gradient(node, p, eps)
+    f = reduce_min(rows, node.smooth)  # as sdf.evaluate's _boolean
+    return (f if isinstance(node, n.Union) else -f), g
+
+
+BOOLEANS = (n.Union, n.Intersection, n.Difference)
 
 
 @_vg.register

@@ -162,32 +162,29 @@ def sample_leaves(groups: list, grid: Grid, axes, dtype, stats: SparseStats, ori
     # past the grid's last sample the axes go on: such samples belong to no extracted cell
     axes_ext = [np.concatenate([ax, ax[-1] + grid.step * np.arange(1, b + 1)]) for ax in axes]
     values = np.empty((len(starts), b + 1, b + 1, b + 1), dtype=dtype)
-
-    def run(tree, points):
-        stats.samples += len(points)
-        stats.primitive_evaluations += len(points) * primitive_count(tree)
-        return nudge_zeros(evaluate(tree, points, dtype=dtype), grid)
-
-    for g, (tree, leaf_starts) in enumerate(groups):
-        own = run(tree, _own_points(leaf_starts, axes_ext))
-        values[first[g] : first[g + 1], :b, :b, :b] = own.reshape(-1, b, b, b)
     flat, m3 = values.reshape(-1), (b + 1) ** 3
-    far_leaf, far_local = [], []
     leaves = LeafTable(starts, origin, size)
-    for d, neighbour in leaves.neighbours().items():
-        have = np.flatnonzero(neighbour >= 0)
-        flat[(have * m3)[:, None] + _FAR[d]] = flat[(neighbour[have] * m3)[:, None] + (_FAR[d] - _SHIFT[d])]
-        lonely = np.flatnonzero(neighbour < 0)
-        far_leaf.append(np.repeat(lonely, len(_FAR[d])))
-        far_local.append(np.tile(_FAR[d], len(lonely)))
-    far_leaf, far_local = np.concatenate(far_leaf), np.concatenate(far_local)
+    neighbours = leaves.neighbours()
+    lonely = {d: np.flatnonzero(neighbour < 0) for d, neighbour in neighbours.items()}
+    far_leaf = np.concatenate([np.repeat(rows, len(_FAR[d])) for d, rows in lonely.items()])
+    far_local = np.concatenate([np.tile(_FAR[d], len(rows)) for d, rows in lonely.items()])
     order = np.argsort(far_leaf, kind="stable")  # by leaf, so by group
     far_leaf, far_local = far_leaf[order], far_local[order]
     cut = np.searchsorted(far_leaf, first)
-    for g, (tree, _) in enumerate(groups):
+    for g, (tree, leaf_starts) in enumerate(groups):  # one call a group: own and lonely far samples
         leaf, local = far_leaf[cut[g] : cut[g + 1]], far_local[cut[g] : cut[g + 1]]
+        points = _own_points(leaf_starts, axes_ext)
         if len(leaf):
-            flat[leaf * m3 + local] = run(tree, _points(starts[leaf] + _LOCAL[local], axes_ext))
+            points = np.concatenate([points, _points(starts[leaf] + _LOCAL[local], axes_ext)])
+        stats.samples += len(points)
+        stats.primitive_evaluations += len(points) * primitive_count(tree)
+        result = nudge_zeros(evaluate(tree, points, dtype=dtype), grid)
+        own = len(leaf_starts) * b**3
+        values[first[g] : first[g + 1], :b, :b, :b] = result[:own].reshape(-1, b, b, b)
+        flat[leaf * m3 + local] = result[own:]
+    for d, neighbour in neighbours.items():  # the far faces that a neighbour owns
+        have = np.flatnonzero(neighbour >= 0)
+        flat[(have * m3)[:, None] + _FAR[d]] = flat[(neighbour[have] * m3)[:, None] + (_FAR[d] - _SHIFT[d])]
     _pad_leaves(values, starts, grid)
     return values, leaves, group_of
 
