@@ -11,8 +11,8 @@ takes normals from each leaf's pruned tree; the parent joins the tasks at their 
 vertices, faces and normals — equals the dense one bit for bit.
 
 The knobs are the module constants: LEAF_CELLS (``sdf.mesh.leaves``: pruning granularity),
-TOP_MIN_CELLS (task size), SHARE_SIBLING_TREES (fewer evaluation groups for a few more
-children per sample) and, for the default executor, PROCESS_MIN_SAMPLES and
+TOP_MIN_CELLS (task size), SHARED_TREE_LEAVES and WIDE_TREE_LEAVES (fewer evaluation groups
+for a few more children per sample) and, for the default executor, PROCESS_MIN_SAMPLES and
 THREAD_MAX_PRIMITIVES.
 """
 
@@ -29,6 +29,7 @@ from itertools import zip_longest
 import numpy as np
 
 from sdf import nodes as n
+from sdf.evaluate import widest
 from sdf.gradient import normals as field_normals
 from sdf.mesh.extract import ZERO_BAND, extract_blocks, join, on_faces
 from sdf.mesh.grid import Grid
@@ -81,13 +82,23 @@ def _children(starts: np.ndarray, size: int, limit: np.ndarray) -> np.ndarray:
     return kids[np.all(kids < limit, axis=1)]
 
 
-SHARE_SIBLING_TREES = True  # leaves share the union of their siblings' pruned children: a few
-                            # more children per sample, up to 8× fewer (per-call costly) groups
+SHARED_TREE_LEAVES = 2  # the leaves of each block of this many leaves a side share one tree, the
+                        # union of their pruned children: a few more children per sample, fewer
+                        # (per-call costly) groups; WIDE_TREE_LEAVES for a node of WIDE_CHILDREN
+                        # or more children, whose leaves would otherwise form many small groups.
+WIDE_TREE_LEAVES = 4    # 256³, 2 cores, sharing 1, 2, 4, 8: S5 (200 children) 2.53, 1.19, 0.89,
+WIDE_CHILDREN = 16      # 1.94 s; S3 (64) 0.89, 0.86, 0.74, 0.67; S5 at 512³ 4.66 s with 2, 3.17
+                        # with 4; but S2 0.33 → 0.35 and S4 0.72 → 0.76 from 2 to 4 (2 children)
 
 
-def _sibling_union(mask: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """Each leaf's child mask OR-ed over the leaves with the same parent block."""
-    block = starts // (2 * LEAF_CELLS)
+def _sharing(tree: n.Node) -> int:
+    """Leaves a side of the blocks whose leaves share one pruned tree of ``tree``."""
+    return WIDE_TREE_LEAVES if widest(tree) >= WIDE_CHILDREN else SHARED_TREE_LEAVES
+
+
+def _shared_masks(mask: np.ndarray, starts: np.ndarray, leaves: int) -> np.ndarray:
+    """Each leaf's child mask OR-ed over the leaves of its block of ``leaves`` leaves a side."""
+    block = starts // (leaves * LEAF_CELLS)
     key = (block[:, 0] * (block[:, 1].max() + 1) + block[:, 1]) * (block[:, 2].max() + 1) + block[:, 2]
     _, parent = np.unique(key, return_inverse=True)
     parent = parent.reshape(-1)
@@ -120,8 +131,8 @@ def _prune_leaves(tree: n.Node, starts: np.ndarray, mask: np.ndarray, grid: Grid
     with the whole tree (finer trees at every level multiplied the groups, and a group's
     numpy calls cost the same for 6 boxes as for 600). A tree that collapses to one n-ary child
     is pruned again inside that child, on the same leaves."""
-    if SHARE_SIBLING_TREES:
-        mask = _sibling_union(mask, starts)
+    if _sharing(tree) > 1:
+        mask = _shared_masks(mask, starts, _sharing(tree))
     groups = []
     for keep, idx in prune_masks(tree, mask):
         variant, boxes = restrict(tree, keep), starts[idx]
