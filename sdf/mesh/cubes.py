@@ -45,6 +45,7 @@ EPS = float(np.spacing(1.0))  # scikit-image's FLT_EPSILON (a double epsilon des
 T = {name: _to_array(getattr(_luts, name)).astype(np.int16)  # small ints: 16 bits sort by radix
      for name in dir(_luts) if name.isupper()}
 BITS = 1 << np.arange(8)
+CASE_OF, CONFIG_OF = (np.ascontiguousarray(column) for column in T["CASES"].T)  # by cube index
 
 # Corners A, B, C, D of each cube face (1-6) for the face test.
 FACE_CORNERS = np.array([(0, 0, 0, 0), (0, 4, 5, 1), (1, 5, 6, 2), (2, 6, 7, 3), (3, 7, 4, 0),
@@ -190,7 +191,8 @@ def triangulate(corners: np.ndarray, index: np.ndarray | None = None) -> tuple[n
     or 12 for the cell centre), wound as scikit-image winds them with its default
     ``gradient_direction`` (outward for a field negative inside). The tests run on the values
     rounded to float32, as scikit-image sees them."""
-    case, config = T["CASES"][cube_index(corners) if index is None else index].T
+    index = cube_index(corners) if index is None else index
+    case, config = CASE_OF[index], CONFIG_OF[index]
     out = _Triangles()
     order = np.argsort(case, kind="stable")  # cells grouped by case, in order within each
     bounds = np.searchsorted(case[order], np.arange(16))
