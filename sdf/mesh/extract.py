@@ -68,7 +68,7 @@ def extract_blocks(values: np.ndarray, origins: np.ndarray, grid: Grid, axes: li
     Vertices are shared within a block. Blocks that overlap (share face samples) may pass
     ``canonical``: a function from vertex slots (4 × flat sample index + axis, 3 for a centre)
     to the slot of the same vertex in the one block that should hold it; the batch's vertices
-    are then unique. Otherwise ``weld_one`` merges the copies of different blocks."""
+    are then unique. Otherwise ``weld_keyed`` merges the copies of different blocks."""
     b, *shape = values.shape
     flat = values.reshape(-1)
     block_size = int(np.prod(shape))
@@ -155,10 +155,10 @@ def on_faces(surface: BlockSurface, low: np.ndarray, high: np.ndarray, grid: Gri
 
 
 def join(parts: list[tuple[BlockSurface, np.ndarray]], map_parts=map) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """One indexed mesh from welded parts (``extract_blocks`` with canonical slots) and, per part, which vertices lie on its boundary (``on_faces``): only those can
-    repeat in another part, so only they are matched. The rest is one gather per part, written
-    straight into the output arrays; ``map_parts`` (a thread pool's ``map``) may run those
-    concurrently."""
+    """One indexed mesh from welded parts (``extract_blocks`` with canonical slots) and, per
+    part, which vertices lie on its boundary (``on_faces``): only those can repeat in another
+    part, so only they are matched. The rest is one gather per part, written straight into the
+    output arrays; ``map_parts`` (a thread pool's ``map``) may run those concurrently."""
     parts = [(s, seam) for s, seam in parts if s is not None]
     if not parts:
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), None

@@ -131,8 +131,9 @@ def _prune_leaves(tree: n.Node, starts: np.ndarray, mask: np.ndarray, grid: Grid
     with the whole tree (finer trees at every level multiplied the groups, and a group's
     numpy calls cost the same for 6 boxes as for 600). A tree that collapses to one n-ary child
     is pruned again inside that child, on the same leaves."""
-    if _sharing(tree) > 1:
-        mask = _shared_masks(mask, starts, _sharing(tree))
+    sharing = _sharing(tree)
+    if sharing > 1:
+        mask = _shared_masks(mask, starts, sharing)
     groups = []
     for keep, idx in prune_masks(tree, mask):
         variant, boxes = restrict(tree, keep), starts[idx]
