@@ -96,7 +96,8 @@ def _row_pair_table(m: int) -> np.ndarray:
         table = np.zeros((1 << m, 1 << m), dtype=np.uint64)
         for k in range(m - 1):
             bit = lambda r, i: (r >> np.uint64(k + i)) & np.uint64(1)
-            code = bit(near, 0) | bit(near, 1) << np.uint64(1) | bit(far, 1) << np.uint64(2) | bit(far, 0) << np.uint64(3)
+            code = (bit(near, 0) | bit(near, 1) << np.uint64(1)  # corners 0, 1 from the row
+                    | bit(far, 1) << np.uint64(2) | bit(far, 0) << np.uint64(3))  # 2, 3 from the next
             table |= code << np.uint64(8 * k)
         _ROW_PAIRS[m] = table.reshape(-1).astype(word)
     return _ROW_PAIRS[m]

@@ -154,7 +154,8 @@ def on_faces(surface: BlockSurface, low: np.ndarray, high: np.ndarray, grid: Gri
     return edge & np.any((surface.samples == low) | (surface.samples == high), axis=1)
 
 
-def join(parts: list[tuple[BlockSurface, np.ndarray]], map_parts=map) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+def join(parts: list[tuple[BlockSurface, np.ndarray]],
+         map_parts=map) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """One indexed mesh from welded parts (``extract_blocks`` with canonical slots) and, per
     part, which vertices lie on its boundary (``on_faces``): only those can repeat in another
     part, so only they are matched. The rest is one gather per part, written straight into the

@@ -184,7 +184,8 @@ def sample_leaves(groups: list, grid: Grid, axes, dtype, stats: SparseStats, ori
         flat[leaf * m3 + local] = result[own:]
     for d, neighbour in neighbours.items():  # the far faces that a neighbour owns
         have = np.flatnonzero(neighbour >= 0)
-        flat[(have * m3)[:, None] + _FAR[d]] = flat[(neighbour[have] * m3)[:, None] + (_FAR[d] - _SHIFT[d])]
+        source = (neighbour[have] * m3)[:, None] + (_FAR[d] - _SHIFT[d])
+        flat[(have * m3)[:, None] + _FAR[d]] = flat[source]
     _pad_leaves(values, starts, grid)
     return values, leaves, group_of
 

@@ -7,8 +7,8 @@ side) gets the tree pruned to the children that can matter there. A task then sa
 leaves at once, each sample once (``sdf.mesh.leaves``: a leaf evaluates the samples it owns
 and copies its face samples from the neighbour that owns them), extracts every leaf in one
 vectorized marching-cubes call (``sdf.mesh.cubes``), gives each vertex one canonical slot and
-takes normals from each leaf's pruned tree; the parent joins the tasks at their faces' vertices. The mesh —
-vertices, faces and normals — equals the dense one bit for bit.
+takes normals from each leaf's pruned tree; the parent joins the tasks at their faces'
+vertices. The mesh — vertices, faces and normals — equals the dense one bit for bit.
 
 The knobs are the module constants: LEAF_CELLS (``sdf.mesh.leaves``: pruning granularity),
 TOP_MIN_CELLS (task size), SHARED_TREE_LEAVES and WIDE_TREE_LEAVES (fewer evaluation groups
