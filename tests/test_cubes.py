@@ -117,3 +117,15 @@ def test_dense_grid_extracts_as_scikit_image_does(name, resolution):
     assert ours == _skimage_faces(values, theirs)
     index = (surface.positions - [axis[0] for axis in grid.axes()]) / grid.step  # in sample units
     np.testing.assert_allclose(index, [theirs[key] for key in keys], atol=2e-4)
+
+
+@pytest.mark.parametrize("shape", [(40, 5, 5, 5), (3, 6, 5, 7), (2, 3, 4, 2), (2, 9, 9, 8), (1, 4, 5, 12)])
+def test_block_case_indices_match_each_cells_own(shape):
+    """Both ways of indexing whole blocks (the row-pair table for short rows, slices otherwise)
+    give every cell the index of its own eight corners."""
+    values = np.random.default_rng(len(shape) + sum(shape)).normal(size=shape)
+    index = cubes.cube_indices(values)
+    cells = np.stack(np.meshgrid(*[np.arange(s - 1) for s in shape[1:]], indexing="ij"), axis=-1).reshape(-1, 3)
+    for block in range(shape[0]):
+        corners = values[block][tuple((cells[:, None, :] + cubes.CORNERS[None]).transpose(2, 0, 1))]
+        assert np.array_equal(index[block].reshape(-1), cubes.cube_index(corners))
