@@ -21,6 +21,18 @@ def wait(client, location: str, timeout: float = 30.0) -> tuple[dict, list[float
     raise AssertionError(f"job did not finish: {job}")
 
 
+def job_and_direct(client, body: dict):
+    """The same request as a finished job's result and as a direct /v1/mesh answer (both 200)."""
+    r = client.post("/v1/jobs", json=body)
+    assert r.status_code == 202, r.text
+    job, _ = wait(client, r.headers["location"])
+    assert job["status"] == "done", job
+    result = client.get(job["result"])
+    direct = client.post("/v1/mesh", json=body)
+    assert result.status_code == direct.status_code == 200
+    return result, direct
+
+
 def test_job_lifecycle_and_result_matches_mesh(client):
     body = {"scene": TORUS, "resolution": 40, "format": "ply"}
     r = client.post("/v1/jobs", json=body)

@@ -8,7 +8,7 @@ import io
 import pytest
 import trimesh
 
-from test_service_jobs import wait
+from test_service_jobs import job_and_direct
 
 TORUS = {"type": "torus", "major_radius": 1, "minor_radius": 0.3}
 CSG = {"type": "difference", "children": [{"type": "box", "size": [2, 2, 2]},
@@ -71,12 +71,6 @@ def test_exact_booleans_can_be_decimated(client):
 
 def test_a_decimated_job_matches_the_direct_answer(client):
     body = {"scene": TORUS, "resolution": 32, "format": "ply", "decimate": 0.25, "smooth": 3}
-    r = client.post("/v1/jobs", json=body)
-    assert r.status_code == 202, r.text
-    job, _ = wait(client, r.headers["location"])
-    assert job["status"] == "done", job
-    result = client.get(job["result"])
-    direct = client.post("/v1/mesh", json=body)
-    assert result.status_code == direct.status_code == 200
+    result, direct = job_and_direct(client, body)
     assert result.content == direct.content and result.headers["etag"] == direct.headers["etag"]
     assert result.headers["x-mesh-volume"] == direct.headers["x-mesh-volume"]

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import trimesh
 
-from test_service_jobs import wait
+from test_service_jobs import job_and_direct
 
 BENCH = Path(__file__).resolve().parents[3] / "shared" / "bench"
 SPHERE = {"type": "sphere", "radius": 1}
@@ -124,12 +124,6 @@ def test_exact_booleans_on_the_s2_scene(client):
 
 def test_exact_booleans_as_a_job_match_the_direct_answer(client):
     body = {"scene": CSG, "resolution": 32, "format": "ply", "booleans": "exact"}
-    r = client.post("/v1/jobs", json=body)
-    assert r.status_code == 202, r.text
-    job, _ = wait(client, r.headers["location"])
-    assert job["status"] == "done", job
-    result = client.get(job["result"])
-    direct = client.post("/v1/mesh", json=body)
-    assert result.status_code == direct.status_code == 200
+    result, direct = job_and_direct(client, body)
     assert result.headers["etag"] == direct.headers["etag"]
     assert result.content == direct.content
