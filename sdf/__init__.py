@@ -6,13 +6,11 @@
 -1.0
 """
 
-from sdf.bounds import bounds
 from sdf.errors import SceneError
-from sdf.evaluate import evaluate
-from sdf.export import EXPORTERS, MEDIA_TYPES, export
-from sdf.gradient import gradient
+from sdf.eval import bounds, evaluate, gradient
+from sdf.io import EXPORTERS, MEDIA_TYPES, export
 from sdf.mesh import mesh
-from sdf.meshes import Mesh
+from sdf.mesh.indexed import Mesh
 from sdf.nodes import Node
 from sdf.scene import NODE_TYPES, load, validate
 

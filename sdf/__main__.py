@@ -17,8 +17,8 @@ from tqdm import tqdm
 
 import sdf
 from sdf.allocator import keep_freed_memory
-from sdf.cluster import dask_executor
 from sdf.mesh import METHODS
+from sdf.mesh.cluster import dask_executor
 
 tqdm.monitor_interval = 0  # no monitor thread: a one-thread process may fork the mesher's workers
 

@@ -28,11 +28,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from sdf import nodes as n
-from sdf.bounds import bounds as node_bounds
 from sdf.errors import pointer
+from sdf.eval.bounds import bounds as node_bounds
+from sdf.eval.gradient import normals
 from sdf.mesh import mesh as field_mesh
-from sdf.mesh.grid import MARGIN_CELLS
-from sdf.meshes import Mesh
+from sdf.mesh.grid import MARGIN_CELLS, make_grid, mesh_bounds, parse_bounds
+from sdf.mesh.indexed import Mesh
 
 BOOLEANS = (n.Union, n.Intersection, n.Difference)
 _OPS = {n.Union: manifold3d.OpType.Add, n.Intersection: manifold3d.OpType.Intersect,
@@ -134,8 +135,6 @@ def verify(node: n.Node, resolution: int = 96, bounds=None) -> dict:
     Each boolean is checked in its own coordinates on a grid over its own bounds (with a
     margin), or over ``bounds`` when it is unbounded. Returns {"booleans": [...], "agrees"}.
     """
-    from sdf.mesh.grid import parse_bounds
-
     region = parse_bounds(bounds)
     reports = []
     for path, boolean in boolean_nodes(node):
@@ -170,9 +169,6 @@ def mesh_exact(node: n.Node, resolution: int = 128, bounds=None) -> Mesh:
     Every part is meshed on the grid of the whole scene's bounds, so parts meet consistently;
     normals come from the scene's field gradient. The result is manifold by construction.
     """
-    from sdf.gradient import normals
-    from sdf.mesh.grid import make_grid, mesh_bounds
-
     lo, hi = mesh_bounds(node, resolution, bounds)
     vertices, faces = from_manifold(exact_manifold(node, resolution, (lo, hi)))
     if len(faces) == 0:

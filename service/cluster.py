@@ -12,7 +12,7 @@ import logging
 from concurrent.futures import CancelledError
 
 import sdf
-from sdf import cluster
+from sdf.mesh import cluster
 
 log = logging.getLogger("service.cluster")
 _UNREACHABLE = (ConnectionError, OSError, TimeoutError, CancelledError)

@@ -18,7 +18,7 @@ from starlette.concurrency import run_in_threadpool
 
 import sdf
 from sdf.scene import check_size, validate
-from sdf.scene_nodes import build_node
+from sdf.scene.build import build_node
 from service.models import DEFAULT_RESOLUTION, DEFAULT_VERIFY_RESOLUTION, MeshRequest, VerifyRequest
 from service.problems import invalid, over_limit, scene_problem
 from service.settings import Settings

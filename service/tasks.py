@@ -83,7 +83,7 @@ def _postprocess(mesh, node, resolution, box, booleans, decimate, smooth):
 
 def render_task(node, resolution, bounds, booleans, view: dict, progress=None) -> dict:
     """Mesh, then picture it offscreen (``sdf.render``: VTK through OSMesa, no display needed)."""
-    from sdf.render import render
+    from sdf.io.render import render
 
     start = time.perf_counter()
     mesh = _mesh(node, resolution, bounds, booleans, progress)

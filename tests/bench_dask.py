@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 import sdf
-from sdf.cluster import dask_executor
+from sdf.mesh.cluster import dask_executor
 
 BENCH = Path(__file__).resolve().parents[2] / "shared" / "bench"
 

@@ -16,8 +16,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sdf.export import EXPORTERS  # noqa: E402
-from sdf.meshes import Mesh  # noqa: E402
+from sdf.io.export import EXPORTERS  # noqa: E402
+from sdf.mesh.indexed import Mesh  # noqa: E402
 
 
 def gyroid_mesh(cells: int) -> Mesh:

@@ -10,7 +10,7 @@ import numpy as np
 import trimesh
 from skimage.measure import marching_cubes
 
-from sdf.meshes import Mesh
+from sdf.mesh.indexed import Mesh
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

@@ -32,9 +32,11 @@ def test_bench_prints_a_row_per_method(tmp_path, capsys, monkeypatch):
     assert all(r["peak_rss_mib"] > 0 and r["samples"] > 0 for r in results)
 
 
-def test_default_scene_folder_is_beside_the_repo():
-    assert bench.DEFAULT_SCENES == bench.REPO.parent / "shared" / "bench"
-    assert (bench.REPO / "sdf" / "bench.py").is_file()
+def test_default_scenes_ship_with_the_package():
+    assert sorted(p.stem for p in bench.DEFAULT_SCENES.glob("*.json")) == [
+        "S1_sphere", "S2_csg", "S3_blobs", "S4_gyroid", "S5_capsules"]
+    assert bench.DEFAULT_SCENES.resolve().is_relative_to(bench.REPO)  # inside the repository
+    assert (bench.REPO / "sdf" / "bench" / "__init__.py").is_file()
     assert bench.main(["--scenes", str(bench.REPO / "no-such-folder"), "-q"]) == 2
 
 

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import trees
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
 import sdf
-import trees
-from sdf.bounds import bounds
+from sdf.eval.bounds import bounds
 
 PROPERTY = trees.property_settings(80)
 PADS = (0.0, -0.05, 0.1, 0.3)

@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 import sdf
-from sdf.cluster import dask_executor
+from sdf.bench import DEFAULT_SCENES
+from sdf.mesh.cluster import dask_executor
 
 pytest.importorskip("distributed")
 ROOT = Path(__file__).resolve().parents[1]
-BENCH = ROOT.parent / "shared" / "bench"
+BENCH = DEFAULT_SCENES
 SCENES = [p for p in (BENCH / "S2_csg.json", BENCH / "S3_blobs.json", BENCH / "S5_capsules.json") if p.exists()]
 
 

@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import trees
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 import sdf
-import trees
 from sdf import nodes as n
-from sdf.evaluate import evaluate
+from sdf.eval.point import evaluate
 
 PROPERTY = trees.property_settings(60)
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 import sdf
-from sdf.bounds import bounds
+from sdf.eval.bounds import bounds
 
 EXAMPLES = sorted((Path(__file__).parent.parent / "openapi" / "examples").glob("*.json"))
 REQUEST_KEYS = {"summary", "description", "scene", "resolution", "bounds", "format"}

@@ -8,13 +8,13 @@ import struct
 import subprocess
 from pathlib import Path
 
+import meshkit
 import numpy as np
 import pytest
 import trimesh
 
-import meshkit
-from sdf.export import EXPORTERS, MEDIA_TYPES, export
-from sdf.meshes import Mesh
+from sdf.io.export import EXPORTERS, MEDIA_TYPES, export
+from sdf.mesh.indexed import Mesh
 
 FORMATS = ["glb", "gltf", "obj", "stl", "ply", "off"]
 JS = Path(__file__).parent / "js"

@@ -10,13 +10,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import sdf
-from sdf.gradient import central_difference, value_gradient
+from sdf.eval.gradient import central_difference, value_gradient
 from tests import trees
 
 PROPERTY = trees.property_settings(60)
 WITH_FIXTURE = settings(PROPERTY, suppress_health_check=[*PROPERTY.suppress_health_check,
                                                          HealthCheck.function_scoped_fixture])
-EVALUATION = importlib.import_module("sdf.evaluate")  # the module (sdf.evaluate is the function)
+EVALUATION = importlib.import_module("sdf.eval.point")  # the module (sdf.evaluate is the function)
 
 
 def _analytic_tree():

@@ -3,11 +3,11 @@
 import json
 import math
 
+import meshkit
 import numpy as np
 import pytest
 
-import meshkit
-from sdf.meshes import Mesh
+from sdf.mesh.indexed import Mesh
 
 
 @pytest.fixture(scope="module")

@@ -15,14 +15,15 @@ import trimesh
 
 import sdf
 import sdf.post.decimators as dec
+from sdf.bench import DEFAULT_SCENES
 from sdf.mesh.grid import make_grid, mesh_bounds
-from sdf.meshes import Mesh
+from sdf.mesh.indexed import Mesh
 from sdf.post import decimate, postprocess, smooth
 from sdf.post.volume import vertex_normals
 
 ROOT = Path(__file__).parent.parent
 EXAMPLES = sorted((ROOT / "openapi" / "examples").glob("*.json"))
-BENCH = sorted((ROOT.parent / "shared" / "bench").glob("S*.json"))
+BENCH = sorted(DEFAULT_SCENES.glob("S*.json"))
 RESOLUTION = 48  # the examples' own is 64: 48 keeps this file at a few seconds
 SPHERE = {"type": "sphere", "radius": 1}
 TORUS = {"type": "torus", "major_radius": 1, "minor_radius": 0.3}

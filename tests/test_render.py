@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import sdf
-from sdf.render import VIEW_ANGLE, render
+from sdf.io.render import VIEW_ANGLE, render
 
 Image = pytest.importorskip("PIL.Image")
 

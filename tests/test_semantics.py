@@ -6,16 +6,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import trees
 from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 from scipy.special import comb
 
 import sdf
-import trees
 from sdf import nodes as n
-from sdf.evaluate import LATTICE_G_ERROR, lattice_error
-from sdf.slope import lipschitz
+from sdf.eval.point import LATTICE_G_ERROR, lattice_error
+from sdf.eval.slope import lipschitz
 
 KERNELS = ["wyvill", "blinn", "metaball", "soft_object"]
 PROPERTY = trees.property_settings(60)

@@ -8,13 +8,13 @@ import math
 
 import numpy as np
 import pytest
+import trees
 from hypothesis import assume, given, note
 from hypothesis import strategies as st
 
 import sdf
-import trees
-from sdf.bounds import bounds
-from sdf.slope import lipschitz
+from sdf.eval.bounds import bounds
+from sdf.eval.slope import lipschitz
 
 PROPERTY = trees.property_settings(80)
 LATTICE_BOX = (np.array([-1.0, -1.0, -1.0]), np.array([1.0, 1.0, 1.0]))

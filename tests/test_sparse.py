@@ -5,20 +5,20 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-import sdf
-from sdf.interval import interval
-from sdf.mesh.sparse import SparseStats
-from sdf.prune import assess, prune
 from trees import bounded_trees, property_settings
 
-BENCH = Path(__file__).resolve().parents[2] / "shared" / "bench"
+import sdf
+from sdf.bench import DEFAULT_SCENES
+from sdf.eval.interval import interval
+from sdf.eval.prune import assess, prune
+from sdf.mesh.sparse import SparseStats
+
+BENCH = DEFAULT_SCENES
 SCENES = sorted(BENCH.glob("*.json"))
 
 

@@ -4,20 +4,20 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from pathlib import Path
 
 import manifold3d
 import numpy as np
 from hypothesis import Phase, assume, given, note, settings
 from hypothesis import strategies as st
+from trees import EXACT, property_settings, rotation, vec
 
 import sdf
 from sdf import nodes as n
-from sdf.evaluate import field
+from sdf.bench import DEFAULT_SCENES
+from sdf.eval.point import field
 from sdf.verify import mesh_exact, verify
-from trees import EXACT, property_settings, rotation, vec
 
-BENCH = Path(__file__).resolve().parents[2] / "shared" / "bench"
+BENCH = DEFAULT_SCENES
 
 csg_leaves = st.one_of(EXACT["sphere"], EXACT["box"], EXACT["cylinder"], EXACT["torus"])
 

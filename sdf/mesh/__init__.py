@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from sdf import nodes as n
-from sdf.gradient import normals as field_normals
+from sdf.eval.gradient import normals as field_normals
 from sdf.mesh.dense import mesh_dense
 from sdf.mesh.grid import make_grid, mesh_bounds
+from sdf.mesh.indexed import Mesh
 from sdf.mesh.sparse import SparseStats, mesh_sparse
-from sdf.meshes import Mesh
 from sdf.post import check_options, postprocess
 
 METHODS = ("auto", "dense", "sparse")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from sdf import nodes as n
-from sdf.evaluate import evaluate
+from sdf.eval.point import evaluate
 from sdf.mesh.extract import extract_blocks, mirror_pad, nudge_zeros, weld
 from sdf.mesh.grid import Grid
 

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from sdf import nodes as n
-from sdf.bounds import bounds as node_bounds
 from sdf.errors import SceneError
+from sdf.eval.bounds import bounds as node_bounds
 
 MARGIN_CELLS = 3  # default bounds: the scene's own bounds plus this many cells on each side
 NORMAL_STEP_CELLS = 0.5  # central-difference step of vertex normals, in cells (MEASUREMENTS.md)

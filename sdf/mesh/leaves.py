@@ -14,10 +14,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sdf.evaluate import evaluate
+from sdf.eval.point import evaluate
+from sdf.eval.prune import primitive_count
 from sdf.mesh.extract import nudge_zeros
 from sdf.mesh.grid import Grid
-from sdf.prune import primitive_count
 
 if TYPE_CHECKING:
     from sdf.mesh.sparse import SparseStats

@@ -29,13 +29,12 @@ from itertools import zip_longest
 import numpy as np
 
 from sdf import nodes as n
-from sdf.evaluate import widest
-from sdf.gradient import normals as field_normals
+from sdf.eval.gradient import normals as field_normals
+from sdf.eval.point import widest
+from sdf.eval.prune import MARGIN, assess, flatten, primitive_count, prune_masks, restrict
 from sdf.mesh.extract import ZERO_BAND, extract_blocks, join, on_faces
 from sdf.mesh.grid import Grid
 from sdf.mesh.leaves import LEAF_CELLS, sample_leaves
-from sdf.prune import MARGIN, assess, flatten, primitive_count, prune_masks, restrict
-
 
 
 @dataclass

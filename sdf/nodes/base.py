@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from sdf.meshes import Mesh
+    from sdf.mesh.indexed import Mesh
 
 Vec3 = tuple[float, float, float]
 
@@ -19,7 +19,7 @@ class Node:
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Field values at ``points`` (N, 3): f < 0 inside, f > 0 outside."""
-        from sdf.evaluate import evaluate
+        from sdf.eval.point import evaluate
 
         return evaluate(self, points)
 

@@ -28,3 +28,8 @@ class SchwarzP(Lattice):
 @dataclass(frozen=True, eq=False)
 class Diamond(Lattice):
     pass
+
+
+# Mean |∇g| over the level set g = 0 (unit period 2π); max |∇g| is √3 for all three. The field
+# divides g by it so it is close to a distance near the surface.
+LATTICE_GRADIENT = {Gyroid: 1.529, SchwarzP: 1.312, Diamond: 1.493}

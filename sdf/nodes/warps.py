@@ -7,7 +7,12 @@ of the child carries over unchanged there.
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from sdf.nodes.base import Node, Vec3
+
+AXIS_INDEX = {"x": 0, "y": 1, "z": 2}  # Mirror's axis names
+TAPER_MIN_SCALE = 0.05  # Taper's cross-section scale is clamped here so the map stays invertible
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,3 +68,23 @@ class Repeat(Node):
     # copies on each side of a point's own cell that may reach into that cell (0 when the child
     # fits in its cell; computed at load from the child's bounds)
     neighbours: tuple[int, int, int] = (0, 0, 0)
+
+
+def taper_scale(node: Taper, z):
+    """Taper's cross-section scale s(z) = 1 + rate·z, clamped at TAPER_MIN_SCALE."""
+    return np.maximum(1.0 + node.rate * z, TAPER_MIN_SCALE)
+
+
+def repeat_cell(node: Repeat, p: np.ndarray) -> np.ndarray:
+    """Index of the copy that owns each point (N, 3), as offsets from the centre copy."""
+    spacing = np.asarray(node.spacing, dtype=p.dtype)
+    if node.count is None:
+        return np.round(p / spacing)
+    half = (np.asarray(node.count, dtype=p.dtype) - 1.0) * 0.5
+    return np.clip(np.round(p / spacing + half), 0.0, 2.0 * half) - half
+
+
+def repeat_range(node: Repeat, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The first and last copy index per axis (as offsets from the centre copy)."""
+    half = (np.asarray(node.count, dtype=p.dtype) - 1.0) * 0.5
+    return -half, half

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 from numbers import Integral, Real
 
-from sdf.gradient import normals as field_normals
-from sdf.meshes import Mesh
+from sdf.eval.gradient import normals as field_normals
+from sdf.mesh.indexed import Mesh
 from sdf.post.decimators import collapse, sound
 from sdf.post.smoothing import taubin
 from sdf.post.volume import restore_volume, vertex_normals

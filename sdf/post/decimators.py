@@ -20,7 +20,7 @@ import logging
 
 import numpy as np
 
-from sdf.meshes import Mesh
+from sdf.mesh.indexed import Mesh
 
 log = logging.getLogger(__name__)
 

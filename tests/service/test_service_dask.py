@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-
 import httpx
 import pytest
+from svc_helpers import free_port, poll_job, run_server
 
 import sdf
+from sdf.mesh import cluster as mesh_cluster
 from service import cluster
-from svc_helpers import free_port, poll_job, run_server
 
 pytest.importorskip("distributed")
 TORUS = {"type": "torus", "major_radius": 1, "minor_radius": 0.3}
@@ -33,7 +33,7 @@ def test_large_meshes_run_on_the_cluster_small_ones_locally(dask_cluster, dask_t
 
 
 def test_an_unreachable_cluster_falls_back_to_local_meshing(monkeypatch, caplog):
-    monkeypatch.setattr(sdf.cluster, "CONNECT_TIMEOUT_S", 0.5)
+    monkeypatch.setattr(mesh_cluster, "CONNECT_TIMEOUT_S", 0.5)
     node = sdf.load(TORUS)
     address = f"tcp://127.0.0.1:{free_port()}"
     mesh = cluster.mesh_field(node, 32, None, scheduler=address)

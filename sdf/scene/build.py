@@ -13,12 +13,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sdf import nodes as n
-from sdf.bounds import bounds
-from sdf.curves import radius_slope, sample_skeleton
-from sdf.slope import blend_scale, stretch
+from sdf.eval.bounds import bounds
+from sdf.eval.curves import radius_slope, sample_skeleton
+from sdf.eval.point import superellipsoid_gauge
+from sdf.eval.slope import blend_scale, stretch
 
 if TYPE_CHECKING:
-    from sdf.scene import Rotation
+    from sdf.scene.models import Rotation
 
 _SIMPLE = {
     "sphere": n.Sphere, "ellipsoid": n.Ellipsoid, "box": n.Box, "cylinder": n.Cylinder,
@@ -58,8 +59,6 @@ def _fibonacci_directions(count: int) -> np.ndarray:
 
 def superellipsoid_scale(radii, exponents) -> float:
     """min(radii) × the unit shape's in-radius (1 / max G over unit directions), with a margin."""
-    from sdf.evaluate import superellipsoid_gauge
-
     gauge = superellipsoid_gauge(_fibonacci_directions(_UNIT_DIRECTIONS), *exponents)
     return 0.99 * min(radii) / float(gauge.max())
 

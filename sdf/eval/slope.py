@@ -13,8 +13,10 @@ from functools import singledispatch
 import numpy as np
 
 from sdf import nodes as n
-from sdf.bounds import bounds, radial_extent
-from sdf.kernels import MAX_SLOPE, kernel_value
+from sdf.eval.bounds import bounds, radial_extent
+from sdf.eval.kernels import MAX_SLOPE, kernel_value
+from sdf.nodes.lattices import LATTICE_GRADIENT
+from sdf.nodes.warps import TAPER_MIN_SCALE
 
 REGION_MARGIN = 0.25  # the stretch is measured over the warp's bounds grown by this fraction
 
@@ -37,8 +39,6 @@ def _superellipsoid(node: n.Superellipsoid):
 
 @lipschitz.register
 def _lattice(node: n.Lattice):
-    from sdf.evaluate import LATTICE_GRADIENT
-
     return math.sqrt(3.0) / LATTICE_GRADIENT[type(node)]
 
 
@@ -114,8 +114,6 @@ def stretch(node: n.Twist | n.Bend | n.Taper) -> float:
         return math.sqrt(1.0 + c * c / 2.0 + c * math.sqrt(1.0 + c * c / 4.0))
     if isinstance(node, n.Bend):
         return 1.0 + abs(math.radians(node.rate)) * radial_extent(region, (0, 2))
-    from sdf.evaluate import TAPER_MIN_SCALE
-
     # p_child = (x/s, y/s, z): ‖J‖ ≤ max(1, 1/s) + |rate|·ρ/s² with ρ the world radius.
     ends = 1.0 + node.rate * np.array([region[0][2], region[1][2]])
     s_min = max(float(ends.min()), TAPER_MIN_SCALE)

@@ -18,11 +18,20 @@ from functools import singledispatch
 import numpy as np
 
 from sdf import nodes as n
-from sdf.batch import BATCH_EVALUATORS, _parameters
-from sdf.evaluate import (
-    AXIS_INDEX, IDENTITY, LATTICE_GRADIENT, TAU, boolean_rows, child_values, chunk_size, evaluate,
-    field, lattice_trig, reduce_min,
+from sdf.eval.batch import BATCH_EVALUATORS, _parameters
+from sdf.eval.point import (
+    IDENTITY,
+    TAU,
+    boolean_rows,
+    child_values,
+    chunk_size,
+    evaluate,
+    field,
+    lattice_trig,
+    reduce_min,
 )
+from sdf.nodes.lattices import LATTICE_GRADIENT
+from sdf.nodes.warps import AXIS_INDEX
 
 _OFFSETS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 

@@ -68,7 +68,7 @@ class Mesh:
 
     def export(self, fmt: str) -> bytes:
         """Serialise to bytes in ``fmt`` (see :data:`sdf.export.EXPORTERS`)."""
-        from sdf.export import export
+        from sdf.io.export import export
 
         return export(self, fmt)
 

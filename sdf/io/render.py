@@ -19,7 +19,7 @@ import os
 
 import numpy as np
 
-from sdf.meshes import Mesh
+from sdf.mesh.indexed import Mesh
 
 VIEW_ANGLE = 30.0  # vertical field of view, degrees
 DEFAULT_COLOR = "#d9a441"

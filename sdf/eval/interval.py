@@ -10,16 +10,17 @@ from __future__ import annotations
 
 import math
 from functools import singledispatch
+from itertools import product
 
 import numpy as np
 
 from sdf import nodes as n
-from sdf.batch import BATCH_EVALUATORS, batched_values
-from sdf.curves import closest_distance
-from sdf.evaluate import (
-    AXIS_INDEX, LATTICE_GRADIENT, TAPER_MIN_SCALE, field, lattice_error, superellipsoid_gauge,
-)
-from sdf.kernels import kernel_value
+from sdf.eval.batch import BATCH_EVALUATORS, batched_values
+from sdf.eval.curves import closest_distance
+from sdf.eval.kernels import kernel_value
+from sdf.eval.point import field, lattice_error, superellipsoid_gauge
+from sdf.nodes.lattices import LATTICE_GRADIENT
+from sdf.nodes.warps import AXIS_INDEX, TAPER_MIN_SCALE, repeat_cell, repeat_range
 
 Interval = tuple[np.ndarray, np.ndarray]
 
@@ -255,10 +256,6 @@ def _mirror(node: n.Mirror, center, half):
 
 @_interval.register
 def _repeat(node: n.Repeat, center, half):
-    from itertools import product
-
-    from sdf.evaluate import repeat_cell, repeat_range
-
     spacing = np.asarray(node.spacing)
     cell_lo, cell_hi = repeat_cell(node, center - half), repeat_cell(node, center + half)
     low, high = (-np.inf, np.inf) if node.count is None else repeat_range(node, center)

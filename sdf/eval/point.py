@@ -14,9 +14,11 @@ from itertools import product
 import numpy as np
 
 from sdf import nodes as n
-from sdf.batch import batched_values, capsules, spheres
-from sdf.curves import skeleton_distance, skeleton_ratio
-from sdf.kernels import kernel_value
+from sdf.eval.batch import batched_values, capsules, spheres
+from sdf.eval.curves import skeleton_distance, skeleton_ratio
+from sdf.eval.kernels import kernel_value
+from sdf.nodes.lattices import LATTICE_GRADIENT
+from sdf.nodes.warps import AXIS_INDEX, repeat_cell, repeat_range, taper_scale
 
 CHUNK = 1 << 17
 TAU = 2.0 * math.pi
@@ -155,10 +157,6 @@ def _superellipsoid(node: n.Superellipsoid, p):
 
 
 # --- lattices ---------------------------------------------------------------------------------
-
-# Mean |∇g| over the level set g = 0 (unit period 2π); max |∇g| is √3 for all three.
-LATTICE_GRADIENT = {n.Gyroid: 1.529, n.SchwarzP: 1.312, n.Diamond: 1.493}
-
 
 # Lattice sines and cosines are taken in float32, of the angle reduced to [−π, π] in the points'
 # precision: numpy's SIMD float32 trig is about 7× faster than its float64 trig here, and each
@@ -328,21 +326,11 @@ def _bend(node: n.Bend, p):
     return field(node.child, np.stack([x, p[:, 1], z], axis=1)) / node.lipschitz
 
 
-TAPER_MIN_SCALE = 0.05  # the cross-section scale is clamped here so the map stays invertible
-
-
-def taper_scale(node: n.Taper, z):
-    return np.maximum(1.0 + node.rate * z, TAPER_MIN_SCALE)
-
-
 @field.register
 def _taper(node: n.Taper, p):
     s = taper_scale(node, p[:, 2])
     q = np.stack([p[:, 0] / s, p[:, 1] / s, p[:, 2]], axis=1)
     return field(node.child, q) / node.lipschitz
-
-
-AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
 
 
 @field.register
@@ -352,15 +340,6 @@ def _mirror(node: n.Mirror, p):
         i = AXIS_INDEX[axis]
         q[:, i] = np.abs(q[:, i])
     return field(node.child, q)
-
-
-def repeat_cell(node: n.Repeat, p: np.ndarray) -> np.ndarray:
-    """Index of the copy that owns each point (N, 3), as offsets from the centre copy."""
-    spacing = _vec(node.spacing, p)
-    if node.count is None:
-        return np.round(p / spacing)
-    half = (_vec(node.count, p) - 1.0) * 0.5
-    return np.clip(np.round(p / spacing + half), 0.0, 2.0 * half) - half
 
 
 @field.register
@@ -377,8 +356,3 @@ def _repeat(node: n.Repeat, p):
         out = value if out is None else np.minimum(out, value)
     return out
 
-
-def repeat_range(node: n.Repeat, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The first and last copy index per axis (as offsets from the centre copy)."""
-    half = (_vec(node.count, p) - 1.0) * 0.5
-    return -half, half

@@ -6,7 +6,7 @@ The other formats keep scene axes.
 
 Examples
 --------
->>> from sdf.meshes import Mesh
+>>> from sdf.mesh.indexed import Mesh
 >>> sorted(EXPORTERS) == sorted(MEDIA_TYPES)
 True
 >>> export(Mesh.empty(), "off")
@@ -22,7 +22,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from sdf.meshes import Mesh
+from sdf.mesh.indexed import Mesh
 
 __all__ = ["EXPORTERS", "MEDIA_TYPES", "export"]
 

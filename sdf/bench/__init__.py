@@ -28,8 +28,8 @@ import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-DEFAULT_SCENES = REPO.parent / "shared" / "bench"
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_SCENES = Path(__file__).resolve().parent / "scenes"  # shipped with the package
 PEER_SCRIPT = REPO / "tests" / "peers" / "fogleman_scenes.py"
 METHODS = ("sparse", "dense")
 WARMUP_RESOLUTION = 16
@@ -66,9 +66,9 @@ def run_case(case: dict) -> dict:
     import numpy as np
 
     import sdf
+    from sdf.eval.prune import primitive_count
     from sdf.mesh.grid import make_grid, mesh_bounds
     from sdf.mesh.sparse import SparseStats
-    from sdf.prune import primitive_count
 
     request = json.loads(Path(case["scene_path"]).read_text())
     node = sdf.load(request["scene"])
@@ -240,7 +240,7 @@ def _int_list(text: str) -> list[int]:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m sdf bench", description=__doc__.splitlines()[0])
     p.add_argument("--scenes", type=Path, default=DEFAULT_SCENES,
-                   help="folder of /v1/mesh request bodies (default: <repo>/../shared/bench)")
+                   help="folder of /v1/mesh request bodies (default: the five in sdf/bench/scenes)")
     p.add_argument("--only", default="", help="comma-separated scene names or prefixes (S1,S5_capsules)")
     p.add_argument("--resolutions", type=_int_list, default=[128, 256, 512],
                    help="cells along the longest side, comma-separated (default 128,256,512)")

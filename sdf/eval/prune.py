@@ -13,7 +13,7 @@ import dataclasses
 import numpy as np
 
 from sdf import nodes as n
-from sdf.interval import boolean_ranges, interval, min_interval, potential_interval
+from sdf.eval.interval import boolean_ranges, interval, min_interval, potential_interval
 
 MARGIN = 1e-6  # absolute slack on comparisons: above float32 rounding of fields of size ~10,
                # far below any smoothing radius or grid step that matters

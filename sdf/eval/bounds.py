@@ -14,6 +14,7 @@ from itertools import product
 import numpy as np
 
 from sdf import nodes as n
+from sdf.nodes.warps import AXIS_INDEX, taper_scale
 
 Box = tuple[np.ndarray, np.ndarray]
 
@@ -201,8 +202,6 @@ def _bend(node: n.Bend, pad=0.0):
 
 @bounds.register
 def _taper(node: n.Taper, pad=0.0):
-    from sdf.evaluate import taper_scale
-
     child = bounds(node.child, pad * node.lipschitz)
     if child is None:
         return None
@@ -217,8 +216,6 @@ def _mirror(node: n.Mirror, pad=0.0):
     child = bounds(node.child, pad)
     if child is None:
         return None
-    from sdf.evaluate import AXIS_INDEX
-
     lo, hi = child[0].copy(), child[1].copy()
     for axis in node.axes:
         i = AXIS_INDEX[axis]
