@@ -61,6 +61,26 @@ def _rotated(tri: tuple) -> tuple:
     return tri[i:] + tri[:i]
 
 
+def test_vendored_tables_equal_scikit_images():
+    """sdf.mesh.lewiner_tables is a copy of scikit-image's private tables: every table cubes.py
+    reads (all of scikit-image's but the classic one), with the same shape and entries."""
+    try:
+        from skimage.measure import _marching_cubes_lewiner_luts as luts
+        from skimage.measure._marching_cubes_lewiner import _to_array
+    except ImportError:
+        pytest.skip("this scikit-image has no skimage.measure._marching_cubes_lewiner_luts "
+                    "(or _to_array) to compare the vendored tables with")
+    from sdf.mesh.lewiner_tables import TABLES
+
+    theirs = {name: _to_array(getattr(luts, name)) for name in dir(luts) if name.isupper()}
+    assert set(TABLES) == set(theirs) - {"CASESCLASSIC"}
+    for name, table in TABLES.items():
+        assert table.dtype == np.int8 and not table.flags.writeable, name
+        assert table.shape == theirs[name].shape, name
+        assert np.array_equal(table, theirs[name]), name
+    assert set(cubes.T) == set(TABLES)
+
+
 @pytest.mark.parametrize("kind", ["noise", "smooth"])
 @pytest.mark.parametrize("seed", range(4))
 def test_triangles_equal_scikit_images(kind, seed):

@@ -2,10 +2,12 @@
 
 scikit-image (the reference extractor) walks every cell of a volume in Cython, about 0.8 µs per
 crossing cell, and it cannot take a list of scattered cells. This module applies the same case
-tables (Lewiner et al. 2003, as scikit-image ships them) and the same face and interior tests,
-in the same double arithmetic on the same float32-rounded corner values, to whole arrays of
-cells at once. tests/test_cubes.py checks that it gives scikit-image's triangles, edge for edge
-and with the same winding, on noise volumes that reach every case and subcase.
+tables (Lewiner et al. 2003, as scikit-image ships them in a private module, vendored here as
+sdf.mesh.lewiner_tables so that nothing private of scikit-image is imported) and the same face
+and interior tests, in the same double arithmetic on the same float32-rounded corner values, to
+whole arrays of cells at once. tests/test_cubes.py checks that it gives scikit-image's triangles,
+edge for edge and with the same winding, on noise volumes that reach every case and subcase, and
+that the vendored tables still equal scikit-image's.
 
 Cells are described by their eight corner values in Lewiner's order; ``CORNERS`` gives each
 corner's offset on our (x, y, z) axes, ``EDGE_LOW`` and ``EDGE_AXIS`` each edge's lower corner
@@ -18,13 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-try:  # the tables are read from scikit-image itself (private modules, there since 0.13)
-    from skimage.measure import _marching_cubes_lewiner_luts as _luts
-    from skimage.measure._marching_cubes_lewiner import _to_array
-except ImportError as exc:  # pragma: no cover - a scikit-image that moved them
-    raise ImportError("sdf.mesh.cubes reads Lewiner's tables from scikit-image's "
-                      "skimage.measure._marching_cubes_lewiner_luts, which this scikit-image "
-                      "does not have; install scikit-image 0.22–0.26") from exc
+from sdf.mesh.lewiner_tables import TABLES
 
 # Corner offsets on our axes. scikit-image indexes a volume [z, y, x] with x the last axis, so its
 # x is our third axis: v1 is one step along our z, v3 one along y, v4 one along x.
@@ -42,8 +38,7 @@ EDGE_LOW_OF = np.array([int(np.flatnonzero((CORNERS == low).all(axis=1))[0]) for
 EDGE_AXIS_OF = np.append(EDGE_AXIS, 3)
 
 EPS = float(np.spacing(1.0))  # scikit-image's FLT_EPSILON (a double epsilon despite the name)
-T = {name: _to_array(getattr(_luts, name)).astype(np.int16)  # small ints: 16 bits sort by radix
-     for name in dir(_luts) if name.isupper()}
+T = {name: table.astype(np.int16) for name, table in TABLES.items()}  # 16 bits: radix sorts
 BITS = 1 << np.arange(8)
 CASE_OF, CONFIG_OF = (np.ascontiguousarray(column) for column in T["CASES"].T)  # by cube index
 
