@@ -16,11 +16,10 @@ from starlette.middleware.cors import CORSMiddleware
 
 from service import openapi, problems
 from service.cache import MemoryCache, NoCache, RedisCache, redis_client
-from service.deps import Services
+from service.deps import EXPOSED, Services
 from service.jobs import Jobs, MemoryJobStore, RedisJobStore
 from service.observe import Metrics, ObserveMiddleware
 from service.routes import ROUTERS
-from service.routes.mesh import EXPOSED
 from service.settings import Settings, get_settings
 from service.workers import Pool
 

@@ -12,6 +12,10 @@ import logging
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
+
+if TYPE_CHECKING:
+    from redis.asyncio import Redis
 
 log = logging.getLogger("service.cache")
 PREFIX = "sdf:mesh:"
@@ -30,6 +34,23 @@ class Entry:
     def unpack(data: bytes) -> Entry:
         size = int.from_bytes(data[:4], "big")
         return Entry(body=data[4 + size:], meta=json.loads(data[4:4 + size]))
+
+
+class Cache(Protocol):
+    """What every cache here offers (MemoryCache, NoCache, RedisCache): routes and jobs use this."""
+
+    backend: str
+    used: int  # bytes held in process (0 when unknown)
+
+    async def get(self, key: str) -> Entry | None: ...
+
+    async def put(self, key: str, entry: Entry) -> None: ...
+
+    def __len__(self) -> int: ...
+
+    async def ping(self) -> bool: ...
+
+    async def close(self) -> None: ...
 
 
 class MemoryCache:
@@ -78,7 +99,7 @@ class RedisCache:
 
     backend = "redis"
 
-    def __init__(self, client, ttl_s: int):
+    def __init__(self, client: Redis, ttl_s: int):
         self._redis, self._ttl = client, ttl_s
         self.used = 0  # unknown here: Redis keeps its own accounting
 
@@ -116,7 +137,7 @@ class NoCache(MemoryCache):
         super().__init__(0)
 
 
-def redis_client(url: str):
+def redis_client(url: str) -> Redis:
     """An asyncio Redis client for ``url`` (import deferred: Redis is optional)."""
     import redis.asyncio as redis
 

@@ -4,36 +4,55 @@ from __future__ import annotations
 
 import secrets
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Annotated
 
-from fastapi import Request, Security
+from fastapi import Depends, Request, Security
 from fastapi.security import APIKeyHeader
 
+from service.cache import Cache
+from service.jobs import Jobs
+from service.observe import Metrics
 from service.problems import MEDIA_TYPE, Problem
 from service.settings import Settings
+from service.workers import Pool
+
+if TYPE_CHECKING:
+    from redis.asyncio import Redis
 
 API_KEY_HEADER = APIKeyHeader(name="X-API-Key", auto_error=False,
                               description="needed on every /v1 call when the server sets SDF_API_KEY")
+# The response headers a browser page may read across origins (CORS ``expose_headers``).
+EXPOSED = ("ETag", "X-Mesh-Vertices", "X-Mesh-Triangles", "X-Mesh-Volume", "X-Mesh-Area", "Server-Timing",
+           "X-Cache", "X-Request-ID", "Location", "Retry-After", "Content-Disposition")
 
 
 @dataclass
 class Services:
-    """Everything a route needs, created in the app's lifespan (``request.app.state.services``)."""
+    """Everything a route needs, created in the app's lifespan (``request.app.state.services``).
+
+    ``pool``, ``cache`` and ``jobs`` are None only until the lifespan has started them; ``redis``
+    stays None unless ``SDF_REDIS_URL`` is set.
+    """
 
     settings: Settings
-    metrics: object
-    pool: object = None
-    cache: object = None
-    jobs: object = None
-    redis: object = None
+    metrics: Metrics
+    pool: Pool | None = None
+    cache: Cache | None = None
+    jobs: Jobs | None = None
+    redis: Redis | None = None
     examples: dict = field(default_factory=dict)
 
 
-def services(request: Request) -> Services:
+def get_services(request: Request) -> Services:
     return request.app.state.services
 
 
-async def require_api_key(request: Request, key: str | None = Security(API_KEY_HEADER)) -> None:
-    expected = services(request).settings.api_key
+ServicesDep = Annotated[Services, Depends(get_services)]
+"""A route parameter ``svc: ServicesDep`` is the app's services (adds nothing to the OpenAPI)."""
+
+
+async def require_api_key(svc: ServicesDep, key: str | None = Security(API_KEY_HEADER)) -> None:
+    expected = svc.settings.api_key
     if expected is None:
         return
     if key is None or not secrets.compare_digest(key.encode(), expected.encode()):

@@ -13,8 +13,14 @@ import re
 import time
 import uuid
 from datetime import datetime, timezone
+from typing import TYPE_CHECKING
 
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, disable_created_metrics
+
+if TYPE_CHECKING:
+    from service.cache import Cache
+    from service.jobs import Jobs
+    from service.workers import Pool
 
 access_log = logging.getLogger("service.access")
 _REQUEST_ID = re.compile(r"[A-Za-z0-9._-]{1,64}")
@@ -45,7 +51,7 @@ class Metrics:
         self.cache_bytes = Gauge("sdf_cache_bytes", "bytes held by the in-process cache", registry=r)
         self.jobs_active = Gauge("sdf_jobs_active", "jobs queued or running here", registry=r)
 
-    def bind(self, pool, cache, jobs) -> None:
+    def bind(self, pool: Pool, cache: Cache, jobs: Jobs) -> None:
         """Gauges that read the live state when scraped."""
         self.queue_depth.set_function(lambda: pool.queued)
         self.workers_busy.set_function(lambda: pool.busy)

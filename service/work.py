@@ -5,8 +5,9 @@ from __future__ import annotations
 import logging
 import time
 
+from service.observe import Metrics
 from service.problems import Problem, invalid, over_limit
-from service.workers import Saturated, TaskFailed, TimedOut, WorkerLost
+from service.workers import Pool, Saturated, TaskFailed, TimedOut, WorkerLost
 
 RETRY_AFTER_S = 2
 
@@ -71,8 +72,7 @@ def task_problem(exc: Exception, timeout_s: float, setting: str = "SDF_REQUEST_T
     return Problem(500, "the work failed unexpectedly; it has been logged", "internal-error")
 
 
-async def run(pool, metrics, kind: str, args: tuple, timeout_s: float, timings: Timings | None = None,
-              **options):
+async def run(pool: Pool, metrics: Metrics, kind: str, args: tuple, timeout_s: float, **options):
     """``pool.run`` with its outcomes as problems (503, 504, 413, 422) and the queue wait timed."""
     try:
         return await pool.run(kind, args, timeout_s, **options)

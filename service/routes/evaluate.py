@@ -9,7 +9,7 @@ from fastapi import APIRouter, Depends, Request
 from fastapi.responses import Response
 
 from service.body import read_model
-from service.deps import errors, request_body, require_api_key, services
+from service.deps import ServicesDep, errors, request_body, require_api_key
 from service.models import EvaluateRequest, EvaluateResponse
 from service.problems import invalid, over_limit
 from service.scenes import check_scene
@@ -60,9 +60,8 @@ def to_points(raw: list, limit: int) -> np.ndarray:
 @router.post("/evaluate", operation_id="evaluate", summary="Sample the field at points",
              response_model=None, responses={200: {"model": EvaluateResponse}, **errors(
                  400, 401, 413, 415, 422, 503, 504)}, openapi_extra=request_body(EvaluateRequest))
-async def evaluate(request: Request):
+async def evaluate(request: Request, svc: ServicesDep):
     """Field values at each point (f < 0 inside), and gradients when `gradient` is true."""
-    svc = services(request)
     timings = Timings()
     body = await read_model(request, EvaluateRequest, svc.settings.max_body_bytes)
     points = to_points(body.points, svc.settings.max_points)

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter
 from fastapi.responses import JSONResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
-from service.deps import errors, services
+from service.deps import ServicesDep, errors
 from service.models import Health, Ready
 from service.problems import Problem
 
@@ -21,9 +21,8 @@ async def healthz():
 
 @router.get("/readyz", operation_id="readyz", summary="Ready to take work", response_model=Ready,
             responses=errors(503))
-async def readyz(request: Request):
+async def readyz(svc: ServicesDep):
     """200 while workers are alive, the queue has room and Redis (when configured) answers."""
-    svc = services(request)
     pool = svc.pool
     if pool is None:
         raise Problem(503, "the worker pool is not started yet", "not-ready", headers={"Retry-After": "1"})
@@ -46,5 +45,5 @@ async def readyz(request: Request):
             responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}},
                              "description": "Prometheus text exposition format"}},
             response_class=Response)
-async def metrics(request: Request):
-    return Response(generate_latest(services(request).metrics.registry), media_type=CONTENT_TYPE_LATEST)
+async def metrics(svc: ServicesDep):
+    return Response(generate_latest(svc.metrics.registry), media_type=CONTENT_TYPE_LATEST)

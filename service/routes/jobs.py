@@ -9,7 +9,7 @@ from fastapi import APIRouter, Depends, Request
 from fastapi.responses import JSONResponse, Response
 
 import sdf
-from service.deps import errors, request_body, require_api_key, services
+from service.deps import Services, ServicesDep, errors, request_body, require_api_key
 from service.models import JobCreated, JobStatus, MeshRequest
 from service.problems import Problem
 from service.routes.mesh import MESH_RESPONSES, file_response, read_plan
@@ -28,11 +28,11 @@ def _unavailable(exc: Exception) -> Problem:
                    headers={"Retry-After": "2"})
 
 
-async def _job(request: Request, job_id: str) -> dict:
+async def _job(svc: Services, job_id: str) -> dict:
     if not _ID.fullmatch(job_id):
         raise Problem(404, f"there is no job {job_id!r}: job ids are 32 hex digits", "job-not-found")
     try:
-        job = await services(request).jobs.get(job_id)
+        job = await svc.jobs.get(job_id)
     except Exception as exc:  # noqa: BLE001 - Redis gone
         raise _unavailable(exc) from None
     if job is None:
@@ -51,11 +51,11 @@ def _status(job: dict) -> dict:
              response_model=None, openapi_extra=request_body(MeshRequest),
              responses={202: {"model": JobCreated, "headers": {"Location": {"schema": {"type": "string"}}}},
                         **errors(400, 401, 413, 415, 422, 503)})
-async def create_job(request: Request):
+async def create_job(request: Request, svc: ServicesDep):
     """Accepts the body of `POST /v1/mesh` and answers at once; poll the `Location`."""
-    plan = await read_plan(request, Timings())
+    plan = await read_plan(request, svc.settings, Timings())
     try:
-        job = await services(request).jobs.submit(plan, sdf.MEDIA_TYPES[plan.format])
+        job = await svc.jobs.submit(plan, sdf.MEDIA_TYPES[plan.format])
     except Problem:
         raise
     except Exception as exc:  # noqa: BLE001
@@ -69,10 +69,10 @@ async def create_job(request: Request):
             response_model=None, responses={200: {"model": JobStatus}, **errors(401)} | {
                 404: {"description": "no such job (or it expired)", "content": {
                     "application/problem+json": {"schema": {"$ref": "#/components/schemas/ProblemBody"}}}}})
-async def get_job(request: Request, job_id: str):
+async def get_job(svc: ServicesDep, job_id: str):
     """`status` is queued, running, done or failed; `progress` goes from 0 to 1; a failed job's
     `error` says why, as a problem."""
-    return JSONResponse(_status(await _job(request, job_id)))
+    return JSONResponse(_status(await _job(svc, job_id)))
 
 
 @router.get("/{job_id}/result", operation_id="get_job_result", summary="A finished job's mesh file",
@@ -80,16 +80,16 @@ async def get_job(request: Request, job_id: str):
                 **{k: v for k, v in MESH_RESPONSES.items() if k in (200, 401, 503)},
                 404: {"description": "no such job (or it expired)"},
                 409: {"description": "the job is not done (still running, or failed: see its error)"}})
-async def get_job_result(request: Request, job_id: str):
+async def get_job_result(svc: ServicesDep, job_id: str):
     """The file, with the same headers as `POST /v1/mesh` gives."""
-    job = await _job(request, job_id)
+    job = await _job(svc, job_id)
     if job["status"] != "done":
         why = job["error"]["detail"] if job["status"] == "failed" and job.get("error") else None
         detail = (f"job {job_id} failed: {why}" if why else
                   f"job {job_id} is {job['status']} ({job['progress']:.0%}); poll /v1/jobs/{job_id}")
         raise Problem(409, detail, "job-not-done", status_of_job=job["status"])
     try:
-        entry = await services(request).jobs.result(job_id)
+        entry = await svc.jobs.result(job_id)
     except Exception as exc:  # noqa: BLE001
         raise _unavailable(exc) from None
     if entry is None:

@@ -9,14 +9,13 @@ import sdf
 from service.body import read_model
 from service.cache import Entry
 from service.cluster import scheduler_for
-from service.deps import errors, request_body, require_api_key, services
+from service.deps import Services, ServicesDep, errors, request_body, require_api_key
 from service.models import MeshRequest
 from service.scenes import MeshPlan, plan_mesh
+from service.settings import Settings
 from service.work import Timings, run
 
 router = APIRouter(prefix="/v1", tags=["mesh"], dependencies=[Depends(require_api_key)])
-EXPOSED = ("ETag", "X-Mesh-Vertices", "X-Mesh-Triangles", "X-Mesh-Volume", "X-Mesh-Area", "Server-Timing",
-           "X-Cache", "X-Request-ID", "Location", "Retry-After", "Content-Disposition")
 
 _MESH_HEADERS = {
     "ETag": {"description": "content address of the canonical request", "schema": {"type": "string"}},
@@ -65,9 +64,8 @@ def file_response(entry: Entry, key: str, timings: Timings, cache: str) -> Respo
     return Response(entry.body, media_type=entry.meta["media_type"], headers=headers)
 
 
-async def produce(request: Request, plan: MeshPlan, timings: Timings) -> tuple[Entry, str]:
+async def produce(svc: Services, plan: MeshPlan, timings: Timings) -> tuple[Entry, str]:
     """The mesh file for ``plan``: from the cache, or made by a worker (and then cached)."""
-    svc = services(request)
     cached = await svc.cache.get(plan.key)
     timings.lap("cache", "hit" if cached else "miss")
     svc.metrics.cache.labels("hit" if cached else "miss").inc()
@@ -89,9 +87,8 @@ async def produce(request: Request, plan: MeshPlan, timings: Timings) -> tuple[E
     return entry, "miss"
 
 
-async def read_plan(request: Request, timings: Timings) -> MeshPlan:
+async def read_plan(request: Request, settings: Settings, timings: Timings) -> MeshPlan:
     """Body → checked plan, with the parse and validate stages timed."""
-    settings = services(request).settings
     body = await read_model(request, MeshRequest, settings.max_body_bytes)
     timings.lap("parse")
     plan = await plan_mesh(body, settings)
@@ -101,15 +98,15 @@ async def read_plan(request: Request, timings: Timings) -> MeshPlan:
 
 @router.post("/mesh", operation_id="mesh", summary="Polygonize a scene", response_class=Response,
              responses=MESH_RESPONSES, openapi_extra=request_body(MeshRequest))
-async def mesh(request: Request, if_none_match: str | None = Header(
+async def mesh(request: Request, svc: ServicesDep, if_none_match: str | None = Header(
         None, description="an ETag from an earlier answer: 304 when the mesh would be the same")):
     """Meshes the scene and returns the file (glb by default) with `X-Mesh-Vertices`,
     `X-Mesh-Triangles`, `Server-Timing` and an `ETag` that depends only on the canonical request
     (key order and default values do not change it)."""
     timings = Timings()
-    plan = await read_plan(request, timings)
+    plan = await read_plan(request, svc.settings, timings)
     etag = etag_of(plan.key)
     if matches(if_none_match, etag):
         return not_modified(etag)
-    entry, cache = await produce(request, plan, timings)
+    entry, cache = await produce(svc, plan, timings)
     return file_response(entry, plan.key, timings, cache)

@@ -14,12 +14,12 @@ import re
 from functools import lru_cache
 from pathlib import Path
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter
 from fastapi.responses import HTMLResponse, JSONResponse
 
 import sdf
 from service.catalogue import example_files
-from service.deps import services
+from service.deps import ServicesDep
 
 router = APIRouter(include_in_schema=False)
 PAGE = Path(__file__).resolve().parent.parent / "static" / "playground" / "index.html"
@@ -49,9 +49,9 @@ async def playground():
 
 
 @router.get("/playground/config.json")
-async def config(request: Request):
+async def config(svc: ServicesDep):
     """What the page needs to know about this server, and the gallery (openapi/examples/)."""
-    settings = services(request).settings
+    settings = svc.settings
     files = example_files()
     examples = [{"name": stem, "summary": data.get("summary") or stem.replace("_", " "),
                  "description": data.get("description", ""),

@@ -7,7 +7,7 @@ from fastapi.responses import Response
 
 from service.body import read_model
 from service.cache import Entry
-from service.deps import errors, request_body, require_api_key, services
+from service.deps import ServicesDep, errors, request_body, require_api_key
 from service.models import MeshRequest, RenderRequest
 from service.problems import over_limit
 from service.routes.mesh import etag_of, matches, not_modified
@@ -40,13 +40,12 @@ def _check_size(body: RenderRequest, limit: int) -> None:
                               "content": {MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}}}},
                         304: {"description": "If-None-Match matched the ETag"},
                         **errors(400, 401, 413, 415, 422, 503, 504)})
-async def render(request: Request, if_none_match: str | None = Header(
+async def render(request: Request, svc: ServicesDep, if_none_match: str | None = Header(
         None, description="an ETag from an earlier answer: 304 when the picture would be the same")):
     """Meshes the scene as `/v1/mesh` does and pictures it offscreen from a camera orbiting the
     mesh's centre (Z-up; azimuth 0 looks from -y, elevation raises the camera, zoom 1 fits the
     bounding sphere), shaded with the field's normals. Same limits and errors as `/v1/mesh`, plus
     `SDF_MAX_IMAGE_SIZE` on `width` and `height`."""
-    svc = services(request)
     timings = Timings()
     body = await read_model(request, RenderRequest, svc.settings.max_body_bytes)
     _check_size(body, svc.settings.max_image_size)

@@ -7,7 +7,7 @@ from fastapi import APIRouter, Depends, Request
 from fastapi.responses import JSONResponse
 
 from service.body import read_model
-from service.deps import errors, request_body, require_api_key, services
+from service.deps import ServicesDep, errors, request_body, require_api_key
 from service.models import ValidateRequest, ValidateResponse
 from service.scenes import Scene, check_scene, scene_bounds
 
@@ -37,10 +37,10 @@ def report(scene: Scene) -> dict:
 @router.post("/validate", operation_id="validate", summary="Validate a scene", response_model=None,
              responses={200: {"model": ValidateResponse}, **errors(400, 401, 413, 415, 422)},
              openapi_extra=request_body(ValidateRequest))
-async def validate(request: Request):
+async def validate(request: Request, svc: ServicesDep):
     """Node count, depth (the root alone is 1), conservative bounds (null when unbounded) and
     warnings; or a 422 problem whose `errors` point into the scene."""
-    settings = services(request).settings
+    settings = svc.settings
     body = await read_model(request, ValidateRequest, settings.max_body_bytes)
     scene = await check_scene(body.scene, settings)
     return JSONResponse(report(scene))

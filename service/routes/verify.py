@@ -7,7 +7,7 @@ from fastapi.responses import Response
 
 from service.body import read_model
 from service.cache import Entry
-from service.deps import errors, request_body, require_api_key, services
+from service.deps import ServicesDep, errors, request_body, require_api_key
 from service.models import VerifyRequest, VerifyResponse
 from service.scenes import plan_verify
 from service.work import Timings, run
@@ -23,7 +23,7 @@ MEDIA_TYPE = "application/json"
                      "X-Cache": {"description": "hit or miss", "schema": {"type": "string"}}}},
                  **errors(400, 401, 413, 415, 422, 503, 504)},
              openapi_extra=request_body(VerifyRequest))
-async def verify(request: Request):
+async def verify(request: Request, svc: ServicesDep):
     """For every sharp boolean (union, intersection, difference with smooth 0), the mesh of its
     own field against manifold3d's boolean of its children's meshes, on a grid of `resolution`
     cells over the boolean's bounds: both volumes, their relative difference, the volume of the
@@ -31,7 +31,6 @@ async def verify(request: Request):
     percentile distance is at most 2·√3·h and the symmetric difference at most h/2 × area (h the
     grid step). Smooth booleans, blends and unbounded booleans are listed as not comparable.
     Pointers are into the request (`/scene/...`)."""
-    svc = services(request)
     timings = Timings()
     body = await read_model(request, VerifyRequest, svc.settings.max_body_bytes)
     timings.lap("parse")
