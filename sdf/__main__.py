@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 import sdf
 from sdf.allocator import keep_freed_memory
-from sdf.mesh import METHODS
+from sdf.mesh import METHODS, MeshSettings, mesh_with
 from sdf.mesh.cluster import dask_executor
 
 tqdm.monitor_interval = 0  # no monitor thread: a one-thread process may fork the mesher's workers
@@ -37,9 +37,11 @@ def _mesh(args) -> int:
     if fmt not in sdf.EXPORTERS:
         raise ValueError(f"unknown format {fmt!r}; use one of {', '.join(sdf.EXPORTERS)}")
     node = sdf.load(request["scene"])
-    resolution = args.resolution or request.get("resolution", 128)
-    decimate = args.decimate if args.decimate is not None else request.get("decimate")
-    smooth = args.smooth if args.smooth is not None else request.get("smooth")
+    settings = MeshSettings(
+        resolution=args.resolution or request.get("resolution", 128), bounds=request.get("bounds"),
+        method=args.method, booleans=request.get("booleans", "field"),
+        decimate=args.decimate if args.decimate is not None else request.get("decimate"),
+        smooth=args.smooth if args.smooth is not None else request.get("smooth"))
     started = time.perf_counter()
     with tqdm(total=100, unit="%", disable=args.quiet, file=sys.stderr,
               bar_format="{l_bar}{bar}| {elapsed}<{remaining}") as bar:
@@ -47,9 +49,7 @@ def _mesh(args) -> int:
             bar.update(round(100 * fraction) - bar.n)
 
         with dask_executor(args.dask) if args.dask else contextlib.nullcontext() as executor:
-            mesh = sdf.mesh(node, resolution=resolution, bounds=request.get("bounds"),
-                            method=args.method, progress=progress, executor=executor,
-                            decimate=decimate, smooth=smooth)
+            mesh = mesh_with(node, settings, progress=progress, executor=executor)
         progress(1.0)
     data = mesh.export(fmt)
     if args.output:

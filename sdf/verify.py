@@ -1,4 +1,4 @@
-"""Cross-check of booleans against manifold3d, and booleans built exactly by manifold3d.
+"""Cross-check of booleans against manifold3d (the exact booleans themselves: sdf.mesh.exact).
 
 ``verify(node, resolution)``: for every sharp boolean node, its children are meshed separately and
 combined by manifold3d's exact mesh booleans, then compared with the mesh of the boolean's own
@@ -23,47 +23,26 @@ from __future__ import annotations
 
 import math
 
-import manifold3d
 import numpy as np
 from scipy.spatial import cKDTree
 
 from sdf import nodes as n
 from sdf.errors import pointer
 from sdf.eval.bounds import bounds as node_bounds
-from sdf.eval.gradient import normals
 from sdf.mesh import mesh as field_mesh
-from sdf.mesh.grid import MARGIN_CELLS, make_grid, mesh_bounds, parse_bounds
-from sdf.mesh.indexed import Mesh
-
-BOOLEANS = (n.Union, n.Intersection, n.Difference)
-_OPS = {n.Union: manifold3d.OpType.Add, n.Intersection: manifold3d.OpType.Intersect,
-        n.Difference: manifold3d.OpType.Subtract}
+from sdf.mesh.exact import BOOLEAN_TYPES, combine, from_manifold, to_manifold
+from sdf.mesh.grid import MARGIN_CELLS, parse_bounds
 
 
 def boolean_nodes(node: n.Node, path: tuple = ()):
     """Every boolean or blend node with its JSON path, depth first."""
-    if isinstance(node, BOOLEANS + (n.Blend,)):
+    if isinstance(node, BOOLEAN_TYPES + (n.Blend,)):
         yield path, node
     if hasattr(node, "children"):
         for i, child in enumerate(node.children):
             yield from boolean_nodes(child, path + ("children", i))
     elif hasattr(node, "child"):
         yield from boolean_nodes(node.child, path + ("child",))
-
-
-def to_manifold(mesh: Mesh) -> manifold3d.Manifold:
-    return mesh.to_manifold() if len(mesh.faces) else manifold3d.Manifold()
-
-
-def from_manifold(manifold: manifold3d.Manifold) -> tuple[np.ndarray, np.ndarray]:
-    out = manifold.to_mesh()
-    return np.asarray(out.vert_properties[:, :3], dtype=np.float64), np.asarray(out.tri_verts, dtype=np.int64)
-
-
-def combine(node: n.Node, parts: list[manifold3d.Manifold]) -> manifold3d.Manifold:
-    """manifold3d's boolean of the children's manifolds, as the node's type says."""
-    op = next(op for kind, op in _OPS.items() if isinstance(node, kind))
-    return manifold3d.Manifold.batch_boolean(parts, op)
 
 
 def _surface_samples(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -154,24 +133,3 @@ def verify(node: n.Node, resolution: int = 96, bounds=None) -> dict:
     checked = [r["agrees"] for r in reports if r["comparable"]]
     return {"resolution": resolution, "booleans": reports, "checked": len(checked),
             "agrees": all(checked)}
-
-
-def exact_manifold(node: n.Node, resolution: int, bounds) -> manifold3d.Manifold:
-    """Sharp booleans by manifold3d from their children; everything else from its field mesh."""
-    if isinstance(node, BOOLEANS) and node.smooth == 0:
-        return combine(node, [exact_manifold(c, resolution, bounds) for c in node.children])
-    return to_manifold(field_mesh(node, resolution, bounds))
-
-
-def mesh_exact(node: n.Node, resolution: int = 128, bounds=None) -> Mesh:
-    """The mesh with sharp booleans built by manifold3d, so intersection curves stay crisp.
-
-    Every part is meshed on the grid of the whole scene's bounds, so parts meet consistently;
-    normals come from the scene's field gradient. The result is manifold by construction.
-    """
-    lo, hi = mesh_bounds(node, resolution, bounds)
-    vertices, faces = from_manifold(exact_manifold(node, resolution, (lo, hi)))
-    if len(faces) == 0:
-        return Mesh.empty()
-    eps = make_grid(lo, hi, resolution).normal_eps
-    return Mesh(vertices=vertices, faces=faces, normals=normals(node, vertices, eps))

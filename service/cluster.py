@@ -9,10 +9,11 @@ goes away mid-mesh, is logged and the mesh is made locally: the same mesh, only 
 from __future__ import annotations
 
 import logging
+import time
 from concurrent.futures import CancelledError
 
 import sdf
-from sdf.mesh import cluster
+from sdf.mesh import MeshSettings, cluster, mesh_with
 
 log = logging.getLogger("service.cluster")
 _UNREACHABLE = (ConnectionError, OSError, TimeoutError, CancelledError)
@@ -25,13 +26,21 @@ def scheduler_for(settings, resolution: int) -> str | None:
     return None
 
 
-def mesh_field(node, resolution: int, bounds, progress=None, scheduler: str | None = None) -> sdf.Mesh:
-    """``sdf.mesh`` with its blocks on the cluster at ``scheduler`` (when given and reachable)."""
+def mesh_field(node, settings: MeshSettings, progress=None,
+               scheduler: str | None = None) -> tuple[sdf.Mesh, float]:
+    """``sdf.mesh.mesh_with`` with its blocks on the cluster at ``scheduler`` (when given and
+    reachable). Also returns ``time.perf_counter()`` at the end of the extraction, before any
+    decimation or smoothing (the "mesh" and "post" stages of Server-Timing)."""
+    extracted = []
+
+    def run(executor=None) -> sdf.Mesh:
+        return mesh_with(node, settings, progress=progress, executor=executor,
+                         on_extracted=lambda: extracted.append(time.perf_counter()))
+
     if scheduler:
         try:
-            executor = cluster.shared_executor(scheduler)
-            return sdf.mesh(node, resolution=resolution, bounds=bounds, progress=progress, executor=executor)
+            return run(cluster.shared_executor(scheduler)), extracted[-1]
         except _UNREACHABLE as exc:
             cluster.drop_shared(scheduler)
             log.warning("Dask cluster at %s failed (%s): meshing locally", scheduler, exc)
-    return sdf.mesh(node, resolution=resolution, bounds=bounds, progress=progress)
+    return run(), extracted[-1]

@@ -213,8 +213,8 @@ class Jobs:
                 self._tasks.add(task)
                 task.add_done_callback(self._tasks.discard)
 
-        args = (plan.scene.node, plan.resolution, plan.bounds, plan.format, plan.booleans,
-                plan.decimate, plan.smooth, scheduler_for(self.settings, plan.resolution))
+        args = (plan.scene.node, plan.settings, plan.format,
+                scheduler_for(self.settings, plan.settings.resolution))
         timeout = self.settings.job_timeout_s
         try:
             result = await self.pool.run("mesh", args, timeout, counted=False, on_progress=progressed,

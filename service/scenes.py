@@ -17,6 +17,8 @@ import numpy as np
 from starlette.concurrency import run_in_threadpool
 
 import sdf
+from sdf.mesh import MeshSettings
+from sdf.mesh.grid import UNBOUNDED
 from sdf.scene import check_size, validate
 from sdf.scene.build import build_node
 from service.models import DEFAULT_RESOLUTION, DEFAULT_VERIFY_RESOLUTION, MeshRequest, VerifyRequest
@@ -38,13 +40,9 @@ class Scene:
 @dataclass(frozen=True)
 class MeshPlan:
     scene: Scene
-    resolution: int
-    bounds: tuple[tuple[float, ...], tuple[float, ...]] | None  # as requested (None: the scene's own)
+    settings: MeshSettings  # resolution, bounds (None: the scene's own), booleans, decimate, smooth
     format: str
     key: str  # content address of the request: the ETag and the cache key
-    booleans: str = "field"  # "field" or "exact" (sharp booleans by manifold3d)
-    decimate: float | None = None  # fraction of triangles to keep (None: all)
-    smooth: int | None = None  # Taubin iterations (None: none)
 
 
 @lru_cache(maxsize=1)
@@ -113,10 +111,7 @@ def _check_bounds(scene: Scene, given) -> None:
         return
     own = scene_bounds(scene.node)
     if own is None:
-        raise invalid([{"pointer": "/bounds", "kind": "unbounded", "message":
-                        "the scene is unbounded (a plane, lattice, complement or infinite repeat that no "
-                        "bounded intersection limits): give explicit bounds {\"min\": [x, y, z], "
-                        "\"max\": [x, y, z]}"}])
+        raise invalid([{"pointer": "/bounds", "kind": "unbounded", "message": UNBOUNDED}])
     lo, hi = own
     if not (np.isfinite(lo).all() and np.isfinite(hi).all()) or float(np.max(hi - lo)) > 1e150:
         raise invalid([{"pointer": "/scene", "kind": "out_of_range", "message":
@@ -151,8 +146,9 @@ async def plan_mesh(request: MeshRequest, settings: Settings) -> MeshPlan:
                       bounds=None if bounds is None else [list(bounds[0]), list(bounds[1])],
                       format=request.format, booleans=request.booleans,
                       decimate=request.decimate or 1.0, smooth=request.smooth or 0)
-    return MeshPlan(scene=scene, resolution=resolution, bounds=bounds, format=request.format, key=key,
-                    booleans=request.booleans, decimate=request.decimate, smooth=request.smooth)
+    settings = MeshSettings(resolution=resolution, bounds=bounds, booleans=request.booleans,
+                            decimate=request.decimate, smooth=request.smooth)
+    return MeshPlan(scene=scene, settings=settings, format=request.format, key=key)
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ import traceback
 import numpy as np
 
 import sdf
+from sdf.mesh import MeshSettings
 from service.cluster import mesh_field
 
 NICE = 5  # workers yield the CPU to the event loop, so /healthz stays fast when cores are full
@@ -39,28 +40,13 @@ class _Progress:
             self._conn.send(("progress", float(min(max(fraction, 0.0), 1.0))))
 
 
-def _mesh(node, resolution, bounds, booleans, progress, scheduler=None) -> sdf.Mesh:
-    """The mesh of a plan. With ``booleans="exact"`` sharp booleans are built by manifold3d
-    (``sdf.verify.mesh_exact``); with a Dask ``scheduler`` address the blocks run on that
-    cluster (``service.cluster``)."""
-    box = None if bounds is None else {"min": list(bounds[0]), "max": list(bounds[1])}
-    if booleans == "exact":
-        from sdf.verify import mesh_exact
-
-        return mesh_exact(node, resolution, box)
-    return mesh_field(node, resolution, box, progress, scheduler)
-
-
-def mesh_task(node, resolution, bounds, fmt, booleans="field", decimate=None, smooth=None,
-              scheduler=None, progress=None) -> dict:
-    """Mesh, post-process and export; returns the file and what the response headers need.
-    ``smooth`` and ``decimate`` go through ``sdf.post.postprocess`` (timed as stage "post")."""
+def mesh_task(node, settings: MeshSettings, fmt: str, scheduler: str | None = None,
+              progress=None) -> dict:
+    """Mesh (with ``settings``' post-processing, timed as stage "post"), then export; returns the
+    file and what the response headers need. With a Dask ``scheduler`` address the blocks run on
+    that cluster (``service.cluster``)."""
     start = time.perf_counter()
-    mesh = _mesh(node, resolution, bounds, booleans, progress, scheduler)
-    meshed = time.perf_counter()
-    box = None if bounds is None else {"min": list(bounds[0]), "max": list(bounds[1])}
-    if decimate or smooth:
-        mesh = _postprocess(mesh, node, resolution, box, booleans, decimate, smooth)
+    mesh, meshed = mesh_field(node, settings, progress, scheduler)
     post = time.perf_counter()
     body = mesh.export(fmt)
     exported = time.perf_counter()
@@ -69,24 +55,12 @@ def mesh_task(node, resolution, bounds, fmt, booleans="field", decimate=None, sm
             "timings": {"mesh": meshed - start, "post": post - meshed, "export": exported - post}}
 
 
-def _postprocess(mesh, node, resolution, box, booleans, decimate, smooth):
-    """``sdf.post.postprocess`` with normals from the field, at the step that ``sdf.mesh`` uses;
-    an exact-boolean mesh is not the field's zero set at its crisp edges: normals from the mesh."""
-    from sdf.mesh.grid import make_grid, mesh_bounds
-    from sdf.post import postprocess
-
-    if booleans == "exact":
-        return postprocess(mesh, decimate, smooth)
-    eps = make_grid(*mesh_bounds(node, resolution, box), resolution).normal_eps
-    return postprocess(mesh, decimate, smooth, node=node, eps=eps)
-
-
-def render_task(node, resolution, bounds, booleans, view: dict, progress=None) -> dict:
-    """Mesh, then picture it offscreen (``sdf.render``: VTK through OSMesa, no display needed)."""
+def render_task(node, settings: MeshSettings, view: dict, progress=None) -> dict:
+    """Mesh, then picture it offscreen (``sdf.io.render``: VTK through OSMesa, no display needed)."""
     from sdf.io.render import render
 
     start = time.perf_counter()
-    mesh = _mesh(node, resolution, bounds, booleans, progress)
+    mesh, _ = mesh_field(node, settings, progress)
     meshed = time.perf_counter()
     body = render(mesh, **view)
     return {"body": body, "vertices": len(mesh.vertices), "triangles": len(mesh.faces),
@@ -138,8 +112,7 @@ def verify_task(node, resolution, bounds, progress=None) -> dict:
     from sdf.verify import verify
 
     start = time.perf_counter()
-    box = None if bounds is None else {"min": list(bounds[0]), "max": list(bounds[1])}
-    report = _finite(verify(node, resolution=resolution, bounds=box))
+    report = _finite(verify(node, resolution=resolution, bounds=bounds))
     for entry in report["booleans"]:
         entry["pointer"] = "/scene" + entry["pointer"]
     verified = time.perf_counter()

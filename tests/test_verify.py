@@ -15,7 +15,7 @@ import sdf
 from sdf import nodes as n
 from sdf.bench import DEFAULT_SCENES
 from sdf.eval.point import field
-from sdf.verify import mesh_exact, verify
+from sdf.verify import verify
 
 BENCH = DEFAULT_SCENES
 
@@ -121,7 +121,7 @@ def test_exact_booleans_on_s2_match_manifold3d_csg_better_than_the_field():
     cylinder = manifold3d.Manifold.cylinder(4.0, 0.5, 0.5, segments, True)
     reference = ((manifold3d.Manifold.cube([1.5] * 3, True) ^ manifold3d.Manifold.sphere(1.0, segments))
                  - (cylinder + cylinder.rotate([90, 0, 0]) + cylinder.rotate([0, 90, 0]))).volume()
-    exact = mesh_exact(node, 128, request["bounds"])
+    exact = sdf.mesh(node, 128, request["bounds"], booleans="exact")
     field_mesh = sdf.mesh(node, 128, request["bounds"])
     exact_error = abs(exact.volume - reference) / reference
     field_error = abs(field_mesh.volume - reference) / reference

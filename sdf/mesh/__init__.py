@@ -1,59 +1,135 @@
-"""Polygonization: ``mesh(node, resolution, bounds, method)`` → an indexed, closed ``Mesh``."""
+"""Polygonization: ``mesh(node, resolution, bounds, method)`` → an indexed, closed ``Mesh``.
+
+The stages, each in its module: ``settings`` (``MeshSettings``, every knob), ``grid`` (bounds and
+resolution → sample positions), ``dense`` or ``sparse`` + ``leaves`` (sampling, interval-pruned
+blocks), ``cubes`` and ``extract`` (marching cubes per block, welding), ``exact`` (sharp booleans
+by manifold3d), ``indexed`` (the ``Mesh`` type) and ``cluster`` (blocks on a Dask cluster).
+Decimation and smoothing come after, from ``sdf.post``.
+"""
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from concurrent.futures import Executor
 
 import numpy as np
 
 from sdf import nodes as n
 from sdf.eval.gradient import normals as field_normals
 from sdf.mesh.dense import mesh_dense
-from sdf.mesh.grid import make_grid, mesh_bounds
+from sdf.mesh.exact import mesh_exact
+from sdf.mesh.grid import Grid, make_grid, mesh_bounds
 from sdf.mesh.indexed import Mesh
+from sdf.mesh.settings import BOOLEANS, METHODS, MeshSettings
 from sdf.mesh.sparse import SparseStats, mesh_sparse
-from sdf.post import check_options, postprocess
 
-METHODS = ("auto", "dense", "sparse")
-
-
-def _check(resolution: int, method: str) -> None:
-    if not isinstance(resolution, (int, np.integer)) or resolution < 2:
-        raise ValueError(f"resolution must be an integer ≥ 2, got {resolution!r}")
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+__all__ = ["BOOLEANS", "METHODS", "Mesh", "MeshSettings", "grid_for", "mesh", "mesh_with"]
 
 
-def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto",
-         progress=None, dtype=np.float64, executor=None, stats: SparseStats | None = None,
-         decimate: float | None = None, smooth: int | None = None) -> Mesh:
+def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto", *,
+         booleans: str = "field", decimate: float | None = None, smooth: int | None = None,
+         dtype=np.float64, progress=None, executor: Executor | None = None,
+         stats: SparseStats | None = None) -> Mesh:
     """Polygonize ``node`` over ``bounds`` with ``resolution`` cells along the longest side.
 
-    The mesh is closed (capped at the bounds), outward-oriented, welded, without degenerate
-    triangles, with normals from the field gradient. ``progress`` is called with the fraction of
-    the work done. ``"sparse"`` (and ``"auto"``) prunes by interval bounds and gives the same
-    mesh as ``"dense"``; its blocks run on ``executor`` (by default forked worker processes for
-    big grids of big trees, threads otherwise: ``sdf.mesh.sparse.default_executor``), and
-    ``stats`` (a SparseStats) receives what the pruning saved. ``smooth`` (Taubin iterations)
-    and ``decimate`` (fraction of triangles to keep, in (0, 1]) post-process the mesh with
-    :func:`sdf.post.postprocess`: it stays closed, manifold and of the same volume.
+    The keyword form of :func:`mesh_with`: the settings become one :class:`MeshSettings`.
 
+    Parameters
+    ----------
+    node : sdf.Node
+        The scene (``sdf.load`` gives one).
+    resolution : int
+        Cells along the longest side of the bounds, at least 2.
+    bounds : dict or pair of vectors, optional
+        ``{"min": [x, y, z], "max": [x, y, z]}``; by default the scene's own bounds plus 3 cells.
+        The surface is capped where it leaves them.
+    method : {"auto", "sparse", "dense"}
+        ``"sparse"`` (and ``"auto"``) prunes by interval bounds and gives the same mesh as
+        ``"dense"``, bit for bit.
+    booleans : {"field", "exact"}
+        ``"exact"`` builds sharp booleans with manifold3d (crisp intersection curves).
+    decimate : float, optional
+        Fraction of the triangles to keep, in (0, 1]; the mesh stays closed and of its volume.
+    smooth : int, optional
+        Taubin smoothing iterations before decimation.
+    dtype : numpy dtype
+        Precision of the samples (float64 by default).
+    progress : callable, optional
+        Called with the fraction of the work done.
+    executor : concurrent.futures.Executor, optional
+        Runs the sparse mesher's blocks (by default ``sdf.mesh.sparse.default_executor``).
+    stats : SparseStats, optional
+        Receives what the pruning saved.
+
+    Returns
+    -------
+    Mesh
+        Closed, outward-oriented, welded, without degenerate triangles, normals from the field
+        gradient (or ``Mesh.empty()`` when the scene has no surface in the bounds).
+
+    Raises
+    ------
+    ValueError
+        A setting out of range (the message names it).
+    sdf.SceneError
+        The scene is unbounded and no ``bounds`` were given.
+
+    Examples
+    --------
     >>> from sdf.nodes import Sphere
     >>> m = mesh(Sphere(radius=1.0), resolution=32)
-    >>> round(m.volume, 1)
-    4.2
+    >>> round(m.volume, 1), m.genus, m.is_closed()
+    (4.2, 0, True)
+    >>> mesh(Sphere(radius=1.0), resolution=32, method="dense").faces.shape == m.faces.shape
+    True
     """
-    _check(resolution, method)
-    check_options(decimate, smooth)
-    lo, hi = mesh_bounds(node, int(resolution), bounds)
-    grid = make_grid(lo, hi, int(resolution))
-    if method == "dense":
-        vertices, faces, normals = mesh_dense(node, grid, dtype, progress)
+    settings = MeshSettings(resolution=resolution, bounds=bounds, method=method, booleans=booleans,
+                            dtype=dtype, decimate=decimate, smooth=smooth)
+    return mesh_with(node, settings, progress=progress, executor=executor, stats=stats)
+
+
+def grid_for(node: n.Node, settings: MeshSettings) -> Grid:
+    """The sampling grid of ``settings`` for ``node`` (its bounds when the settings have none)."""
+    return make_grid(*mesh_bounds(node, settings.resolution, settings.bounds), settings.resolution)
+
+
+def mesh_with(node: n.Node, settings: MeshSettings, *, progress=None, executor: Executor | None = None,
+              stats: SparseStats | None = None, on_extracted: Callable[[], None] | None = None) -> Mesh:
+    """Polygonize ``node`` as ``settings`` say, then decimate and smooth (see :func:`mesh`).
+
+    ``on_extracted`` is called between the extraction and the post-processing (the service
+    times the two stages apart with it).
+
+    >>> from sdf.nodes import Box
+    >>> m = mesh_with(Box(size=(1.0, 1.0, 1.0)), MeshSettings(resolution=24, decimate=0.5))
+    >>> round(m.volume, 3), m.is_closed()
+    (1.0, True)
+    """
+    grid = grid_for(node, settings)
+
+    if settings.booleans == "exact":  # many parts: no single progress to report
+        out = mesh_exact(node, grid, lambda part: _extract(part, grid, settings, None, executor, stats))
     else:
-        vertices, faces, normals = mesh_sparse(node, grid, dtype, progress, executor, stats)
+        out = _extract(node, grid, settings, progress, executor, stats)
+    if on_extracted is not None:
+        on_extracted()
+    if settings.post_processed and len(out.faces):
+        from sdf.post import postprocess  # post-processing sits on top of the mesher
+
+        # An exact-boolean mesh is not the field's zero set at its crisp edges: normals from the mesh.
+        field = None if settings.booleans == "exact" else node
+        out = postprocess(out, settings.decimate, settings.smooth, node=field, eps=grid.normal_eps)
+    return out
+
+
+def _extract(node: n.Node, grid: Grid, settings: MeshSettings, progress, executor, stats) -> Mesh:
+    """The field's zero set on ``grid``, by the settings' method, with normals from the field."""
+    if settings.method == "dense":
+        vertices, faces, normals = mesh_dense(node, grid, settings.dtype, progress)
+    else:
+        vertices, faces, normals = mesh_sparse(node, grid, settings.dtype, progress, executor, stats)
     if len(faces) == 0:
         return Mesh.empty()
     if normals is None:
         normals = field_normals(node, vertices, grid.normal_eps)
-    out = Mesh(vertices=vertices, faces=faces, normals=normals)
-    if decimate or smooth:
-        out = postprocess(out, decimate, smooth, node=node, eps=grid.normal_eps)
-    return out
+    return Mesh(vertices=vertices, faces=faces, normals=normals)

@@ -3,7 +3,7 @@
 The triangles come from ``sdf.mesh.cubes`` (Lewiner's cases as scikit-image computes them). A
 vertex's position is computed in float64 from the two samples of its grid edge, and the edge's
 global index is the weld key, so blocks of any size give bit-identical vertices and need no
-epsilon to weld (MEASUREMENTS.md: seams).
+epsilon to weld (sdf/bench/MEASUREMENTS.md: Seams).
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ def extract_blocks(values: np.ndarray, origins: np.ndarray, grid: Grid, axes: li
     past the grid crosses. The triangles are Lewiner's (``sdf.mesh.cubes``: scikit-image's
     tables and tests); a vertex on a grid edge is placed in float64 from the edge's two samples
     and keyed by the edge, so any blocking of the grid gives bit-identical vertices and needs no
-    epsilon to weld (MEASUREMENTS.md: seams). A cell-centre vertex is keyed by its cell.
+    epsilon to weld (sdf/bench/MEASUREMENTS.md: Seams). A cell-centre vertex is keyed by its cell.
     Vertices are shared within a block. Blocks that overlap (share face samples) may pass
     ``canonical``: a function from vertex slots (4 × flat sample index + axis, 3 for a centre)
     to the slot of the same vertex in the one block that should hold it; the batch's vertices

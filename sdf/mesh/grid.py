@@ -17,7 +17,10 @@ from sdf.errors import SceneError
 from sdf.eval.bounds import bounds as node_bounds
 
 MARGIN_CELLS = 3  # default bounds: the scene's own bounds plus this many cells on each side
-NORMAL_STEP_CELLS = 0.5  # central-difference step of vertex normals, in cells (MEASUREMENTS.md)
+UNBOUNDED = ("the scene is unbounded (a plane, lattice, complement or infinite repeat that no bounded "
+             'intersection limits): give explicit bounds {"min": [x, y, z], "max": [x, y, z]}')
+NORMAL_STEP_CELLS = 0.5  # central-difference step of vertex normals, in cells
+# (sdf/bench/MEASUREMENTS.md: Normals)
 
 
 @dataclass(frozen=True)
@@ -44,7 +47,17 @@ class Grid:
 
 
 def parse_bounds(value) -> tuple[np.ndarray, np.ndarray] | None:
-    """None, {"min": [..], "max": [..]} or a pair of vectors → (lo, hi) arrays."""
+    """None, {"min": [..], "max": [..]} or a pair of vectors → (lo, hi) arrays.
+
+    >>> parse_bounds({"min": [-1, -1, 0], "max": [1, 1, 2]})
+    (array([-1., -1.,  0.]), array([1., 1., 2.]))
+    >>> parse_bounds(None) is None
+    True
+    >>> parse_bounds(([0, 0, 0], [1, 0, 1]))
+    Traceback (most recent call last):
+      ...
+    ValueError: bounds max [1.0, 0.0, 1.0] must exceed min [0.0, 0.0, 0.0] on every axis
+    """
     if value is None:
         return None
     if isinstance(value, dict):
@@ -64,9 +77,7 @@ def mesh_bounds(node: n.Node, resolution: int, bounds=None) -> tuple[np.ndarray,
         return given
     own = node_bounds(node)
     if own is None:
-        raise SceneError.single([], "the scene is unbounded (it contains a plane, lattice, complement "
-                                "or infinite repeat without a bounded intersection): give explicit "
-                                "bounds", "unbounded")
+        raise SceneError.single([], UNBOUNDED, "unbounded")
     lo, hi = own
     size = max(float(np.max(hi - lo)), 1e-6)
     margin = size * MARGIN_CELLS / max(resolution - 2 * MARGIN_CELLS, 1)
@@ -74,7 +85,16 @@ def mesh_bounds(node: n.Node, resolution: int, bounds=None) -> tuple[np.ndarray,
 
 
 def make_grid(lo: np.ndarray, hi: np.ndarray, resolution: int) -> Grid:
-    """``resolution`` cells along the longest side; other sides get as many cells as cover them."""
+    """``resolution`` cells along the longest side; other sides get as many cells as cover them.
+
+    >>> grid = make_grid(np.array([-1.0, -1.0, -1.0]), np.array([1.0, 1.0, 0.0]), 16)
+    >>> grid
+    Grid(origin=(-1.0, -1.0, -1.0), step=0.125, samples=(17, 17, 9))
+    >>> grid.padded_shape, grid.normal_eps
+    ((19, 19, 11), 0.0625)
+    >>> grid.axes()[2][[0, 1, -1]]  # the pad sample, the first real one, the pad at the far end
+    array([-1.125, -1.   ,  0.125])
+    """
     size = hi - lo
     step = float(size.max()) / resolution
     cells = [max(1, math.ceil(s / step - 1e-9)) for s in size]

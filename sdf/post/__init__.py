@@ -11,10 +11,9 @@ volume, and recompute its normals (from the field when the node is at hand).
 
 from __future__ import annotations
 
-from numbers import Integral, Real
-
 from sdf.eval.gradient import normals as field_normals
 from sdf.mesh.indexed import Mesh
+from sdf.mesh.settings import check_decimate, check_smooth
 from sdf.post.decimators import collapse, sound
 from sdf.post.smoothing import taubin
 from sdf.post.volume import restore_volume, vertex_normals
@@ -26,11 +25,8 @@ MIN_TRIANGLES = 4  # the smallest closed mesh (a tetrahedron) per component
 
 def check_options(decimate: float | None, smooth: int | None) -> None:
     """``ValueError`` naming the bad value unless 0 < decimate ≤ 1 and smooth is an integer ≥ 0."""
-    if decimate is not None and not (isinstance(decimate, Real) and 0 < decimate <= 1):
-        raise ValueError(f"decimate must be a fraction of triangles in (0, 1], got {decimate!r}")
-    if smooth is not None and (isinstance(smooth, bool) or not isinstance(smooth, Integral)
-                               or smooth < 0):
-        raise ValueError(f"smooth must be a whole number of iterations ≥ 0, got {smooth!r}")
+    check_decimate(decimate)
+    check_smooth(smooth)
 
 
 def _normals(vertices, faces, node, eps):

@@ -72,8 +72,8 @@ async def produce(svc: Services, plan: MeshPlan, timings: Timings) -> tuple[Entr
     if cached is not None:
         return cached, "hit"
     result = await run(svc.pool, svc.metrics, "mesh",
-                       (plan.scene.node, plan.resolution, plan.bounds, plan.format, plan.booleans,
-                        plan.decimate, plan.smooth, scheduler_for(svc.settings, plan.resolution)),
+                       (plan.scene.node, plan.settings, plan.format,
+                        scheduler_for(svc.settings, plan.settings.resolution)),
                        svc.settings.request_timeout_s, on_start=lambda: timings.lap("queue"))
     for stage in ("mesh", "post", "export"):
         timings.add(stage, result["timings"][stage])

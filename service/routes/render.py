@@ -65,7 +65,7 @@ async def render(request: Request, svc: ServicesDep, if_none_match: str | None =
     hit = "hit" if entry is not None else "miss"
     if entry is None:
         result = await run(svc.pool, svc.metrics, "render",
-                           (plan.scene.node, plan.resolution, plan.bounds, plan.booleans, view),
+                           (plan.scene.node, plan.settings, view),
                            svc.settings.request_timeout_s, on_start=lambda: timings.lap("queue"))
         for stage, seconds in result["timings"].items():
             timings.add(stage, seconds)

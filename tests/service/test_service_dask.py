@@ -7,6 +7,7 @@ import pytest
 from svc_helpers import free_port, poll_job, run_server
 
 import sdf
+from sdf.mesh import MeshSettings
 from sdf.mesh import cluster as mesh_cluster
 from service import cluster
 
@@ -36,6 +37,6 @@ def test_an_unreachable_cluster_falls_back_to_local_meshing(monkeypatch, caplog)
     monkeypatch.setattr(mesh_cluster, "CONNECT_TIMEOUT_S", 0.5)
     node = sdf.load(TORUS)
     address = f"tcp://127.0.0.1:{free_port()}"
-    mesh = cluster.mesh_field(node, 32, None, scheduler=address)
+    mesh, _ = cluster.mesh_field(node, MeshSettings(resolution=32), scheduler=address)
     assert "meshing locally" in caplog.text and address in caplog.text
     assert mesh.faces.tobytes() == sdf.mesh(node, 32).faces.tobytes()
