@@ -4,7 +4,7 @@ Run it with the python of an environment where fogleman/sdf is installed (``sdfc
 imported as ``sdf``), never ours::
 
     python -m venv /tmp/peer-venv && /tmp/peer-venv/bin/pip install sdfcad
-    /tmp/peer-venv/bin/python tests/peers/fogleman_scenes.py ../shared/bench/S3_blobs.json \
+    /tmp/peer-venv/bin/python tests/peers/fogleman_scenes.py sdf/bench/scenes/S3_blobs.json \
         --resolution 256 --repeat 3
 
 It reads a ``/v1/mesh`` request body, builds the same scene with fogleman/sdf's own primitives and
@@ -47,7 +47,7 @@ if not hasattr(fs, "generate") or not hasattr(fs, "capped_cylinder"):
     sys.exit(f"the `sdf` imported from {getattr(fs, '__file__', '?')} is not fogleman/sdf "
              "(run this script with the peer environment's python, without our repo on PYTHONPATH)")
 
-GYROID_GRADIENT = 1.529  # mean |∇g| over g = 0 at unit period 2π, as in our sdf/evaluate.py
+GYROID_GRADIENT = 1.529  # mean |∇g| over g = 0 at unit period 2π, as in our sdf/nodes/lattices.py
 _SMOOTH_KEY = "k" if "k" in inspect.signature(fs.union).parameters else "r"  # fogleman: k, sdfcad: r
 
 
