@@ -20,11 +20,13 @@ import logging
 import time
 import uuid
 
-from service.cache import Entry
+from service.cache import Cache, Entry
 from service.cluster import scheduler_for
+from service.observe import Metrics
 from service.problems import Problem
+from service.settings import Settings
 from service.work import task_problem
-from service.workers import Saturated, TaskFailed, TimedOut, WorkerLost
+from service.workers import Pool, Saturated, TaskFailed, TimedOut, WorkerLost
 
 log = logging.getLogger("service.jobs")
 SAVE_INTERVAL_S = 0.25  # progress reaches a shared store at most this often
@@ -108,7 +110,8 @@ class RedisJobStore:
 class Jobs:
     """Accepts, runs and reports jobs."""
 
-    def __init__(self, store, pool, cache, settings, metrics):
+    def __init__(self, store: MemoryJobStore | RedisJobStore, pool: Pool, cache: Cache, settings: Settings,
+                 metrics: Metrics):
         self.store, self.pool, self.cache = store, pool, cache
         self.settings, self.metrics = settings, metrics
         self.active = 0
