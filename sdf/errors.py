@@ -4,7 +4,13 @@ from __future__ import annotations
 
 
 def pointer(parts) -> str:
-    """JSON Pointer (RFC 6901) for a sequence of keys and indices."""
+    """JSON Pointer (RFC 6901) for a sequence of keys and indices.
+
+    >>> pointer(["children", 2, "radius"])
+    '/children/2/radius'
+    >>> pointer(["a/b", "m~n"]), pointer([])
+    ('/a~1b/m~0n', '')
+    """
     escaped = (str(p).replace("~", "~0").replace("/", "~1") for p in parts)
     return "".join("/" + p for p in escaped)
 
@@ -14,6 +20,15 @@ class SceneError(ValueError):
 
     The pointer is a JSON Pointer into the scene (``/children/2/radius``); the message says what
     is wrong and what is allowed, so a person can fix it.
+
+    >>> exc = SceneError.single(["children", 0, "radius"], "must be > 0", "greater_than")
+    >>> exc.errors
+    [{'pointer': '/children/0/radius', 'message': 'must be > 0', 'kind': 'greater_than'}]
+    >>> print(exc)
+    invalid scene (1 problem):
+      /children/0/radius: must be > 0
+    >>> isinstance(exc, ValueError)
+    True
     """
 
     def __init__(self, errors: list[dict]):

@@ -60,7 +60,21 @@ def _check_content_type(request: Request) -> None:
 
 
 def parse_json(data: bytes):
-    """JSON text → Python data; 400 for malformed or too-deep text, 422 for NaN/Infinity."""
+    """JSON text → Python data; 400 for malformed or too-deep text, 422 for NaN/Infinity.
+
+    >>> parse_json(b'{"scene": {"type": "sphere", "radius": 1}}')
+    {'scene': {'type': 'sphere', 'radius': 1}}
+    >>> try:
+    ...     parse_json(b'{"r": NaN, "c": [0, Infinity]}')
+    ... except Problem as exc:
+    ...     print(exc.status, exc.kind, [e["pointer"] for e in exc.extra["errors"]])
+    422 validation-error ['/c/1', '/r']
+    >>> try:
+    ...     parse_json(b'{"r": ')
+    ... except Problem as exc:
+    ...     print(exc.status, exc.kind, exc.detail)
+    400 malformed-json the body is not valid JSON: Expecting value at line 1 column 7
+    """
     if not data.strip():
         raise Problem(400, "the request body is empty; send a JSON object", "malformed-json")
     seen_constants = []

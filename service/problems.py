@@ -76,7 +76,16 @@ def _slug(status: int) -> str:
 
 
 def invalid(errors: list[dict], detail: str | None = None) -> Problem:
-    """422 with a list of {pointer, message, kind}."""
+    """422 with a list of {pointer, message, kind}.
+
+    >>> problem = invalid([{"pointer": "/scene/radius", "message": "must be > 0", "kind": "greater_than"},
+    ...                    {"pointer": "/resolution", "message": "must be ≤ 256", "kind": "less_than_equal"}])
+    >>> problem.status, problem.detail
+    (422, '/scene/radius: must be > 0 (and 1 more problem)')
+    >>> body = problem.body("/v1/mesh")
+    >>> body["type"], body["instance"], [e["pointer"] for e in body["errors"]]
+    ('/problems/validation-error', '/v1/mesh', ['/scene/radius', '/resolution'])
+    """
     count = len(errors)
     first = errors[0] if errors else {"pointer": "", "message": "invalid request"}
     detail = detail or (f"{first['pointer'] or '/'}: {first['message']}"

@@ -20,7 +20,17 @@ def _default_workers() -> int:
 
 
 class Settings(BaseSettings):
-    """Limits and wiring of one service process (read from ``SDF_*`` variables)."""
+    """Limits and wiring of one service process (read from ``SDF_*`` variables).
+
+    Keyword arguments take precedence over the environment; the settings are frozen.
+
+    >>> s = Settings(max_resolution=64, cors_origins="https://a.example, https://b.example",
+    ...              api_key=" ")
+    >>> s.max_resolution, s.cors_origins, s.api_key
+    (64, ['https://a.example', 'https://b.example'], None)
+    >>> Settings(cors_origins='["*"]').cors_origins
+    ['*']
+    """
 
     model_config = SettingsConfigDict(env_prefix="SDF_", extra="ignore", frozen=True)
 

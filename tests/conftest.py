@@ -6,6 +6,11 @@ import pytest
 
 _VOLUMES = pytest.StashKey[list]()
 
+# Scripts, not tests. --doctest-modules (pyproject.toml) would import them for their docstrings:
+# the benchmarks are run by hand, and tests/peers needs fogleman/sdf in place of our package.
+collect_ignore = ["peers"]
+collect_ignore_glob = ["bench_*.py", "service/bench_*.py"]
+
 
 @pytest.fixture
 def volume_report(request) -> list:

@@ -48,7 +48,42 @@ def box_corners(box: Box) -> np.ndarray:
 
 @singledispatch
 def bounds(node: n.Node, pad: float = 0.0) -> Box | None:
-    """A box (lo, hi) containing {p : f(p) ≤ pad}, or None when that set is unbounded."""
+    """A box (lo, hi) containing {p : f(p) ≤ pad}, or None when that set is unbounded.
+
+    The box is conservative (it may be larger than the set, never smaller), and sound for
+    fields that are not distances: each rule asks its children for the level that matters.
+
+    Parameters
+    ----------
+    node : Node
+        The root of the tree.
+    pad : float, optional
+        The level set to bound (default 0: the solid itself). A positive ``pad`` grows the box
+        to hold every point where f ≤ pad.
+
+    Returns
+    -------
+    tuple of numpy.ndarray or None
+        ``(lo, hi)``, two float64 arrays of shape (3,), or None when the set is unbounded (a
+        plane, lattice, complement or infinite repeat not cut by an intersection).
+
+    Raises
+    ------
+    TypeError
+        If the node's type has no bounds rule.
+
+    Examples
+    --------
+    >>> from sdf.nodes import Box, Plane, Sphere
+    >>> bounds(Sphere(radius=1.0, center=(1.0, 0.0, 0.0)))
+    (array([ 0., -1., -1.]), array([2., 1., 1.]))
+    >>> bounds(Sphere(radius=1.0), pad=0.5)
+    (array([-1.5, -1.5, -1.5]), array([1.5, 1.5, 1.5]))
+    >>> bounds(Plane(normal=(0.0, 0.0, 1.0))) is None
+    True
+    >>> bounds(Plane(normal=(0.0, 0.0, 1.0)) & Box(size=(2.0, 2.0, 2.0)))
+    (array([-1., -1., -1.]), array([1., 1., 1.]))
+    """
     raise TypeError(f"no bounds for node type {type(node).__name__}")
 
 

@@ -63,8 +63,44 @@ def value_gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> tuple
 
 def gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> np.ndarray:
     """∇f at ``points`` (N, 3) → (N, 3); analytic where the node allows, else central
-    differences with step ``eps``. (A boolean root skips its own value: only its children's
-    are needed to pick the winner.)"""
+    differences with step ``eps``.
+
+    Booleans pass on the gradient of the child that wins at each point (for a smooth one, the
+    blend of the two smallest). A boolean root skips its own value: only its children's are
+    needed to pick the winner.
+
+    Parameters
+    ----------
+    node : Node
+        The root of the tree.
+    points : array_like
+        (N, 3) coordinates, computed in float64.
+    eps : float, optional
+        Step of the central differences for subtrees without an analytic rule (default 1e-4).
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, 3) float64 gradients. Not normalised: an exact distance has unit gradients, other
+        fields need not (see :func:`normals` for unit outward normals). Zero where the field
+        has no defined direction, such as a sphere's centre.
+
+    Examples
+    --------
+    >>> from sdf.nodes import Box, Sphere, Twist
+    >>> gradient(Sphere(radius=1.0), [[2.0, 0.0, 0.0], [0.0, 0.0, -3.0], [0.0, 0.0, 0.0]])
+    array([[ 1.,  0.,  0.],
+           [ 0.,  0., -1.],
+           [ 0.,  0.,  0.]])
+    >>> gradient(Sphere(radius=1.0) | Box(size=(1.0, 1.0, 4.0)), [[0.0, 0.0, 1.8]])
+    array([[0., 0., 1.]])
+
+    A twist has no analytic rule: central differences, close to the exact value.
+
+    >>> g = gradient(Twist(child=Sphere(radius=1.0), rate=10.0), [[0.0, 2.0, 0.0]])
+    >>> bool(abs(g[0, 1] - 1.0) < 0.05)
+    True
+    """
     if not isinstance(node, BOOLEANS):
         return value_gradient(node, points, eps)[1]
     p = np.asarray(points, dtype=np.float64)

@@ -26,7 +26,19 @@ Interval = tuple[np.ndarray, np.ndarray]
 
 
 def interval(node: n.Node, center: np.ndarray, half: np.ndarray) -> Interval:
-    """Bounds of ``node``'s field over each box (centre, half-extent)."""
+    """Bounds of ``node``'s field over each box (centre, half-extent).
+
+    ``center`` and ``half`` are (M, 3); the result is two (M,) arrays ``lo``, ``hi`` such that
+    lo ≤ f(p) ≤ hi for every point p of each box.
+
+    >>> from sdf.nodes import Sphere
+    >>> lo, hi = interval(Sphere(radius=1.0), [[3.0, 0.0, 0.0], [0.0, 0.0, 0.0]],
+    ...                   [[0.5, 0.0, 0.0], [0.25, 0.25, 0.25]])
+    >>> float(lo[0]), float(hi[0])  # a segment 2.5 to 3.5 from the centre
+    (1.5, 2.5)
+    >>> bool(hi[1] < 0)  # a small box around the centre is all inside: pruning drops no surface
+    True
+    """
     return _interval(node, np.asarray(center, np.float64), np.asarray(half, np.float64))
 
 

@@ -32,7 +32,13 @@ KERNELS = {"wyvill": _wyvill, "blinn": _blinn, "metaball": _metaball, "soft_obje
 
 
 def kernel_value(name: str, u: np.ndarray) -> np.ndarray:
-    """k(u) with u clipped to [0, 1]; exactly zero from u = 1 on (pruning relies on it)."""
+    """k(u) with u clipped to [0, 1]; exactly zero from u = 1 on (pruning relies on it).
+
+    >>> kernel_value("wyvill", np.array([0.0, 0.5, 1.0, 2.0]))
+    array([1.      , 0.421875, 0.      , 0.      ])
+    >>> [float(kernel_value(name, np.array([1.0]))[0]) for name in sorted(KERNELS)]
+    [0.0, 0.0, 0.0, 0.0]
+    """
     return np.where(u >= 1.0, 0.0, KERNELS[name](np.clip(u, 0.0, 1.0)))
 
 

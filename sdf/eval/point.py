@@ -27,9 +27,45 @@ TAU = 2.0 * math.pi
 def evaluate(node: n.Node, points, dtype=None, chunk: int = CHUNK) -> np.ndarray:
     """Field values of ``node`` at ``points`` (N, 3) → (N,); f < 0 inside.
 
-    >>> from sdf.nodes import Sphere
+    Points are evaluated in chunks (of at most ``chunk`` points, fewer for wide trees), so
+    memory stays bounded for any number of points.
+
+    Parameters
+    ----------
+    node : Node
+        The root of the tree to evaluate (for example from :func:`sdf.load`).
+    points : array_like
+        (N, 3) coordinates; any array-like of numbers.
+    dtype : numpy.dtype, optional
+        The dtype to compute in. By default the points' own floating dtype, at least float64;
+        float32 is allowed where it was measured to be exact enough.
+    chunk : int, optional
+        Points per chunk (default ``CHUNK``, 2^17).
+
+    Returns
+    -------
+    numpy.ndarray
+        (N,) field values in ``dtype``: negative inside, zero on the surface, positive outside.
+
+    Raises
+    ------
+    ValueError
+        If ``points`` does not have shape (N, 3).
+
+    Examples
+    --------
+    >>> from sdf.nodes import Box, Sphere
     >>> evaluate(Sphere(radius=1.0), [[2.0, 0.0, 0.0]])
     array([1.])
+    >>> hollow = Sphere(radius=1.0) - Box(size=(1.0, 1.0, 1.0))
+    >>> evaluate(hollow, [[0.0, 0.0, 0.0], [0.75, 0.0, 0.0]])
+    array([ 0.5 , -0.25])
+    >>> evaluate(Sphere(radius=1.0), [[0.0, 0.0, 0.0]], dtype="float32").dtype
+    dtype('float32')
+    >>> evaluate(Sphere(radius=1.0), [0.0, 0.0, 0.0])
+    Traceback (most recent call last):
+      ...
+    ValueError: points must have shape (N, 3), got (3,)
     """
     pts = np.asarray(points, dtype=dtype or np.result_type(np.asarray(points).dtype, np.float64))
     if pts.ndim != 2 or pts.shape[1] != 3:

@@ -221,10 +221,30 @@ def export(mesh: Mesh, fmt: str) -> bytes:
     fmt : str
         One of ``glb``, ``gltf``, ``obj``, ``stl``, ``ply``, ``off`` (case-insensitive).
 
+    Returns
+    -------
+    bytes
+        The file's contents; its media type is ``MEDIA_TYPES[fmt.lower()]``. glTF and GLB map
+        scene (x, y, z) to their Y-up axes (x, z, -y); the other formats keep scene axes.
+
     Raises
     ------
     ValueError
         If ``fmt`` is not a known format.
+
+    Examples
+    --------
+    >>> import sdf
+    >>> m = sdf.mesh(sdf.load({"type": "sphere", "radius": 1}), resolution=16)
+    >>> data = export(m, "STL")
+    >>> data[:6], len(data) == 84 + 50 * len(m.faces)
+    (b'binary', True)
+    >>> export(m, "obj").splitlines()[0], export(m, "glb")[:4], MEDIA_TYPES["glb"]
+    (b'# sdf-service', b'glTF', 'model/gltf-binary')
+    >>> export(m, "dxf")
+    Traceback (most recent call last):
+      ...
+    ValueError: unknown mesh format 'dxf': choose one of glb, gltf, obj, stl, ply, off
     """
     try:
         exporter = EXPORTERS[fmt.lower()]

@@ -67,7 +67,48 @@ class Mesh:
         return f"Mesh(vertices={len(self.vertices)}, triangles={len(self.faces)})"
 
     def export(self, fmt: str) -> bytes:
-        """Serialise to bytes in ``fmt`` (see :data:`sdf.export.EXPORTERS`)."""
+        """Serialise to bytes in ``fmt``; the same as :func:`sdf.io.export.export`.
+
+        Parameters
+        ----------
+        fmt : str
+            One of ``glb``, ``gltf``, ``obj``, ``stl``, ``ply``, ``off`` (case-insensitive;
+            the keys of :data:`sdf.io.export.EXPORTERS`).
+
+        Returns
+        -------
+        bytes
+            The file's contents. glTF and GLB are Y-up (scene z becomes glTF y); the other
+            formats keep the scene's axes.
+
+        Raises
+        ------
+        ValueError
+            If ``fmt`` is not a known format.
+
+        Examples
+        --------
+        >>> v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+        >>> f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+        >>> tet = Mesh(v, f, v - v.mean(axis=0))
+        >>> print(tet.export("off").decode(), end="")
+        OFF
+        4 4 0
+        0 0 0
+        1 0 0
+        0 1 0
+        0 0 1
+        3 0 2 1
+        3 0 1 3
+        3 0 3 2
+        3 1 2 3
+        >>> tet.export("GLB")[:4], len(tet.export("stl"))
+        (b'glTF', 284)
+        >>> tet.export("3mf")
+        Traceback (most recent call last):
+          ...
+        ValueError: unknown mesh format '3mf': choose one of glb, gltf, obj, stl, ply, off
+        """
         from sdf.io.export import export
 
         return export(self, fmt)
@@ -189,9 +230,30 @@ class Mesh:
             raise ValueError(f"manifold3d rejected the mesh: {status.name}")
 
     def report(self) -> dict:
-        """Counts and measures as a JSON-ready dict (``bounds`` is None when empty): vertices,
-        triangles, volume, area, Euler characteristic, genus, components, bounds, min/max edge
-        length, ``closed`` (:meth:`is_closed`) and ``manifold`` (manifold3d accepts it)."""
+        """Counts and measures as a JSON-ready dict.
+
+        Returns
+        -------
+        dict
+            ``vertices``, ``triangles``, ``volume``, ``area``, ``euler_characteristic``,
+            ``genus``, ``components``, ``bounds`` (``{"min": [x, y, z], "max": [x, y, z]}``, or
+            None when the mesh is empty), ``min_edge_length`` and ``max_edge_length`` (0 when
+            empty), ``closed`` (:meth:`is_closed`) and ``manifold`` (manifold3d accepts it).
+            Every value is a plain Python number, bool, list, dict or None.
+
+        Examples
+        --------
+        >>> v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+        >>> f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+        >>> r = Mesh(v, f, v - v.mean(axis=0)).report()
+        >>> r["vertices"], r["triangles"], r["euler_characteristic"], r["genus"], r["components"]
+        (4, 4, 2, 0, 1)
+        >>> round(r["volume"] * 6, 12), r["bounds"], r["closed"], r["manifold"]
+        (1.0, {'min': [0.0, 0.0, 0.0], 'max': [1.0, 1.0, 1.0]}, True, True)
+        >>> empty = Mesh.empty().report()
+        >>> empty["triangles"], empty["bounds"], empty["closed"], empty["manifold"]
+        (0, None, False, False)
+        """
         lo, hi = self.bounds
         lengths = self._edge_lengths
         return {

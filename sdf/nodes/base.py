@@ -15,7 +15,20 @@ Vec3 = tuple[float, float, float]
 
 @dataclass(frozen=True, eq=False)
 class Node:
-    """Base of all nodes: a scalar field over R^3, negative inside."""
+    """Base of all nodes: a scalar field over R^3, negative inside.
+
+    Nodes are frozen dataclasses; ``a | b``, ``a & b``, ``a - b`` and ``~a`` build a union, an
+    intersection, a difference and a complement. Calling a node evaluates it at points (N, 3).
+
+    >>> from sdf.nodes import Box, Sphere
+    >>> shape = Sphere(radius=1.0) | Box(size=(1.0, 1.0, 3.0))
+    >>> type(shape).__name__, len(shape.children_nodes())
+    ('Union', 2)
+    >>> shape([[0.0, 0.0, 1.25], [0.0, 0.0, 2.0]])
+    array([-0.25,  0.5 ])
+    >>> (~shape)([[0.0, 0.0, 2.0]])
+    array([-0.5])
+    """
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Field values at ``points`` (N, 3): f < 0 inside, f > 0 outside."""

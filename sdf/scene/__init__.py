@@ -163,8 +163,51 @@ def validate(raw: Any, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH) -
 def load(scene, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH) -> n.Node:
     """Parses and validates a scene (dict, JSON text or path) into an immutable node tree.
 
+    Every problem in the scene is reported at once, each with a JSON Pointer to the value at
+    fault. Node count and depth are checked before validation, by an iterative walk.
+
+    Parameters
+    ----------
+    scene : dict, str, bytes, pathlib.Path or Node
+        The scene as parsed JSON data, as JSON text (a string that starts with ``{`` or ``[``),
+        or as the path of a JSON file. A :class:`~sdf.nodes.Node` is returned unchanged.
+    max_nodes : int, optional
+        Most nodes the scene may have (default ``MAX_NODES``, 10,000).
+    max_depth : int, optional
+        Deepest nesting allowed, the root alone being 1 (default ``MAX_DEPTH``, 128).
+
+    Returns
+    -------
+    Node
+        The root of the immutable node tree; call it on points (N, 3) for field values.
+
+    Raises
+    ------
+    SceneError
+        If the file cannot be read, the text is not JSON, the scene is over a limit, or any
+        value is invalid. ``SceneError.errors`` lists every problem as
+        ``{"pointer", "message", "kind"}``.
+
+    Examples
+    --------
     >>> load({"type": "sphere", "radius": 1})
     Sphere(radius=1.0, center=(0.0, 0.0, 0.0))
+    >>> load('{"type": "box", "size": [2, 1, 1]}')
+    Box(size=(2.0, 1.0, 1.0), center=(0.0, 0.0, 0.0), rounding=0.0)
+    >>> scene = {"type": "union", "children": [{"type": "sphere", "radius": -1},
+    ...                                        {"type": "sphere"}]}
+    >>> try:
+    ...     load(scene)
+    ... except SceneError as exc:
+    ...     for e in exc.errors:
+    ...         print(e["pointer"], e["kind"])
+    /children/0/radius greater_than
+    /children/1/radius missing
+    >>> load({"type": "sphere", "radius": 1}, max_depth=0)
+    Traceback (most recent call last):
+      ...
+    sdf.errors.SceneError: invalid scene (1 problem):
+      /: the scene is nested deeper than the limit of 0 levels (max_depth)
     """
     if isinstance(scene, n.Node):
         return scene
