@@ -101,9 +101,10 @@ def mesh_with(node: n.Node, settings: MeshSettings, *, progress=None, executor: 
     times the two stages apart with it).
 
     >>> from sdf.nodes import Box
-    >>> m = mesh_with(Box(size=(1.0, 1.0, 1.0)), MeshSettings(resolution=24, decimate=0.5))
-    >>> round(m.volume, 3), m.is_closed()
-    (1.0, True)
+    >>> full = mesh_with(Box(size=(1.0, 1.0, 1.0)), MeshSettings(resolution=24))
+    >>> half = mesh_with(Box(size=(1.0, 1.0, 1.0)), MeshSettings(resolution=24, decimate=0.5))
+    >>> round(len(half.faces) / len(full.faces), 2), half.is_closed(), round(half.volume / full.volume, 6)
+    (0.5, True, 1.0)
     """
     grid = grid_for(node, settings)
 
