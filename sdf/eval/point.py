@@ -1,8 +1,9 @@
 """Point evaluation: ``evaluate(node, points)`` → field values, one small function per node type.
 
 Points are processed in chunks of ``CHUNK`` so memory stays bounded for any number of points
-(MEASUREMENTS.md: chunks of 2^16–2^18 beat whole arrays). The dtype of ``points`` is kept
-(float64 by default; float32 is allowed by callers that measured it to be exact enough).
+(chunks of 2^16–2^18 beat whole arrays: sdf/bench/MEASUREMENTS.md, Evaluation in chunks). The
+dtype of ``points`` is kept (float64 by default; float32 is allowed by callers that measured it
+to be exact enough).
 """
 
 from __future__ import annotations
