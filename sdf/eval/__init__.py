@@ -6,12 +6,77 @@
 - ``bounds``: a box that holds every point where f ≤ pad; ``slope``: Lipschitz bounds.
 - ``curves`` and ``kernels``: the skeletal curves' distances and the blending kernels they share.
 
-Each evaluator dispatches on the node's class (``functools.singledispatch``); ``REGISTRIES``
-names them so a test can check that every node type has a rule in each, or a named fallback.
+Each evaluator dispatches on the node's class (``functools.singledispatch``; ``batch`` keeps a
+dict, ``prune`` tests with isinstance); ``REGISTRIES`` names them so a test can check that every
+node type has a rule in each, or a named fallback.
 """
 
-from sdf.eval.bounds import bounds
-from sdf.eval.gradient import gradient
-from sdf.eval.point import evaluate
+from __future__ import annotations
 
-__all__ = ["bounds", "evaluate", "gradient"]
+from collections.abc import Callable, Mapping
+from typing import NamedTuple
+
+from sdf import nodes as n
+from sdf.eval.batch import BATCH_EVALUATORS
+from sdf.eval.bounds import bounds
+from sdf.eval.gradient import _vg, gradient
+from sdf.eval.interval import _interval
+from sdf.eval.point import evaluate, field
+from sdf.eval.slope import lipschitz
+
+
+class Registry(NamedTuple):
+    """Where one evaluator keeps its per-type rules, and the types it leaves to a fallback.
+
+    ``rules`` is a ``functools.singledispatch`` function (a rule is a registration other than
+    the one for ``object``), a dict keyed by node class, or a tuple of the classes an
+    ``isinstance`` chain handles. ``leaves`` are the classes deliberately without a rule: they go
+    to ``fallback``, for ``reason``.
+    """
+
+    rules: Callable | Mapping[type, Callable] | tuple[type, ...]
+    fallback: str = ""
+    leaves: tuple[type[n.Node], ...] = ()
+    reason: str = ""
+
+    def has_rule(self, cls: type) -> bool:
+        """Whether ``cls`` (or a base of it) has its own rule here."""
+        if isinstance(self.rules, tuple):
+            return issubclass(cls, self.rules)
+        if isinstance(self.rules, Mapping):
+            return cls in self.rules
+        return self.rules.dispatch(cls) is not self.rules.dispatch(object)
+
+
+# The node types in three groups, for the registries that leave whole groups to a fallback.
+_LEAVES = (n.Sphere, n.Ellipsoid, n.Box, n.Cylinder, n.Cone, n.Capsule, n.Torus, n.Plane,
+           n.Superellipsoid, n.Gyroid, n.SchwarzP, n.Diamond, n.Skeleton)  # no children
+_NARY = (n.Blend, n.Union, n.Intersection, n.Difference)  # any number of children
+_FIXED = (n.Complement, n.Morph, n.Shell, n.Offset, n.Transform, n.Twist, n.Bend, n.Taper, n.Mirror,
+          n.Repeat)  # one child (morph: exactly two)
+
+REGISTRIES: dict[str, Registry] = {
+    "point": Registry(field),  # every type: there is no fallback (it raises TypeError)
+    "interval": Registry(_interval),
+    "bounds": Registry(bounds),
+    "slope": Registry(lipschitz),
+    "gradient": Registry(
+        _vg, fallback="central differences of the node's field (gradient.central_difference)",
+        leaves=(n.Cone, n.Ellipsoid, n.Superellipsoid, n.Skeleton, n.Blend, n.Twist, n.Bend, n.Taper,
+                n.Repeat),
+        reason="no analytic rule written: cone, ellipsoids, skeletons and blends are differenced "
+               "(six field evaluations a point); twist, bend, taper and repeat would need the chain "
+               "rule through the warp"),
+    "batch": Registry(
+        BATCH_EVALUATORS, fallback="one child at a time by point.field (batch.batched_values)",
+        leaves=tuple(c for c in (*_LEAVES, *_NARY, *_FIXED) if c not in BATCH_EVALUATORS),
+        reason="only types that come in the hundreds under one boolean (spheres, capsules) repay "
+               "stacking their parameters into (C, N) arrays"),
+    "prune": Registry(
+        _NARY,  # the classes that prune.assess tests for with isinstance
+        fallback="interval() of the whole node, with no mask (prune.assess)",
+        leaves=(*_LEAVES, *_FIXED),
+        reason="only n-ary nodes have children that can be dropped inside a box"),
+}
+
+__all__ = ["REGISTRIES", "Registry", "bounds", "evaluate", "gradient"]

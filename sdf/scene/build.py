@@ -17,18 +17,16 @@ from sdf.eval.bounds import bounds
 from sdf.eval.curves import radius_slope, sample_skeleton
 from sdf.eval.point import superellipsoid_gauge
 from sdf.eval.slope import blend_scale, stretch
+from sdf.scene.models import MODELS
 
 if TYPE_CHECKING:
     from sdf.scene.models import Rotation
 
-_SIMPLE = {
-    "sphere": n.Sphere, "ellipsoid": n.Ellipsoid, "box": n.Box, "cylinder": n.Cylinder,
-    "cone": n.Cone, "capsule": n.Capsule, "torus": n.Torus, "gyroid": n.Gyroid,
-    "schwarz_p": n.SchwarzP, "diamond": n.Diamond, "union": n.Union,
-    "intersection": n.Intersection, "difference": n.Difference, "complement": n.Complement,
-    "morph": n.Morph, "shell": n.Shell, "offset": n.Offset, "twist": n.Twist, "bend": n.Bend,
-    "taper": n.Taper, "mirror": n.Mirror, "repeat": n.Repeat, "blend": n.Blend,
-}
+# Each model names the dataclass it builds (``node``). Most take the model's keys as they are
+# (some then get a derived field by ``dataclasses.replace``); these four are built by their own
+# rule in ``build_node`` because their keys are converted first.
+_OWN_RULE = ("plane", "superellipsoid", "skeleton", "transform")
+_SIMPLE = {kind: model.node for kind, model in MODELS.items() if kind not in _OWN_RULE}
 _UNIT_DIRECTIONS = 20_000
 
 
@@ -67,17 +65,18 @@ def build_node(model) -> n.Node:
     """The node for one validated model (recursively for its children)."""
     kind = model.type
     keys = _keys(model)
+    node_class = type(model).node
     if kind == "plane":
         normal = np.asarray(keys["normal"], dtype=np.float64)
-        return n.Plane(normal=tuple(unit(normal)), offset=keys["offset"])
+        return node_class(normal=tuple(unit(normal)), offset=keys["offset"])
     if kind == "superellipsoid":
-        return n.Superellipsoid(**keys, scale=superellipsoid_scale(keys["radii"], keys["exponents"]))
+        return node_class(**keys, scale=superellipsoid_scale(keys["radii"], keys["exponents"]))
     if kind == "skeleton":
         line, radii = sample_skeleton(keys["shape"], keys["points"], keys["radius"])
-        return n.Skeleton(**keys, polyline=line, radii=radii, radius_slope=radius_slope(line, radii))
+        return node_class(**keys, polyline=line, radii=radii, radius_slope=radius_slope(line, radii))
     if kind == "transform":
         rotation = rotation_matrix(keys.pop("rotate"))
-        return n.Transform(**keys, rotation=tuple(map(tuple, rotation.tolist())))
+        return node_class(**keys, rotation=tuple(map(tuple, rotation.tolist())))
     node = _SIMPLE[kind](**keys)
     if kind == "blend":
         return dataclasses.replace(node, scale=blend_scale(node))

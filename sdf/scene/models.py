@@ -9,7 +9,7 @@ and a minimal example.
 from __future__ import annotations
 
 import re
-from typing import Annotated, Literal, Union
+from typing import Annotated, ClassVar, Literal, Union
 
 from pydantic import (
     BaseModel,
@@ -23,6 +23,8 @@ from pydantic import (
     field_validator,
     model_validator,
 )
+
+from sdf import nodes as n
 
 Number = Annotated[float, Strict()]  # a JSON number: integers are accepted, strings and booleans not
 Count = Annotated[int, Strict(), Field(ge=1)]
@@ -56,26 +58,57 @@ class NodeModel(BaseModel):
     """Keys every node may carry."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+    # What each node type declares besides its keys (class variables: not keys, not in the schema).
+    node: ClassVar[type[n.Node]]  # the dataclass that build_node makes from it
+    category: ClassVar[str]  # its group in the /v1/nodes catalogue
+    description: ClassVar[str]  # one line for the catalogue
+    minimal: ClassVar[dict]  # a small scene that shows it (under a bounding parent if it is unbounded)
     name: str | None = Field(None, description="a label echoed in reports")
     color: Color | None = Field(None, description="[r, g, b] in 0..1, or '#rrggbb'")
+
+
+# Pieces of the minimal examples.
+_SPHERE = {"type": "sphere", "radius": 1}
+_BOX = {"type": "box", "size": [1.5, 1.5, 1.5]}
+_BOUNDED = {"type": "sphere", "radius": 1.5}
+
+
+def _bounded(node: dict, bound: dict) -> dict:
+    """An unbounded node's minimal example: the node intersected with a bounded one."""
+    return {"type": "intersection", "children": [node, bound]}
 
 
 # --- primitives -------------------------------------------------------------------------------
 
 
 class Sphere(NodeModel):
+    node = n.Sphere
+    category = "primitive"
+    description = "exact sphere"
+    minimal = _SPHERE
+
     type: Literal["sphere"]
     radius: Positive
     center: Vec3 = ORIGIN
 
 
 class Ellipsoid(NodeModel):
+    node = n.Ellipsoid
+    category = "primitive"
+    description = "ellipsoid (a bounded-slope approximation of distance)"
+    minimal = {"type": "ellipsoid", "radii": [1.5, 1, 0.5]}
+
     type: Literal["ellipsoid"]
     radii: PositiveVec3
     center: Vec3 = ORIGIN
 
 
 class Box(NodeModel):
+    node = n.Box
+    category = "primitive"
+    description = "box with full edge lengths `size`, optionally rounded"
+    minimal = {"type": "box", "size": [2, 1, 0.5], "rounding": 0.1}
+
     type: Literal["box"]
     size: PositiveVec3 = Field(description="full edge lengths [sx, sy, sz]")
     center: Vec3 = ORIGIN
@@ -90,6 +123,11 @@ class Box(NodeModel):
 
 
 class Cylinder(NodeModel):
+    node = n.Cylinder
+    category = "primitive"
+    description = "capped cylinder along z"
+    minimal = {"type": "cylinder", "radius": 0.5, "height": 2}
+
     type: Literal["cylinder"]
     radius: Positive
     height: Positive
@@ -97,6 +135,11 @@ class Cylinder(NodeModel):
 
 
 class Cone(NodeModel):
+    node = n.Cone
+    category = "primitive"
+    description = "capped cone along z, base at z = center − height/2"
+    minimal = {"type": "cone", "radius": 0.7, "height": 1.5}
+
     type: Literal["cone"]
     radius: Positive = Field(description="base radius; the base is at z = center − height/2")
     height: Positive
@@ -104,6 +147,11 @@ class Cone(NodeModel):
 
 
 class Capsule(NodeModel):
+    node = n.Capsule
+    category = "primitive"
+    description = "segment a–b swept by a sphere"
+    minimal = {"type": "capsule", "a": [-1, 0, 0], "b": [1, 0, 0], "radius": 0.4}
+
     type: Literal["capsule"]
     a: Vec3
     b: Vec3
@@ -111,6 +159,11 @@ class Capsule(NodeModel):
 
 
 class Torus(NodeModel):
+    node = n.Torus
+    category = "primitive"
+    description = "torus in the xy-plane"
+    minimal = {"type": "torus", "major_radius": 1, "minor_radius": 0.3}
+
     type: Literal["torus"]
     major_radius: Positive
     minor_radius: Positive
@@ -118,6 +171,11 @@ class Torus(NodeModel):
 
 
 class Plane(NodeModel):
+    node = n.Plane
+    category = "primitive"
+    description = "half-space dot(n̂, p) < offset (unbounded)"
+    minimal = _bounded({"type": "plane", "normal": [0, 0, 1], "offset": 0.2}, _SPHERE)
+
     type: Literal["plane"]
     normal: Vec3 = Field(description="need not be unit; inside is dot(n̂, p) < offset")
     offset: Number = 0.0
@@ -134,6 +192,11 @@ Exponent = Annotated[Number, Field(ge=0.05, le=4)]
 
 
 class Superellipsoid(NodeModel):
+    node = n.Superellipsoid
+    category = "primitive"
+    description = "Barr superellipsoid; e1 north-south, e2 east-west"
+    minimal = {"type": "superellipsoid", "radii": [1, 1, 1], "exponents": [0.3, 0.3]}
+
     type: Literal["superellipsoid"]
     radii: PositiveVec3
     exponents: tuple[Exponent, Exponent] = Field(description="[e1 north-south, e2 east-west]")
@@ -141,20 +204,34 @@ class Superellipsoid(NodeModel):
 
 
 class _Lattice(NodeModel):
+    category = "lattice"
+
     period: Positive = Field(description="length of one cell")
     thickness: NonNegative = Field(0.0, description="0: the network g < offset; > 0: a sheet")
     offset: Number = 0.0
 
 
 class Gyroid(_Lattice):
+    node = n.Gyroid
+    description = "triply periodic gyroid network or sheet (unbounded)"
+    minimal = _bounded({"type": "gyroid", "period": 1, "thickness": 0.1}, _BOUNDED)
+
     type: Literal["gyroid"]
 
 
 class SchwarzP(_Lattice):
+    node = n.SchwarzP
+    description = "triply periodic Schwarz P network or sheet (unbounded)"
+    minimal = _bounded({"type": "schwarz_p", "period": 1}, _BOUNDED)
+
     type: Literal["schwarz_p"]
 
 
 class Diamond(_Lattice):
+    node = n.Diamond
+    description = "triply periodic diamond network or sheet (unbounded)"
+    minimal = _bounded({"type": "diamond", "period": 1, "thickness": 0.1}, _BOUNDED)
+
     type: Literal["diamond"]
 
 
@@ -173,6 +250,12 @@ Radius = Annotated[
 
 
 class Skeleton(NodeModel):
+    node = n.Skeleton
+    category = "skeletal"
+    description = "surface at distance `radius` from a point, segment or curve; a blob inside a blend"
+    minimal = {"type": "skeleton", "shape": "catmull_rom", "points": [[-1, 0, 0], [0, 0.5, 0], [1, 0, 0]],
+               "radius": [0.2, 0.35, 0.2]}
+
     type: Literal["skeleton"]
     shape: Literal["point", "segment", "polyline", "bezier", "catmull_rom"]
     points: list[Vec3] = Field(min_length=1, max_length=4096)
@@ -205,6 +288,13 @@ class Skeleton(NodeModel):
 
 
 class Blend(NodeModel):
+    node = n.Blend
+    category = "skeletal"
+    description = "BlobTree sum of the children's potentials; the surface is F = iso"
+    minimal = {"type": "blend", "children": [
+        {"type": "skeleton", "shape": "point", "points": [[-0.5, 0, 0]], "radius": 0.5},
+        {"type": "skeleton", "shape": "point", "points": [[0.5, 0, 0]], "radius": 0.5}]}
+
     type: Literal["blend"]
     children: list[SceneNode] = Field(min_length=1)
     iso: Number = Field(0.5, gt=0, description="level of the summed potential that is the surface")
@@ -216,41 +306,76 @@ class Blend(NodeModel):
 
 
 class Union_(NodeModel):
+    node = n.Union
+    category = "boolean"
+    description = "union of the children (smooth > 0 blends them)"
+    minimal = {"type": "union", "smooth": 0.2, "children": [_SPHERE, {**_BOX, "center": [1, 0, 0]}]}
+
     type: Literal["union"]
     children: list[SceneNode] = Field(min_length=2)
     smooth: NonNegative = 0.0
 
 
 class Intersection(NodeModel):
+    node = n.Intersection
+    category = "boolean"
+    description = "intersection of the children"
+    minimal = {"type": "intersection", "children": [_SPHERE, _BOX]}
+
     type: Literal["intersection"]
     children: list[SceneNode] = Field(min_length=2)
     smooth: NonNegative = 0.0
 
 
 class Difference(NodeModel):
+    node = n.Difference
+    category = "boolean"
+    description = "the first child minus all the rest"
+    minimal = {"type": "difference", "children": [_BOX, _SPHERE]}
+
     type: Literal["difference"]
     children: list[SceneNode] = Field(min_length=2, description="the first minus all the rest")
     smooth: NonNegative = 0.0
 
 
 class Complement(NodeModel):
+    node = n.Complement
+    category = "boolean"
+    description = "inside and outside swapped (unbounded)"
+    minimal = _bounded({"type": "complement", "child": _SPHERE}, {"type": "box", "size": [3, 3, 3]})
+
     type: Literal["complement"]
     child: SceneNode
 
 
 class Morph(NodeModel):
+    node = n.Morph
+    category = "boolean"
+    description = "(1 − t)·f_a + t·f_b"
+    minimal = {"type": "morph", "t": 0.5, "children": [_SPHERE, _BOX]}
+
     type: Literal["morph"]
     children: list[SceneNode] = Field(min_length=2, max_length=2)
     t: Number = Field(0.5, ge=0, le=1)
 
 
 class Shell(NodeModel):
+    node = n.Shell
+    category = "modifier"
+    description = "hollow wall of `thickness` centred on the surface"
+    minimal = {"type": "shell", "thickness": 0.1, "child": _SPHERE}
+
     type: Literal["shell"]
     child: SceneNode
     thickness: Positive
 
 
 class Offset(NodeModel):
+    node = n.Offset
+    category = "modifier"
+    description = "grow (+) or shrink (−)"
+    minimal = {"type": "offset", "distance": 0.2, "child": _BOX}
+
     type: Literal["offset"]
     child: SceneNode
     distance: Number
@@ -277,6 +402,12 @@ class Rotation(BaseModel):
 
 
 class Transform(NodeModel):
+    node = n.Transform
+    category = "transform"
+    description = "translate, rotate (axis-angle or euler, degrees) and scale the child"
+    minimal = {"type": "transform", "translate": [0, 0, 1], "rotate": {"axis": [0, 0, 1], "angle": 45},
+               "scale": [1, 2, 1], "child": _BOX}
+
     type: Literal["transform"]
     child: SceneNode
     translate: Vec3 = ORIGIN
@@ -285,24 +416,45 @@ class Transform(NodeModel):
 
 
 class Twist(NodeModel):
+    node = n.Twist
+    category = "transform"
+    description = "twist about z, degrees per unit length"
+    minimal = {"type": "twist", "rate": 45, "child": {"type": "box", "size": [1, 1, 3]}}
+
     type: Literal["twist"]
     child: SceneNode
     rate: Number = Field(description="degrees per unit length along z")
 
 
 class Bend(NodeModel):
+    node = n.Bend
+    category = "transform"
+    description = "bend in the xz-plane along x"
+    minimal = {"type": "bend", "rate": 20, "child": {"type": "box", "size": [3, 0.5, 0.5]}}
+
     type: Literal["bend"]
     child: SceneNode
     rate: Number = Field(description="degrees per unit length along x, bending in the xz-plane")
 
 
 class Taper(NodeModel):
+    node = n.Taper
+    category = "transform"
+    description = "scale change per unit length along z"
+    minimal = {"type": "taper", "rate": 0.2, "child": {"type": "cylinder", "radius": 0.5, "height": 2}}
+
     type: Literal["taper"]
     child: SceneNode
     rate: Number = Field(description="scale change per unit length along z")
 
 
 class Mirror(NodeModel):
+    node = n.Mirror
+    category = "transform"
+    description = "reflect the positive side onto the negative"
+    minimal = {"type": "mirror", "axes": ["x"],
+               "child": {"type": "sphere", "radius": 0.5, "center": [1, 0, 0]}}
+
     type: Literal["mirror"]
     child: SceneNode
     axes: list[Literal["x", "y", "z"]] = Field(min_length=1, max_length=3)
@@ -316,6 +468,12 @@ class Mirror(NodeModel):
 
 
 class Repeat(NodeModel):
+    node = n.Repeat
+    category = "transform"
+    description = "copies spaced by `spacing`, `count` per axis (infinite without it)"
+    minimal = {"type": "repeat", "spacing": [1, 1, 1], "count": [3, 1, 1],
+               "child": {"type": "sphere", "radius": 0.4}}
+
     type: Literal["repeat"]
     child: SceneNode
     spacing: PositiveVec3
