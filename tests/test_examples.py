@@ -1,19 +1,25 @@
 """Every example scene of openapi/examples is a valid /v1/mesh request whose mesh is closed,
-manifold, outward and free of degenerate triangles, and exports to every format; together the
+manifold, outward and free of degenerate triangles, has the genus, components and volume that
+tests/data/examples.json expects, and exports to every format (read back by trimesh); together the
 examples cover every node type of SPEC §2."""
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
+import trimesh
 
 import sdf
 from sdf.eval.bounds import bounds
 
 EXAMPLES = sorted((Path(__file__).parent.parent / "openapi" / "examples").glob("*.json"))
 REQUEST_KEYS = {"summary", "description", "scene", "resolution", "bounds", "format"}
+MEASURES = json.loads((Path(__file__).parent / "data" / "examples.json").read_text())
+CASES = {case["name"]: case for case in MEASURES["cases"]}
 
 
 def _load(path: Path) -> dict:
@@ -36,11 +42,11 @@ def example(request):
     body = _load(request.param)
     node = sdf.load(body["scene"])
     mesh = sdf.mesh(node, resolution=body["resolution"], bounds=body.get("bounds"), method="dense")
-    return body, node, mesh
+    return request.param.stem, body, node, mesh
 
 
 def test_example_is_a_mesh_request(example):
-    body, node, _ = example
+    _, body, node, _ = example
     assert set(body) <= REQUEST_KEYS and {"summary", "description", "scene"} <= set(body)
     assert body["format"] in sdf.EXPORTERS and body["resolution"] == 64
     # explicit bounds only where the scene needs them
@@ -48,7 +54,7 @@ def test_example_is_a_mesh_request(example):
 
 
 def test_example_mesh_is_closed_manifold_and_outward(example):
-    _, _, mesh = example
+    *_, mesh = example
     assert len(mesh.faces) > 0
     assert mesh.is_closed(), "each directed edge must be used once, and its reverse once"
     mesh.check_manifold3d()
@@ -56,11 +62,56 @@ def test_example_mesh_is_closed_manifold_and_outward(example):
     assert mesh.degenerate_faces() == 0
 
 
+def test_every_example_has_expected_measures():
+    missing = sorted({path.stem for path in EXAMPLES} - set(CASES))
+    assert not missing, f"add a case to tests/data/examples.json for each of {missing}"
+    assert sorted(CASES) == [path.stem for path in EXAMPLES], "a case without its example"
+    assert len(CASES) == len(MEASURES["cases"]), "one case per example"
+    assert all(_load(path)["resolution"] == MEASURES["resolution"] for path in EXAMPLES)
+
+
+def test_example_has_its_expected_genus_components_and_volume(example):
+    name, body, node, mesh = example
+    assert name in CASES, f"add a case for {name} to tests/data/examples.json"
+    case = CASES[name]
+    resolution = case.get("resolution", MEASURES["resolution"])
+    if resolution != body["resolution"]:  # thin parts: the case states a finer one
+        mesh = sdf.mesh(node, resolution=resolution, bounds=body.get("bounds"), method="dense")
+    expected = case["volume"]
+    if case.get("capped"):  # closed half a cell beyond the bounds: the same fraction of that box
+        lo, hi = np.array(body["bounds"]["min"], float), np.array(body["bounds"]["max"], float)
+        size = hi - lo
+        step = size.max() / resolution
+        expected *= np.prod(np.ceil(size / step - 1e-9) * step + step) / np.prod(size)
+    error = mesh.volume / expected - 1
+    summary = (f"{case['name']} at {resolution}: genus {mesh.genus}, {mesh.components} components, "
+               f"volume {mesh.volume:.6f} against {expected:.6f} (error {error:+.3%})")
+    assert (mesh.genus, mesh.components) == (case["genus"], case["components"]), summary
+    assert abs(error) < case.get("tolerance", MEASURES["tolerance"]), summary
+
+
+def _read_back(data: bytes, fmt: str) -> trimesh.Trimesh:
+    loaded = trimesh.load(io.BytesIO(data), file_type=fmt, process=False)
+    if fmt in ("glb", "gltf"):  # a Scene holding our one mesh, untransformed
+        assert isinstance(loaded, trimesh.Scene) and len(loaded.geometry) == 1
+        (node,) = loaded.graph.nodes_geometry
+        np.testing.assert_array_equal(loaded.graph[node][0], np.eye(4))
+        (loaded,) = loaded.geometry.values()
+    assert isinstance(loaded, trimesh.Trimesh)
+    return loaded
+
+
 @pytest.mark.parametrize("fmt", sorted(sdf.EXPORTERS))
 def test_example_exports(example, fmt):
-    _, _, mesh = example
-    data = mesh.export(fmt)
-    assert isinstance(data, bytes) and len(data) > 0
+    *_, mesh = example
+    read = _read_back(mesh.export(fmt), fmt)
+    assert len(read.faces) == len(mesh.faces)
+    if fmt == "stl":  # a triangle soup: weld it to compare
+        assert len(read.vertices) == 3 * len(mesh.faces)
+        read.merge_vertices()
+    assert len(read.vertices) == len(mesh.vertices)
+    assert read.is_watertight
+    assert read.volume == pytest.approx(mesh.volume, rel=1e-5)  # glTF's axis swap is a rotation
 
 
 def test_examples_cover_every_node_type_and_variant():

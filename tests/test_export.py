@@ -192,9 +192,18 @@ def test_empty_mesh_exports(fmt):
     assert isinstance(data, bytes) and data
     if fmt == "glb":
         (kind, text), = _glb_chunks(data)
-        assert "meshes" not in json.loads(text)
-    if fmt == "gltf":
+        assert kind == 0x4E4F534A and "meshes" not in json.loads(text)  # a JSON chunk, no BIN
+    elif fmt == "gltf":
         assert "meshes" not in json.loads(data)
+    elif fmt == "stl":
+        assert len(data) == 84 and struct.unpack_from("<I", data, 80) == (0,)
+    elif fmt == "ply":
+        header, body = data.split(b"end_header\n")
+        assert b"element vertex 0\n" in header and b"element face 0\n" in header and body == b""
+    elif fmt == "off":
+        assert data.split() == [b"OFF", b"0", b"0", b"0"]
+    else:  # obj: comments only
+        assert fmt == "obj" and all(line.startswith(b"#") for line in data.splitlines())
 
 
 # -- the Khronos glTF validator ------------------------------------------------

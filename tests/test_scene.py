@@ -9,13 +9,13 @@ import math
 
 import numpy as np
 import pytest
+import trees
 from hypothesis import given
 from hypothesis import strategies as st
 
 import sdf
-import trees
 from sdf import nodes as n
-from sdf.scene import MAX_BEZIER_POINTS, MAX_DEPTH, MAX_ERRORS, NODE_TYPES
+from sdf.scene import MAX_BEZIER_POINTS, MAX_DEPTH, MAX_ERRORS, NODE_TYPES, validate
 
 SPHERE = {"type": "sphere", "radius": 1}
 
@@ -95,9 +95,41 @@ def test_defaults_follow_the_spec():
     assert sdf.load(MINIMAL["repeat"]).count is None
 
 
-def test_labels_and_colors_are_accepted():
-    for color in ([0, 0.5, 1], "#FF8000", "#00ff7f"):
-        sdf.load({**SPHERE, "name": "ball", "color": color})
+@pytest.mark.parametrize("color, rgb", [
+    ([0, 0.5, 1], (0.0, 0.5, 1.0)),
+    ("#FF8000", (1.0, 128 / 255, 0.0)),
+    ("#00ff7f", (0.0, 1.0, 127 / 255)),
+])
+def test_labels_and_colors_are_accepted(color, rgb):
+    model = validate({**SPHERE, "name": "ball", "color": color})
+    assert model.name == "ball"
+    assert model.color == pytest.approx(rgb)
+    # a label and a colour anywhere in the tree leave the field as it is without them
+    plain = {"type": "union", "children": [{"type": "box", "size": [1, 2, 1]},
+                                           {"type": "sphere", "radius": 0.7, "center": [0.5, 0, 0]}]}
+    labelled = copy.deepcopy(plain)
+    labelled.update(name="pair", color=color)
+    labelled["children"][1].update(name="ball", color="#102030")
+    node, plain_node = sdf.load(labelled), sdf.load(plain)
+    assert isinstance(node, n.Union) and isinstance(node.children[1], n.Sphere)
+    p = np.random.default_rng(5).uniform(-2, 2, (500, 3))
+    np.testing.assert_array_equal(node(p), plain_node(p))
+
+
+@pytest.mark.parametrize("key, value, pointer, words", [
+    ("color", "#12345", "/children/1/color", "'#rrggbb'"),
+    ("color", "red", "/children/1/color", "'#rrggbb'"),
+    ("color", "#ff00zz", "/children/1/color", "'#rrggbb'"),
+    ("color", [2, 0, 0], "/children/1/color/0", "less than or equal to 1"),
+    ("color", [0, -0.1, 0], "/children/1/color/1", "greater than or equal to 0"),
+    ("color", [0.5, 0.5], "/children/1/color/2", "missing"),
+    ("color", True, "/children/1/color", "tuple"),
+    ("name", 3, "/children/1/name", "string"),
+])
+def test_bad_labels_and_colors_point_at_the_value(key, value, pointer, words):
+    scene = {"type": "union", "children": [SPHERE, {**SPHERE, key: value}]}
+    (error,) = problems(scene)
+    assert error["pointer"] == pointer and words in error["message"], error
 
 
 def test_scale_accepts_a_number_or_a_vector():

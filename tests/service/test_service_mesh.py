@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import io
 import json
+import math
+import time
 
 import numpy as np
 import pytest
@@ -46,19 +48,40 @@ def test_glb_and_stl_are_closed_solids_of_the_right_volume(client):
         assert mesh.volume == pytest.approx(4 / 3 * np.pi, rel=0.03)
 
 
+def server_timing(response) -> list[tuple[str, str | None, float]]:
+    """The Server-Timing header as (stage, desc, milliseconds), in order."""
+    stages = []
+    for part in response.headers["server-timing"].split(","):
+        name, *params = (p.strip() for p in part.split(";"))
+        values = dict(p.split("=", 1) for p in params)
+        stages.append((name, values.get("desc", '""').strip('"') or None, float(values["dur"])))
+    return stages
+
+
 def test_headers_timing_and_disposition(client):
-    r = post(client, {"scene": {"type": "torus", "major_radius": 1, "minor_radius": 0.25},
-                      "resolution": 24, "format": "stl"})
-    assert r.status_code == 200
-    stages = {part.split(";")[0].strip() for part in r.headers["server-timing"].split(",")}
-    assert {"parse", "validate", "cache"} <= stages
-    if r.headers["x-cache"] == "miss":
-        assert {"queue", "mesh", "export"} <= stages
-    for part in r.headers["server-timing"].split(","):
-        assert float(part.rsplit("dur=", 1)[1]) >= 0
+    # a scene no other test asks for, so the first request is a cache miss and the second a hit
+    body = {"scene": {"type": "torus", "major_radius": 1, "minor_radius": 0.2468},
+            "resolution": 24, "format": "stl"}
+    start = time.perf_counter()
+    r = post(client, body)
+    elapsed_ms = (time.perf_counter() - start) * 1000
+    assert r.status_code == 200 and r.headers["x-cache"] == "miss"
+    timing = server_timing(r)
+    assert [name for name, _, _ in timing] == ["parse", "validate", "cache", "queue", "mesh", "post",
+                                               "export"]
+    assert timing[2][:2] == ("cache", "miss")
+    durations = {name: ms for name, _, ms in timing}
+    assert all(math.isfinite(ms) and ms >= 0 for ms in durations.values()), timing
+    assert durations["mesh"] > 0, timing  # a worker really meshed it
+    assert sum(durations.values()) <= elapsed_ms + 0.01 * len(durations), (timing, elapsed_ms)
     assert r.headers["etag"].startswith('"') and len(r.headers["etag"]) == 66
     assert r.headers["content-disposition"] == 'inline; filename="mesh.stl"'
     assert r.headers["x-request-id"]
+    again = post(client, body)
+    assert again.headers["x-cache"] == "hit" and again.content == r.content
+    assert again.headers["etag"] == r.headers["etag"]
+    assert [(name, desc) for name, desc, _ in server_timing(again)] == [
+        ("parse", None), ("validate", None), ("cache", "hit")]
 
 
 def test_etag_ignores_key_order_and_defaults_and_304(client):

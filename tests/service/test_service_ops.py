@@ -5,12 +5,13 @@ from __future__ import annotations
 import json
 import logging
 import re
+import time
 
 import pytest
+from svc_helpers import make_client
 
 from service.observe import JsonFormatter
 from service.settings import Settings
-from svc_helpers import make_client
 
 SPHERE = {"type": "sphere", "radius": 1}
 
@@ -40,12 +41,15 @@ def test_metrics_cover_requests_latency_queue_workers_cache(client):
 
 def test_access_log_is_one_json_line_per_request(client, caplog):
     with caplog.at_level(logging.INFO, logger="service.access"):
+        start = time.perf_counter()
         r = client.get("/healthz", headers={"X-Request-ID": "abc-123"})
+        elapsed_ms = (time.perf_counter() - start) * 1000
     assert r.headers["x-request-id"] == "abc-123"
     records = [rec for rec in caplog.records if rec.name == "service.access"]
     line = json.loads(JsonFormatter().format(records[-1]))
     assert line["request_id"] == "abc-123" and line["status"] == 200 and line["route"] == "/healthz"
-    assert line["method"] == "GET" and line["duration_ms"] >= 0 and line["level"] == "info"
+    assert line["method"] == "GET" and line["level"] == "info"
+    assert 0 < line["duration_ms"] <= elapsed_ms, (line["duration_ms"], elapsed_ms)  # the request's own time
     bad = client.get("/healthz", headers={"X-Request-ID": "no spaces\nallowed"})
     assert re.fullmatch(r"[0-9a-f]{16}", bad.headers["x-request-id"])
 
@@ -74,14 +78,15 @@ def test_cors_origins_parse_from_the_environment(monkeypatch):
 
 def test_api_key_guards_v1_only():
     with make_client(api_key="s3cret") as c:
-        for call in (lambda h: c.post("/v1/mesh", json={"scene": SPHERE, "resolution": 8}, headers=h),
-                     lambda h: c.get("/v1/nodes", headers=h),
-                     lambda h: c.get("/v1/jobs/" + "0" * 32, headers=h)):
+        calls = [(lambda h: c.post("/v1/mesh", json={"scene": SPHERE, "resolution": 8}, headers=h), 200),
+                 (lambda h: c.get("/v1/nodes", headers=h), 200),
+                 (lambda h: c.get("/v1/jobs/" + "0" * 32, headers=h), 404)]  # a job that does not exist
+        for call, allowed in calls:
             r = call({})
             assert r.status_code == 401 and r.headers["content-type"] == "application/problem+json"
             assert "missing" in r.json()["detail"]
             assert call({"X-API-Key": "wrong"}).status_code == 401
-            assert call({"X-API-Key": "s3cret"}).status_code in (200, 404)
+            assert call({"X-API-Key": "s3cret"}).status_code == allowed
         assert c.get("/healthz").status_code == 200
         assert c.get("/metrics").status_code == 200
         assert c.get("/docs").status_code == 200

@@ -10,9 +10,9 @@ import time
 from pathlib import Path
 
 import pytest
+from svc_helpers import HEAVY, HEAVY_BOUNDS, make_client
 
 from service.workers import Pool, Saturated, TimedOut, WorkerLost
-from svc_helpers import HEAVY, HEAVY_BOUNDS, make_client
 
 
 def cpu_seconds(pid: int) -> float:
@@ -54,7 +54,7 @@ def test_timeout_kills_the_worker_and_frees_the_cpu():
             assert gone(old), "the timed-out worker is still running"
             (new,) = pool.pids
             assert new != old and pool.restarts == 1
-            assert await pool.run("spin", (0.01,), timeout=5) is not None  # the replacement works
+            assert (await pool.run("spin", (0.01,), timeout=5))["iterations"] > 0  # the replacement works
             await asyncio.sleep(0.3)
             assert cpu_seconds(new) < 0.3  # and it is idle, not burning leftover work
         finally:
@@ -113,7 +113,8 @@ def test_a_worker_killed_mid_task_is_replaced():
             with pytest.raises(WorkerLost):
                 await task
             assert pool.pids[0] != old and pool.alive == 1
-            assert (await pool.run("spin", (0.01,), timeout=5))["iterations"] >= 0
+            result = await pool.run("spin", (0.01,), timeout=5)  # the new worker does work
+            assert set(result) == {"iterations"} and result["iterations"] > 0
         finally:
             await pool.close()
 
@@ -132,7 +133,7 @@ def test_a_cancelled_caller_stops_its_work():
             with pytest.raises(asyncio.CancelledError):
                 await task
             assert gone(old)
-            await pool.run("spin", (0.01,), timeout=5)
+            assert (await pool.run("spin", (0.01,), timeout=5))["iterations"] > 0
         finally:
             await pool.close()
 

@@ -19,16 +19,15 @@ def picture(response) -> np.ndarray:
 
 
 def test_png_has_the_size_asked_for_and_shows_the_shape(client):
-    r = client.post("/v1/render", json=BODY)
+    r = client.post("/v1/render", json={**BODY, "azimuth": 13})  # asked by no other test: a miss
     image = picture(r)
     assert image.shape == (120, 160, 3)
     shape = np.abs(image - 255).sum(axis=2) > 30  # default background is white
     assert 0.05 < shape.mean() < 0.8
     assert int(r.headers["x-mesh-triangles"]) > 500 and int(r.headers["x-mesh-vertices"]) > 250
+    assert r.headers["x-cache"] == "miss"
     stages = {part.split(";")[0].strip() for part in r.headers["server-timing"].split(",")}
-    assert {"parse", "validate", "cache"} <= stages
-    if r.headers["x-cache"] == "miss":
-        assert {"queue", "mesh", "render"} <= stages
+    assert {"parse", "validate", "cache", "queue", "mesh", "render"} <= stages
 
 
 def test_camera_and_colours_change_the_picture(client):
