@@ -16,14 +16,14 @@ import argparse
 import json
 import statistics
 import time
-from pathlib import Path
 
 import numpy as np
 
 import sdf
+from sdf.bench import DEFAULT_SCENES
 from sdf.mesh.cluster import dask_executor
 
-BENCH = Path(__file__).resolve().parents[2] / "shared" / "bench"
+BENCH = DEFAULT_SCENES
 
 
 def _timed(repeats: int, make):
