@@ -15,6 +15,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.middleware.cors import CORSMiddleware
 
 from service import openapi, problems
+from service.assets import MemoryAssetStore, RedisAssetStore
 from service.cache import MemoryCache, NoCache, RedisCache, redis_client
 from service.deps import EXPOSED, Services
 from service.jobs import Jobs, MemoryJobStore, RedisJobStore
@@ -34,6 +35,7 @@ TAGS = [
     {"name": "verify", "description": "cross-check the scene's booleans against manifold3d"},
     {"name": "nodes", "description": "the catalogue of node types"},
     {"name": "jobs", "description": "long mesh work, polled"},
+    {"name": "assets", "description": "upload a triangle mesh once, name it in scenes by its id"},
     {"name": "operations", "description": "health, readiness and metrics"},
 ]
 
@@ -46,9 +48,11 @@ async def lifespan(app: FastAPI):
         svc.redis = redis_client(settings.redis_url)
         svc.cache = RedisCache(svc.redis, settings.cache_ttl_s)
         store = RedisJobStore(svc.redis)
+        svc.assets = RedisAssetStore(svc.redis, settings.asset_ttl_s, settings.asset_memory_bytes)
     else:
         svc.cache = MemoryCache(settings.cache_bytes) if settings.cache_bytes else NoCache()
         store = MemoryJobStore()
+        svc.assets = MemoryAssetStore(settings.asset_memory_bytes, settings.asset_ttl_s)
     svc.pool = Pool(settings.workers, settings.queue,
                     on_restart=lambda reason: svc.metrics.restarts.labels(reason).inc())
     await svc.pool.start()
@@ -56,7 +60,8 @@ async def lifespan(app: FastAPI):
     await svc.jobs.start()
     svc.metrics.bind(svc.pool, svc.cache, svc.jobs)
     log.info("ready", extra={"fields": {"workers": settings.workers, "queue": settings.queue,
-                                        "cache": svc.cache.backend, "jobs": store.backend}})
+                                        "cache": svc.cache.backend, "jobs": store.backend,
+                                        "assets": svc.assets.backend}})
     try:
         yield
     finally:

@@ -21,8 +21,10 @@ INLINE_BYTES = 64 * 1024  # parse smaller bodies on the loop: a thread hop costs
 _NON_FINITE = "NaN, Infinity and -Infinity are not JSON numbers; send a finite number"
 
 
-async def read_bytes(request: Request, limit: int) -> bytes:
-    """The body, refusing with 413 as soon as more than ``limit`` bytes have come (or are announced)."""
+async def read_bytes(request: Request, limit: int, setting: str = "max_body_bytes",
+                     hint: str = "send a smaller scene or fewer points") -> bytes:
+    """The body, refusing with 413 as soon as more than ``limit`` bytes have come (or are announced);
+    the problem names ``setting`` (the limit's name) and says what to do (``hint``)."""
     declared = request.headers.get("content-length")
     if declared is not None:
         try:
@@ -30,23 +32,23 @@ async def read_bytes(request: Request, limit: int) -> bytes:
         except ValueError:
             raise Problem(400, f"Content-Length {declared!r} is not a number") from None
         if size > limit:
-            raise _too_large(limit, size)
+            raise _too_large(limit, size, setting, hint)
     chunks, total = [], 0
     try:
         async for chunk in request.stream():
             total += len(chunk)
             if total > limit:
-                raise _too_large(limit, None)
+                raise _too_large(limit, None, setting, hint)
             chunks.append(chunk)
     except ClientDisconnect:
         raise Problem(400, "the client closed the connection before the body was complete") from None
     return b"".join(chunks)
 
 
-def _too_large(limit: int, size: int | None) -> Problem:
+def _too_large(limit: int, size: int | None, setting: str, hint: str) -> Problem:
     said = f" ({size} bytes announced)" if size is not None else ""
-    return over_limit("max_body_bytes", limit, f"the request body is larger than the limit of {limit} "
-                      f"bytes{said}; send a smaller scene or fewer points")
+    return over_limit(setting, limit, f"the request body is larger than the limit of {limit} "
+                      f"bytes{said}; {hint}")
 
 
 def _check_content_type(request: Request) -> None:

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Annotated
 from fastapi import Depends, Request, Security
 from fastapi.security import APIKeyHeader
 
+from service.assets import AssetStore
 from service.cache import Cache
 from service.jobs import Jobs
 from service.observe import Metrics
@@ -30,7 +31,7 @@ EXPOSED = ("ETag", "X-Mesh-Vertices", "X-Mesh-Triangles", "X-Mesh-Volume", "X-Me
 class Services:
     """Everything a route needs, created in the app's lifespan (``request.app.state.services``).
 
-    ``pool``, ``cache`` and ``jobs`` are None only until the lifespan has started them; ``redis``
+    ``pool``, ``cache``, ``jobs`` and ``assets`` are None only until the lifespan has started them; ``redis``
     stays None unless ``SDF_REDIS_URL`` is set.
     """
 
@@ -39,6 +40,7 @@ class Services:
     pool: Pool | None = None
     cache: Cache | None = None
     jobs: Jobs | None = None
+    assets: AssetStore | None = None
     redis: Redis | None = None
     examples: dict = field(default_factory=dict)
 

@@ -235,6 +235,22 @@ class JobStatus(BaseModel):
     error: ProblemBody | None = Field(None, description="why the job failed")
 
 
+class AssetInfo(BaseModel):
+    """An uploaded mesh (``POST /v1/assets``): name it in a scene as ``{"type": "mesh", "asset": id}``."""
+
+    id: str = Field(description="sha256:<hex of the file's bytes>: the same file always has the same id",
+                    pattern=r"^sha256:[0-9a-f]{64}$")
+    format: str = Field(description="the file's format, from its media type (stl, obj, ply, off, glb)")
+    bytes: int = Field(description="size of the uploaded file")
+    vertices: int
+    triangles: int
+    bounds: BoundsOut = Field(description="axis-aligned box of the vertices, scene coordinates (Z-up)")
+    closed: bool = Field(description="watertight and consistently oriented: every directed edge once, "
+                         "and its reverse once")
+    volume: float | None = Field(description="enclosed volume (divergence theorem, positive when the "
+                                 "triangles face outward); null unless closed")
+
+
 class NodeKey(BaseModel):
     name: str
     required: bool

@@ -27,7 +27,8 @@ KINDS = {
                         "and says what is allowed",
     "limit-exceeded": "the request is over a server limit: `limit`, `limit_value` and `setting` name it",
     "malformed-json": "the body is not JSON that can be parsed (syntax, encoding, or nesting too deep)",
-    "unsupported-media-type": "the body must be sent as application/json",
+    "unsupported-media-type": "the body must be sent as application/json (POST /v1/assets: as the mesh "
+                              "file's media type, one of `accepted`)",
     "saturated": "every worker is busy and the queue is full: retry after `Retry-After` seconds",
     "timeout": "the work ran past its time limit and was stopped; ask for less, or use a job",
     "worker-lost": "the worker process doing the work died (e.g. out of memory); retry with less",
@@ -35,14 +36,15 @@ KINDS = {
     "unauthorized": "the server needs an X-API-Key header on /v1 calls",
     "job-not-found": "no such job: it never existed, or it finished and expired",
     "job-not-done": "the job has no result: it is still queued or running, or it failed",
-    "store-unavailable": "the shared job store (Redis) does not answer",
+    "asset-not-found": "no such asset: it was never uploaded, or it expired (SDF_ASSET_TTL_S); upload it again",
+    "store-unavailable": "the shared job or asset store (Redis) does not answer",
     "shutdown": "the server stopped before the work finished",
     "internal-error": "a bug on the server; it has been logged",
 }
 log = logging.getLogger("service.errors")
 
 # scene errors that are the server's limits, not a fault of the scene itself
-LIMIT_KINDS = {"too_deep": "max_depth", "too_many_nodes": "max_nodes"}
+LIMIT_KINDS = {"too_deep": "max_depth", "too_many_nodes": "max_nodes", "too_many_triangles": "max_asset_triangles"}
 
 
 class Problem(Exception):

@@ -21,8 +21,10 @@ from sdf.mesh import MeshSettings
 from sdf.mesh.grid import UNBOUNDED
 from sdf.scene import check_size, validate
 from sdf.scene.build import build_node
+from service.assets import ID as ASSET_ID
+from service.assets import AssetStore
 from service.models import DEFAULT_RESOLUTION, DEFAULT_VERIFY_RESOLUTION, MeshRequest, VerifyRequest
-from service.problems import invalid, over_limit, scene_problem
+from service.problems import Problem, invalid, over_limit, scene_problem
 from service.settings import Settings
 
 CACHE_VERSION = 1  # bump when the service changes what a request produces
@@ -57,15 +59,29 @@ def engine_fingerprint() -> str:
 
 
 def limits(settings: Settings) -> dict:
-    return {"max_nodes": settings.max_nodes, "max_depth": settings.max_depth}
+    return {"max_nodes": settings.max_nodes, "max_depth": settings.max_depth,
+            "max_asset_triangles": settings.max_asset_triangles}
 
 
-def _check_scene(raw: dict, settings: Settings, counted: tuple[int, int]) -> Scene:
+def _service_messages(exc: sdf.SceneError, settings: Settings) -> sdf.SceneError:
+    """The library's mesh-source errors, said the way a client of this service can act on them."""
+    said = {"unknown_asset": "there is no such asset on this server: it was never uploaded, or it "
+                             f"expired (assets are kept SDF_ASSET_TTL_S = {settings.asset_ttl_s} s from "
+                             "their latest upload); upload the file with POST /v1/assets first and use "
+                             "the id it answers",
+            "path_not_allowed": "the service never reads its own files: upload the file with POST "
+                                "/v1/assets and name its id as `asset`, or send `vertices` and `faces`, "
+                                "or `data` (base64) with `format`"}
+    errors = [{**e, "message": said[e.get("kind")]} if e.get("kind") in said else e for e in exc.errors]
+    return sdf.SceneError(errors) if errors != exc.errors else exc
+
+
+def _check_scene(raw: dict, settings: Settings, counted: tuple[int, int], sources=None) -> Scene:
     try:
         model = validate(raw, settings.max_nodes, settings.max_depth)
-        node = build_node(model)
+        node = build_node(model) if sources is None else build_node(model, sources=sources)
     except sdf.SceneError as exc:
-        raise scene_problem(exc, limits=limits(settings)) from None
+        raise scene_problem(_service_messages(exc, settings), limits=limits(settings)) from None
     except (ValueError, ArithmeticError) as exc:
         raise invalid([{"pointer": "/scene", "message": f"the scene cannot be built: {exc}",
                         "kind": "value_error"}]) from None
@@ -73,15 +89,62 @@ def _check_scene(raw: dict, settings: Settings, counted: tuple[int, int]) -> Sce
                  depth=counted[1])
 
 
-async def check_scene(raw: dict, settings: Settings) -> Scene:
-    """Validates ``raw`` under the limits: 413 past node count or depth, 422 with pointers."""
+def has_mesh_nodes(raw) -> bool:
+    """Whether any node of the raw scene is a ``mesh`` (an iterative walk: its depth is checked already).
+
+    >>> has_mesh_nodes({"type": "union", "children": [{"type": "sphere"}, {"type": "mesh", "asset": "x"}]})
+    True
+    """
+    stack = [raw]
+    while stack:
+        value = stack.pop()
+        if isinstance(value, dict):
+            if value.get("type") == "mesh":
+                return True
+            stack.extend(value.values())
+        elif isinstance(value, list):
+            stack.extend(value)
+    return False
+
+
+def _sources(settings: Settings, assets: dict):
+    """What mesh nodes may draw on here: the fetched assets, never a file of the server's own."""
+    try:
+        from sdf.scene import Sources
+    except ImportError:  # pragma: no cover - only before the library's mesh node exists
+        return None
+    return Sources(assets=assets, allow_paths=False, max_triangles=settings.max_asset_triangles)
+
+
+async def _fetch_assets(raw: dict, store: AssetStore | None) -> dict:
+    """The arrays of every asset the raw scene names that ``store`` holds (unknown ones are left
+    out: building the scene then reports each at its pointer); 503 when the store does not answer."""
+    try:
+        from sdf.scene import asset_ids
+    except ImportError:  # pragma: no cover - only before the library's mesh node exists
+        return {}
+    wanted = {i for i in asset_ids(raw) if isinstance(i, str) and ASSET_ID.fullmatch(i)}
+    if not wanted or store is None:
+        return {}
+    try:
+        return await store.arrays(wanted)
+    except Exception as exc:  # noqa: BLE001 - Redis gone
+        raise Problem(503, f"the asset store does not answer ({type(exc).__name__}); retry shortly",
+                      "store-unavailable", headers={"Retry-After": "2"}) from None
+
+
+async def check_scene(raw: dict, settings: Settings, assets: AssetStore | None = None) -> Scene:
+    """Validates ``raw`` under the limits: 413 past node count, depth or triangles, 422 with
+    pointers. The assets it names are fetched from ``assets`` (the app's store)."""
     try:
         counted = check_size(raw, settings.max_nodes, settings.max_depth)
     except sdf.SceneError as exc:
         raise scene_problem(exc, limits=limits(settings)) from None
-    if counted[0] <= INLINE_NODES:
-        return _check_scene(raw, settings, counted)
-    return await run_in_threadpool(_check_scene, raw, settings, counted)
+    meshes = has_mesh_nodes(raw)
+    sources = _sources(settings, await _fetch_assets(raw, assets) if meshes else {})
+    if counted[0] <= INLINE_NODES and not meshes:  # mesh nodes: triangles to read and index, on a thread
+        return _check_scene(raw, settings, counted, sources)
+    return await run_in_threadpool(_check_scene, raw, settings, counted, sources)
 
 
 def resolution_for(requested: int | None, settings: Settings, default: int = DEFAULT_RESOLUTION) -> int:
@@ -135,11 +198,11 @@ def _check_smooth(smooth: int | None, settings: Settings) -> None:
                          errors=[{"pointer": "/smooth", "message": f"at most {limit}", "kind": "limit"}])
 
 
-async def plan_mesh(request: MeshRequest, settings: Settings) -> MeshPlan:
+async def plan_mesh(request: MeshRequest, settings: Settings, assets: AssetStore | None = None) -> MeshPlan:
     """Everything a worker needs to mesh, checked; 413/422 problems otherwise."""
     resolution = resolution_for(request.resolution, settings)
     _check_smooth(request.smooth, settings)
-    scene = await check_scene(request.scene, settings)
+    scene = await check_scene(request.scene, settings, assets)
     bounds = None if request.bounds is None else (request.bounds.min, request.bounds.max)
     _check_bounds(scene, bounds)  # given bounds are finite and ordered already (service.models.Bounds)
     key = content_key("mesh", scene=scene.canonical, resolution=resolution,
@@ -159,13 +222,13 @@ class VerifyPlan:
     key: str  # content address of the request: the cache key
 
 
-async def plan_verify(request: VerifyRequest, settings: Settings) -> VerifyPlan:
+async def plan_verify(request: VerifyRequest, settings: Settings, assets: AssetStore | None = None) -> VerifyPlan:
     """Everything a worker needs to cross-check the booleans, checked; 413/422 problems otherwise.
 
     An unbounded scene without bounds is not an error here: its unbounded booleans are reported
     as not comparable (bounded booleans inside it are checked over their own bounds)."""
     resolution = resolution_for(request.resolution, settings, DEFAULT_VERIFY_RESOLUTION)
-    scene = await check_scene(request.scene, settings)
+    scene = await check_scene(request.scene, settings, assets)
     bounds = None if request.bounds is None else (request.bounds.min, request.bounds.max)
     key = content_key("verify", scene=scene.canonical, resolution=resolution,
                       bounds=None if bounds is None else [list(bounds[0]), list(bounds[1])])

@@ -45,6 +45,10 @@ class Settings(BaseSettings):
     request_timeout_s: float = Field(60.0, gt=0, description="time limit of a request's work")
     job_timeout_s: float = Field(600.0, gt=0, description="time limit of one job's work")
     max_image_size: int = Field(2048, ge=16, description="largest width or height of a /v1/render picture, pixels")
+    max_asset_bytes: int = Field(64 * 1024 * 1024, ge=1024, description="largest mesh file a POST /v1/assets "
+                                 "may upload, bytes")
+    max_asset_triangles: int = Field(2_000_000, ge=1, description="most triangles in one mesh: an uploaded "
+                                     "asset, or a mesh node's inline triangles or file")
 
     # the process pool
     workers: int = Field(default_factory=_default_workers, ge=1, le=256,
@@ -56,6 +60,10 @@ class Settings(BaseSettings):
     cache_bytes: int = Field(256 * 1024 * 1024, ge=0, description="in-process cache budget; 0 = off")
     cache_ttl_s: int = Field(24 * 3600, ge=1, description="lifetime of a cached result in Redis")
     job_ttl_s: int = Field(3600, ge=1, description="how long finished jobs and results are kept")
+    asset_ttl_s: int = Field(7 * 24 * 3600, ge=1, description="how long an uploaded asset is kept (uploading "
+                             "the same file again renews it)")
+    asset_memory_bytes: int = Field(512 * 1024 * 1024, ge=1024 * 1024, description="in-process asset memory: the asset "
+                                    "store itself without Redis; with Redis, the cache of assets read from it")
     job_heartbeat_s: float = Field(5.0, gt=0, le=3600, description="how often a replica records that it is "
                                    "alive (Redis); its unfinished jobs fail after 3 missed beats")
 

@@ -121,6 +121,56 @@ def verify_task(node, resolution, bounds, progress=None) -> dict:
             "timings": {"verify": verified - start, "serialize": time.perf_counter() - verified}}
 
 
+def asset_task(data: bytes, fmt: str, max_triangles: int, progress=None) -> dict:
+    """An uploaded mesh file read and checked (``POST /v1/assets``): its arrays and metadata, or
+    ``{"invalid": message}`` saying what is wrong with it (not a mesh of its format, no triangles,
+    indices out of range, coordinates not finite), or ``{"over": triangles}`` past the limit.
+
+    STL has no shared vertices (each triangle spells out its corners), so its corners are welded
+    where they are bit for bit equal: the same triangles, and ``closed`` then means what it says."""
+    from sdf.io.readers import read_mesh
+    from sdf.mesh.indexed import Mesh
+
+    start = time.perf_counter()
+    try:
+        vertices, faces = read_mesh(data, fmt)
+    except MemoryError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - ValueError, or whatever else a malformed file trips
+        return {"invalid": str(exc) if isinstance(exc, ValueError) else
+                f"not a {fmt} mesh: {type(exc).__name__}: {exc}"}
+    parsed = time.perf_counter()
+    if len(faces) > max_triangles:
+        return {"over": len(faces)}
+    if fmt == "stl":
+        vertices, faces = weld_exact(vertices, faces)
+    mesh = Mesh(vertices, faces, np.zeros_like(vertices))
+    closed = mesh.is_closed()
+    lo, hi = mesh.bounds
+    meta = {"format": fmt, "bytes": len(data), "vertices": len(vertices), "triangles": len(faces),
+            "bounds": {"min": lo.tolist(), "max": hi.tolist()}, "closed": closed,
+            "volume": mesh.volume if closed else None}
+    return {"vertices": mesh.vertices, "faces": mesh.faces.astype(np.int32), "meta": meta,
+            "timings": {"read": parsed - start, "check": time.perf_counter() - parsed}}
+
+
+def weld_exact(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One vertex per distinct position (bitwise), in order of first use; the faces re-indexed.
+
+    >>> v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0], [0, 0, 0], [0, 0, 1]])
+    >>> w, f = weld_exact(v, np.array([[0, 1, 2], [3, 4, 5]]))
+    >>> w.tolist(), f.tolist()
+    ([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [[0, 1, 2], [1, 0, 3]])
+    """
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    rows = v.view(np.dtype((np.void, 24))).ravel()
+    _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")  # keep the order in which positions first appear
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return v[first[order]], rank[inverse.ravel()][faces]
+
+
 def spin_task(seconds: float, progress=None) -> dict:
     """Burns CPU for ``seconds`` (tests and benchmarks of the pool use it)."""
     end = time.monotonic() + seconds
@@ -133,7 +183,7 @@ def spin_task(seconds: float, progress=None) -> dict:
 
 
 TASKS = {"mesh": mesh_task, "render": render_task, "evaluate": evaluate_task, "verify": verify_task,
-         "spin": spin_task}
+         "asset": asset_task, "spin": spin_task}
 
 
 def _die_with_parent() -> None:

@@ -66,7 +66,7 @@ async def evaluate(request: Request, svc: ServicesDep):
     body = await read_model(request, EvaluateRequest, svc.settings.max_body_bytes)
     points = to_points(body.points, svc.settings.max_points)
     timings.lap("parse")
-    scene = await check_scene(body.scene, svc.settings)
+    scene = await check_scene(body.scene, svc.settings, svc.assets)
     timings.lap("validate")
     if len(points) == 0:
         data = b'{"values":[],"gradients":[]}' if body.gradient else b'{"values":[]}'

@@ -6,6 +6,7 @@ from fastapi import APIRouter, Depends, Header, Request
 from fastapi.responses import Response
 
 import sdf
+from service.assets import AssetStore
 from service.body import read_model
 from service.cache import Entry
 from service.cluster import scheduler_for
@@ -87,11 +88,12 @@ async def produce(svc: Services, plan: MeshPlan, timings: Timings) -> tuple[Entr
     return entry, "miss"
 
 
-async def read_plan(request: Request, settings: Settings, timings: Timings) -> MeshPlan:
-    """Body → checked plan, with the parse and validate stages timed."""
+async def read_plan(request: Request, settings: Settings, timings: Timings,
+                    assets: AssetStore | None = None) -> MeshPlan:
+    """Body → checked plan (the assets it names from ``assets``), parse and validate timed."""
     body = await read_model(request, MeshRequest, settings.max_body_bytes)
     timings.lap("parse")
-    plan = await plan_mesh(body, settings)
+    plan = await plan_mesh(body, settings, assets)
     timings.lap("validate")
     return plan
 
@@ -104,7 +106,7 @@ async def mesh(request: Request, svc: ServicesDep, if_none_match: str | None = H
     `X-Mesh-Triangles`, `Server-Timing` and an `ETag` that depends only on the canonical request
     (key order and default values do not change it)."""
     timings = Timings()
-    plan = await read_plan(request, svc.settings, timings)
+    plan = await read_plan(request, svc.settings, timings, svc.assets)
     etag = etag_of(plan.key)
     if matches(if_none_match, etag):
         return not_modified(etag)

@@ -42,5 +42,5 @@ async def validate(request: Request, svc: ServicesDep):
     warnings; or a 422 problem whose `errors` point into the scene."""
     settings = svc.settings
     body = await read_model(request, ValidateRequest, settings.max_body_bytes)
-    scene = await check_scene(body.scene, settings)
+    scene = await check_scene(body.scene, settings, svc.assets)
     return JSONResponse(report(scene))

@@ -34,7 +34,7 @@ async def verify(request: Request, svc: ServicesDep):
     timings = Timings()
     body = await read_model(request, VerifyRequest, svc.settings.max_body_bytes)
     timings.lap("parse")
-    plan = await plan_verify(body, svc.settings)
+    plan = await plan_verify(body, svc.settings, svc.assets)
     timings.lap("validate")
     cached = await svc.cache.get(plan.key)
     timings.lap("cache", "hit" if cached else "miss")
