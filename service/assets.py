@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
+from starlette.concurrency import run_in_threadpool
 
 if TYPE_CHECKING:
     from redis.asyncio import Redis
@@ -36,6 +37,7 @@ ID = re.compile(r"sha256:[0-9a-f]{64}")
 PREFIX = "sdf:asset:"
 _MAGIC = b"SDFA\x01"
 _HEAD = struct.Struct("<5sQQ")  # magic, vertex count, face count
+INLINE_BYTES = 1 << 20  # pack and unpack larger assets on a thread
 # the media types of SPEC 3 that a mesh file may be uploaded as (sdf.io.readers.MEDIA_FORMATS)
 MEDIA_FORMATS = {"model/stl": "stl", "model/obj": "obj", "application/ply": "ply", "model/x-off": "off",
                  "model/gltf-binary": "glb"}
@@ -89,6 +91,13 @@ def frozen(asset: Asset) -> Asset:
     for array in (asset.vertices, asset.faces):
         array.flags.writeable = False
     return asset
+
+
+async def _off_loop(function, *args, size: int):
+    """``function(*args)``, on a thread when ``size`` bytes make it long enough to stall the loop."""
+    if size <= INLINE_BYTES:
+        return function(*args)
+    return await run_in_threadpool(function, *args)
 
 
 class TooLarge(Exception):
@@ -229,8 +238,9 @@ class RedisAssetStore:
 
     async def put(self, asset: Asset) -> None:
         meta_key, data_key = self._keys(asset.meta["id"])
+        data = await _off_loop(pack, asset.vertices, asset.faces, size=asset.nbytes)
         async with self._redis.pipeline(transaction=True) as pipe:
-            pipe.set(data_key, pack(asset.vertices, asset.faces), ex=self._ttl)
+            pipe.set(data_key, data, ex=self._ttl)
             pipe.set(meta_key, json.dumps(asset.meta, separators=(",", ":")), ex=self._ttl)
             await pipe.execute()
         self._recent.put(frozen(asset), self._clock() + self._ttl)
@@ -252,7 +262,7 @@ class RedisAssetStore:
                 meta, data, pttl = await pipe.execute()
             if meta is None or data is None:
                 continue
-            vertices, faces = unpack(data)
+            vertices, faces = await _off_loop(unpack, data, size=len(data))
             asset = Asset(json.loads(meta), vertices, faces)
             if pttl and pttl > 0:  # forget it here no later than Redis does
                 self._recent.put(asset, self._clock() + pttl / 1000)

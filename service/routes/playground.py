@@ -18,6 +18,7 @@ from fastapi import APIRouter
 from fastapi.responses import HTMLResponse, JSONResponse
 
 import sdf
+from service.assets import media_formats
 from service.catalogue import example_files
 from service.deps import ServicesDep
 
@@ -63,6 +64,8 @@ async def config(svc: ServicesDep):
         "job_resolution": settings.playground_job_resolution,
         "api_key_required": settings.api_key is not None,
         "formats": list(sdf.EXPORTERS),
+        "asset_media_types": media_formats(),  # what a mesh file may be uploaded as (POST /v1/assets)
+        "max_asset_bytes": settings.max_asset_bytes,
         "default_example": DEFAULT_EXAMPLE if DEFAULT_EXAMPLE in files else next(iter(files), None),
         "examples": examples,
     }, headers={"Cache-Control": "no-cache"})

@@ -1,4 +1,5 @@
-// Calls to this server only (relative URLs): /v1/mesh, or /v1/jobs + polling for long work.
+// Calls to this server only (relative URLs): /v1/mesh, or /v1/jobs + polling for long work;
+// /v1/assets for an uploaded mesh file.
 // Every answer that is not a file becomes an ApiError carrying the problem+json body.
 
 const KEY = "sdf-playground-api-key";
@@ -93,4 +94,12 @@ export async function job(body, { signal, onProgress } = {}) {
     await sleep(POLL_MS, signal);
   }
   return { ...(await asFile(await call(`${location}/result`, { headers: headers(false), signal }))), job: created.id };
+}
+
+// POST /v1/assets: the file's bytes as its media type -> {id, vertices, triangles, closed, volume, …}.
+export async function uploadAsset(file, mediaType, { signal } = {}) {
+  const response = await call("/v1/assets", {
+    method: "POST", headers: { ...headers(false), "Content-Type": mediaType }, body: file, signal,
+  });
+  return response.json();
 }

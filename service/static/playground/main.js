@@ -1,5 +1,5 @@
 // The playground's wiring: gallery -> editor -> /v1/mesh (or /v1/jobs past a resolution) ->
-// viewer and stats; download buttons; the API key field. The page's state is mirrored on
+// viewer and stats; download buttons; the API key field; mesh files (button or drop) -> /v1/assets. The page's state is mirrored on
 // <body data-state="busy|done|error" data-results="n"> so that people and tests can tell.
 
 import * as api from "./api.js";
@@ -158,6 +158,85 @@ function load(entry) {
   run();
 }
 
+// A mesh file (the button, or dropped anywhere on the page) is uploaded to /v1/assets and becomes
+// {"type": "mesh", "asset": id}: it replaces the scene (what dropping a file means: show me this),
+// or, with "add" checked, joins the current scene in a union (the request's other keys are kept).
+function mediaTypeOf(name) {
+  const ext = name.toLowerCase().split(".").pop();
+  return Object.entries(cfg.asset_media_types).find(([, format]) => format === ext)?.[0] ?? null;
+}
+
+async function uploadMesh(file) {
+  const media = mediaTypeOf(file.name);
+  const known = Object.values(cfg.asset_media_types).map((f) => `.${f}`).join(", ");
+  if (!media) {
+    setState("error", `${file.name}: not a mesh file this server reads (${known})`);
+    return;
+  }
+  setState("busy", `uploading ${file.name}…`);
+  let asset;
+  try {
+    asset = await api.uploadAsset(file, media);
+  } catch (err) {
+    if (err instanceof api.ApiError) {
+      if (err.status === 401) $("key-box").hidden = false;
+      setState("error", `${file.name}: ${err.status} ${err.problem.title || ""}: ${err.problem.detail || ""}`);
+    } else {
+      setState("error", `${file.name}: ${err.message || err}`);
+    }
+    return;
+  }
+  const node = { type: "mesh", asset: asset.id };
+  const current = editor.refresh() ? editor.request() : null;
+  let doc = node;
+  if ($("mesh-add").checked && current?.scene) {
+    const scene = { type: "union", children: [current.scene, node] };
+    doc = editor.parsed.prefix ? scene : { ...current, scene };
+  }
+  editor.text = pretty(doc);
+  $("asset-note").textContent = `${file.name}: ${asset.triangles.toLocaleString("en")} triangles, ` +
+    (asset.closed ? `closed, volume ${asset.volume.toPrecision(4)}`
+      : "open (its inside: where the winding number is above ½)");
+  example = file.name.replace(/\.[^.]*$/, "") || "mesh";
+  for (const b of $("gallery").children) b.classList.remove("current");
+  frameNext = true;
+  run();
+}
+
+function acceptDrops() {
+  let depth = 0;
+  const files = (e) => Array.from(e.dataTransfer?.types || []).includes("Files");
+  document.addEventListener("dragenter", (e) => {
+    if (!files(e)) return;
+    e.preventDefault();
+    depth += 1;
+    $("drop").hidden = false;
+  });
+  document.addEventListener("dragover", (e) => {
+    if (!files(e)) return;
+    e.preventDefault();
+    e.dataTransfer.dropEffect = "copy";
+  });
+  document.addEventListener("dragleave", (e) => {
+    if (!files(e)) return;
+    depth = Math.max(0, depth - 1);
+    if (!depth) $("drop").hidden = true;
+  });
+  document.addEventListener("drop", (e) => {
+    if (!files(e)) return;
+    e.preventDefault();
+    depth = 0;
+    $("drop").hidden = true;
+    const file = e.dataTransfer.files[0];
+    if (file) uploadMesh(file);
+  });
+  $("mesh-file").addEventListener("change", () => {
+    const file = $("mesh-file").files[0];
+    $("mesh-file").value = "";
+    if (file) uploadMesh(file);
+  });
+}
+
 function schedule() {
   clearTimeout(timer);
   if ($("auto").checked) timer = setTimeout(run, AUTO_DELAY_MS);
@@ -198,6 +277,7 @@ async function start() {
   $("resolution").addEventListener("change", () => { setResolution(resolution()); run(); });
   $("wireframe").addEventListener("change", () => { viewer.wireframe = $("wireframe").checked; });
   $("reset-view").addEventListener("click", () => viewer.frame());
+  acceptDrops();
   const first = cfg.examples.find((e) => e.name === cfg.default_example) || cfg.examples[0];
   if (first) load(first);
   else {
