@@ -14,6 +14,7 @@ from itertools import product
 import numpy as np
 
 from sdf import nodes as n
+from sdf.nodes.graded import is_graded
 from sdf.nodes.warps import AXIS_INDEX, taper_scale
 
 Box = tuple[np.ndarray, np.ndarray]
@@ -186,13 +187,18 @@ def _morph(node: n.Morph, pad=0.0):
 
 
 @bounds.register
-def _shell(node: n.Shell, pad=0.0):
-    return bounds(node.child, pad + node.thickness * 0.5)
+def _shell(node: n.Shell, pad=0.0):  # a graded thickness: its largest value (f ≥ |c| − T/2)
+    return bounds(node.child, pad + _largest(node.thickness) * 0.5)
 
 
 @bounds.register
-def _offset(node: n.Offset, pad=0.0):
-    return bounds(node.child, pad + node.distance)
+def _offset(node: n.Offset, pad=0.0):  # a graded distance: its largest value (f ≥ c − D)
+    return bounds(node.child, pad + _largest(node.distance))
+
+
+def _largest(value) -> float:
+    """A parameter's largest value: the number, or the larger end of its map."""
+    return value.high if is_graded(value) else value
 
 
 def transform_points(node: n.Transform, q: np.ndarray) -> np.ndarray:

@@ -27,9 +27,11 @@ from sdf.eval.point import (
     chunk_size,
     evaluate,
     field,
+    graded_lattice,
     lattice_trig,
     reduce_min,
 )
+from sdf.nodes.graded import is_graded
 from sdf.nodes.lattices import LATTICE_GRADIENT
 from sdf.nodes.warps import AXIS_INDEX
 
@@ -226,6 +228,8 @@ def _lattice_function_gradient(node: n.Lattice, x, y, z) -> tuple[np.ndarray, np
 
 @_vg.register
 def _lattice(node: n.Lattice, p, eps):
+    if node.graded:
+        return _graded_lattice(node, p, eps)
     w = TAU / node.period
     g, grad = _lattice_function_gradient(node, w * p[:, 0], w * p[:, 1], w * p[:, 2])
     f = (g - node.offset) / (LATTICE_GRADIENT[type(node)] * w)  # as sdf.evaluate's _lattice
@@ -233,6 +237,38 @@ def _lattice(node: n.Lattice, p, eps):
     if node.thickness > 0:
         return np.abs(f) - node.thickness * 0.5, grad * np.where(f < 0, -1.0, 1.0)[:, None]
     return f, grad
+
+
+def _parameter_vg(value, p, eps):
+    """A parameter at the points and its gradient (None for a plain number): the chain rule
+    through the map, dP = P'(f)·∇f."""
+    if not is_graded(value):
+        return value, None
+    f, g = _vg(value.field, p, eps)
+    return value.at(f), value.derivative(f)[:, None] * g
+
+
+def _graded_lattice(node: n.Lattice, p, eps):
+    """f = P·(g(θ) − O)/(2π·LG) with θ = 2πp/P and ∇g taken in the angles:
+    ∇f = ∇g/LG + ∇P·((g − O) − θ·∇g)/(2π·LG) − ∇O·P/(2π·LG); a sheet: ±∇f − ∇T/2."""
+    (period, d_period), (thickness, d_thickness), (offset, d_offset) = (
+        _parameter_vg(k, p, eps) for k in (node.period, node.thickness, node.offset))
+    value = graded_lattice(node, p, period, thickness, offset)  # the field, bit for bit
+    w = TAU / np.asarray(period, dtype=np.float64)
+    theta = p * (w[:, None] if w.ndim else w)
+    g, grad = _lattice_function_gradient(node, theta[:, 0], theta[:, 1], theta[:, 2])
+    scale = LATTICE_GRADIENT[type(node)]
+    out = grad / scale
+    if d_period is not None:
+        out = out + d_period * (((g - offset) - _dot(theta, grad)) / (TAU * scale))[:, None]
+    if d_offset is not None:
+        out = out - d_offset * (np.asarray(period, dtype=np.float64) / (TAU * scale))[..., None]
+    sheet = np.broadcast_to(np.asarray(thickness) > 0, (len(p),))
+    network = (g - offset) / (scale * w)  # f before the sheet's |·|, as evaluate computes it
+    out = np.where(sheet[:, None], out * np.where(network < 0, -1.0, 1.0)[:, None], out)
+    if d_thickness is not None:
+        out = out - np.where(sheet[:, None], 0.5 * d_thickness, 0.0)
+    return value, out
 
 
 # --- operators --------------------------------------------------------------------------------
@@ -304,12 +340,18 @@ def _complement(node: n.Complement, p, eps):
 @_vg.register
 def _offset(node: n.Offset, p, eps):
     f, g = _vg(node.child, p, eps)
+    if is_graded(node.distance):
+        distance, d_distance = _parameter_vg(node.distance, p, eps)
+        return f - distance, g - d_distance  # as sdf.evaluate's _offset (float64 here)
     return f - node.distance, g
 
 
 @_vg.register
 def _shell(node: n.Shell, p, eps):
     f, g = _vg(node.child, p, eps)
+    if is_graded(node.thickness):
+        thickness, d_thickness = _parameter_vg(node.thickness, p, eps)
+        return np.abs(f) - thickness * 0.5, g * np.where(f < 0, -1.0, 1.0)[:, None] - 0.5 * d_thickness
     return np.abs(f) - node.thickness * 0.5, g * np.where(f < 0, -1.0, 1.0)[:, None]
 
 

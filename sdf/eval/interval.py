@@ -18,7 +18,15 @@ from sdf import nodes as n
 from sdf.eval.batch import BATCH_EVALUATORS, batched_values
 from sdf.eval.curves import closest_distance
 from sdf.eval.kernels import kernel_value
-from sdf.eval.point import field, lattice_error, superellipsoid_gauge
+from sdf.eval.point import (
+    LATTICE_G_ERROR,
+    TAU,
+    field,
+    lattice_error,
+    lattice_function,
+    superellipsoid_gauge,
+)
+from sdf.nodes.graded import is_graded
 from sdf.nodes.lattices import LATTICE_GRADIENT
 from sdf.nodes.warps import AXIS_INDEX, TAPER_MIN_SCALE, repeat_cell, repeat_range
 
@@ -61,9 +69,61 @@ def _exact(node: n.Sphere | n.Box | n.Cylinder | n.Cone | n.Capsule | n.Torus | 
 
 @_interval.register
 def _lattice(node: n.Lattice, center, half):
+    if node.graded:
+        return graded_lattice_interval(node, center, half)
     lo, hi = _lipschitz_interval(node, center, half, math.sqrt(3.0) / LATTICE_GRADIENT[type(node)])
     slack = 2.0 * lattice_error(node)  # the centre's and any point's rounding (float32 trig)
     return lo - slack, hi + slack
+
+
+def parameter_range(value, center, half):
+    """Range of a node's parameter over each box: the number itself (twice), or its map's range
+    from the interval of the map's field (``Graded.over``: the map is monotone in f)."""
+    if not is_graded(value):
+        return value, value
+    return value.over(*_interval(value.field, center, half))
+
+
+# Bounds of |g| for the three lattices by the triangle inequality (each term a product of sines
+# and cosines), plus the float32 trig error; the exact maxima are 1.5, 3 and √2.
+LATTICE_G_BOUND = {n.Gyroid: 3.0, n.SchwarzP: 3.0, n.Diamond: 4.0}
+ANGLE_SLACK = 1e-12  # relative slack on the angle box (the rounding of w·x in float64)
+
+
+def graded_lattice_interval(node: n.Lattice, center, half) -> Interval:
+    """A graded lattice over boxes: with P ∈ [P₀, P₁], the angles θ = 2πx/P of the box lie in a
+    box of angles (interval division), over which g is bounded by its slope √3 from the centre
+    (and by LATTICE_G_BOUND); then f = P·(g − O)/(2π·LG) by interval products, and the sheet
+    |f| − T/2 where T can be > 0, the network f where T can be 0."""
+    (p_lo, p_hi), (t_lo, t_hi), (o_lo, o_hi) = (
+        parameter_range(k, center, half) for k in (node.period, node.thickness, node.offset))
+    tiny = np.finfo(np.float64).tiny
+    w_lo = (TAU / np.maximum(p_hi, tiny))[..., None] if np.ndim(p_hi) else TAU / p_hi
+    w_hi = (TAU / np.maximum(p_lo, tiny))[..., None] if np.ndim(p_lo) else TAU / p_lo
+    x_lo, x_hi = center - half, center + half
+    ends = np.stack([x_lo * w_lo, x_lo * w_hi, x_hi * w_lo, x_hi * w_hi])
+    a_lo, a_hi = ends.min(axis=0), ends.max(axis=0)
+    a_mid, a_half = (a_lo + a_hi) * 0.5, (a_hi - a_lo) * 0.5 + ANGLE_SLACK * np.abs(ends).max(axis=0)
+    g = lattice_function(node, a_mid[:, 0], a_mid[:, 1], a_mid[:, 2])
+    reach = math.sqrt(3.0) * np.sqrt(np.einsum("ij,ij->i", a_half, a_half))
+    error = LATTICE_G_ERROR[type(node)]
+    bound = LATTICE_G_BOUND[type(node)] + error
+    g_lo = np.maximum(g - reach - 2.0 * error, -bound)  # the centre's and any point's rounding
+    g_hi = np.minimum(g + reach + 2.0 * error, bound)
+    d_lo, d_hi = g_lo - o_hi, g_hi - o_lo  # g − O; then times P/(2π·LG) > 0
+    s_lo, s_hi = (np.asarray(p_lo) / (TAU * LATTICE_GRADIENT[type(node)]),
+                  np.asarray(p_hi) / (TAU * LATTICE_GRADIENT[type(node)]))
+    f_lo = np.minimum(d_lo * s_lo, d_lo * s_hi)
+    f_hi = np.maximum(d_hi * s_lo, d_hi * s_hi)
+    pad = 1e-12 * (np.abs(f_lo) + np.abs(f_hi))  # the rounding of the point's own arithmetic
+    f_lo, f_hi = f_lo - pad, f_hi + pad
+    if not np.any(np.asarray(t_hi) > 0):
+        return f_lo, f_hi
+    a_lo, a_hi = _abs_range(f_lo, f_hi)
+    sheet_lo, sheet_hi = a_lo - np.asarray(t_hi) * 0.5, a_hi - np.asarray(t_lo) * 0.5
+    network = np.asarray(t_lo) <= 0  # T can be 0 here: the network f as well
+    return (np.where(network, np.minimum(sheet_lo, f_lo), sheet_lo),
+            np.where(network, np.maximum(sheet_hi, f_hi), sheet_hi))
 
 
 def _abs_range(lo, hi) -> Interval:
@@ -186,12 +246,18 @@ def _morph(node: n.Morph, center, half):
 @_interval.register
 def _shell(node: n.Shell, center, half):
     lo, hi = _abs_range(*_interval(node.child, center, half))
+    if is_graded(node.thickness):
+        t_lo, t_hi = parameter_range(node.thickness, center, half)
+        return lo - t_hi * 0.5, hi - t_lo * 0.5
     return lo - node.thickness * 0.5, hi - node.thickness * 0.5
 
 
 @_interval.register
 def _offset(node: n.Offset, center, half):
     lo, hi = _interval(node.child, center, half)
+    if is_graded(node.distance):
+        d_lo, d_hi = parameter_range(node.distance, center, half)
+        return lo - d_hi, hi - d_lo
     return lo - node.distance, hi - node.distance
 
 

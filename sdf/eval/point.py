@@ -18,6 +18,7 @@ from sdf import nodes as n
 from sdf.eval.batch import batched_values, capsules, spheres
 from sdf.eval.curves import skeleton_distance, skeleton_ratio
 from sdf.eval.kernels import kernel_value
+from sdf.nodes.graded import is_graded
 from sdf.nodes.lattices import LATTICE_GRADIENT
 from sdf.nodes.warps import AXIS_INDEX, repeat_cell, repeat_range, taper_scale
 
@@ -230,10 +231,40 @@ def lattice_function(node: n.Lattice, x, y, z):
 
 @field.register
 def _lattice(node: n.Lattice, p):
+    if node.graded:
+        return graded_lattice(node, p, *(parameter(k, p) for k in (node.period, node.thickness,
+                                                                   node.offset)))
     w = TAU / node.period
     g = lattice_function(node, w * p[:, 0], w * p[:, 1], w * p[:, 2])
     f = (g - node.offset) / (LATTICE_GRADIENT[type(node)] * w)
     return np.abs(f) - node.thickness * 0.5 if node.thickness > 0 else f
+
+
+# --- graded parameters (SPEC §6.2) ----------------------------------------------------------
+
+
+def parameter(value, p: np.ndarray):
+    """A node's parameter at the points: the number itself, or its map's value at each (float64)."""
+    return value.at(field(value.field, p)) if is_graded(value) else value
+
+
+def _in(x, like: np.ndarray):
+    """A per-point float64 parameter in the dtype of ``like``, the array it meets, as numpy casts
+    a Python float operand (so a graded node rounds exactly as the uniform one with that point's
+    value)."""
+    return x.astype(like.dtype, copy=False) if isinstance(x, np.ndarray) else x
+
+
+def graded_lattice(node: n.Lattice, p, period, thickness, offset):
+    """The lattice with per-point keys: at each point, bit for bit the uniform lattice's value
+    with that point's keys (the same operations, elementwise)."""
+    w = TAU / period
+    wp = _in(w, p)
+    g = lattice_function(node, wp * p[:, 0], wp * p[:, 1], wp * p[:, 2])
+    f = (g - _in(offset, g)) / _in(LATTICE_GRADIENT[type(node)] * w, g)
+    if not is_graded(node.thickness):
+        return np.abs(f) - node.thickness * 0.5 if node.thickness > 0 else f
+    return np.where(thickness > 0, np.abs(f) - _in(thickness * 0.5, f), f)
 
 
 # --- skeletons and blends ---------------------------------------------------------------------
@@ -323,11 +354,17 @@ def _morph(node: n.Morph, p):
 
 @field.register
 def _shell(node: n.Shell, p):
+    if is_graded(node.thickness):
+        f = np.abs(field(node.child, p))
+        return f - _in(parameter(node.thickness, p) * 0.5, f)
     return np.abs(field(node.child, p)) - node.thickness * 0.5
 
 
 @field.register
 def _offset(node: n.Offset, p):
+    if is_graded(node.distance):
+        f = field(node.child, p)
+        return f - _in(parameter(node.distance, p), f)
     return field(node.child, p) - node.distance
 
 

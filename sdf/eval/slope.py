@@ -14,7 +14,10 @@ import numpy as np
 
 from sdf import nodes as n
 from sdf.eval.bounds import bounds, radial_extent
+from sdf.eval.interval import LATTICE_G_BOUND
 from sdf.eval.kernels import MAX_SLOPE, kernel_value
+from sdf.eval.point import TAU
+from sdf.nodes.graded import is_graded
 from sdf.nodes.lattices import LATTICE_GRADIENT
 from sdf.nodes.warps import TAPER_MIN_SCALE
 
@@ -39,7 +42,53 @@ def _superellipsoid(node: n.Superellipsoid):
 
 @lipschitz.register
 def _lattice(node: n.Lattice):
+    if node.graded:
+        return graded_lattice_slope(node)
     return math.sqrt(3.0) / LATTICE_GRADIENT[type(node)]
+
+
+def map_slope(value) -> float:
+    """Bound of |∇P| for a parameter: 0 for a number, |v − u|/|b − a| × the map field's slope
+    (the clamp is 1-Lipschitz); inf when the map's slope is unknown."""
+    if not is_graded(value):
+        return 0.0
+    slope = lipschitz(value.field)
+    return value.gain * slope if value.gain > 0 else 0.0
+
+
+def _high(value) -> float:
+    return value.high if is_graded(value) else value
+
+
+def _low(value) -> float:
+    return value.low if is_graded(value) else value
+
+
+def graded_lattice_slope(node: n.Lattice) -> float:
+    """|∇f| for f = P·(g(θ) − O)/(2π·LG), θ = 2πp/P (sdf.eval.gradient._graded_lattice):
+    ≤ √3/LG · (1 + |∇P|·|p|/P) + |∇P|·(|g| + |O|)/(2π·LG) + P·|∇O|/(2π·LG) + |∇T|/2.
+
+    |p| is bounded where ∇P can be non-zero, where the period map is not clamped: there its
+    field is below max(a, b), inside bounds(map field, max(a, b)) (inf if that is unbounded).
+    A graded thickness that can be both 0 and positive switches between network and sheet, a
+    jump: inf.
+    """
+    scale = LATTICE_GRADIENT[type(node)]
+    thickness = node.thickness
+    if is_graded(thickness) and thickness.low <= 0 < thickness.high:
+        return math.inf
+    s_period, s_thickness, s_offset = (map_slope(k) for k in (node.period, thickness, node.offset))
+    slope = math.sqrt(3.0) / scale + 0.5 * s_thickness + _high(node.period) * s_offset / (TAU * scale)
+    if s_period > 0:
+        period = node.period
+        box = bounds(period.field, max(period.a, period.b))
+        if box is None:
+            return math.inf
+        reach = float(np.linalg.norm(np.maximum(np.abs(box[0]), np.abs(box[1]))))
+        top = max(abs(_low(node.offset)), abs(_high(node.offset)))
+        slope += s_period * (math.sqrt(3.0) * reach / (period.low * scale)
+                             + (LATTICE_G_BOUND[type(node)] + top) / (TAU * scale))
+    return slope if math.isfinite(slope) else math.inf
 
 
 @lipschitz.register
@@ -75,8 +124,18 @@ def _booleans(node: n.Union | n.Intersection | n.Difference):
 
 
 @lipschitz.register
-def _pass_through(node: n.Complement | n.Shell | n.Offset | n.Transform | n.Mirror | n.Repeat):
+def _pass_through(node: n.Complement | n.Transform | n.Mirror | n.Repeat):
     return lipschitz(node.child)
+
+
+@lipschitz.register
+def _shell(node: n.Shell):
+    return lipschitz(node.child) + 0.5 * map_slope(node.thickness)  # |c| − T/2
+
+
+@lipschitz.register
+def _offset(node: n.Offset):
+    return lipschitz(node.child) + map_slope(node.distance)  # c − D
 
 
 @lipschitz.register

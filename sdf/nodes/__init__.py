@@ -6,6 +6,7 @@ one small function per evaluator.
 """
 
 from sdf.nodes.base import Node, Vec3
+from sdf.nodes.graded import Graded
 from sdf.nodes.lattices import Diamond, Gyroid, Lattice, SchwarzP
 from sdf.nodes.operators import (
     Complement,
@@ -32,7 +33,7 @@ from sdf.nodes.warps import Bend, Mirror, Repeat, Taper, Transform, Twist
 
 __all__ = [
     "Bend", "Blend", "Box", "Capsule", "Complement", "Cone", "Cylinder", "Diamond", "Difference",
-    "Ellipsoid", "Gyroid", "Intersection", "Lattice", "Mirror", "Morph", "Node", "Offset", "Plane",
+    "Ellipsoid", "Graded", "Gyroid", "Intersection", "Lattice", "Mirror", "Morph", "Node", "Offset", "Plane",
     "Repeat", "SchwarzP", "Shell", "Skeleton", "Sphere", "Superellipsoid", "Taper", "Torus",
     "Transform", "Twist", "Union", "Vec3",
 ]

@@ -7,6 +7,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sdf.nodes.graded import Graded
+
 if TYPE_CHECKING:
     from sdf.mesh.indexed import Mesh
 
@@ -37,12 +39,19 @@ class Node:
         return evaluate(self, points)
 
     def children_nodes(self) -> tuple[Node, ...]:
-        """The direct child nodes, in order (empty for primitives)."""
+        """The direct child nodes, in order (empty for primitives), then the nodes of graded
+        parameters (``map_nodes``): tree walks (sizes, costs) see every node evaluated."""
+        maps = self.map_nodes()
         if hasattr(self, "children"):
-            return tuple(self.children)
+            return (*self.children, *maps)
         if hasattr(self, "child"):
-            return (self.child,)
-        return ()
+            return (self.child, *maps)
+        return maps
+
+    def map_nodes(self) -> tuple[Node, ...]:
+        """The nodes whose fields drive this node's graded parameters (SPEC §6.2), in key order:
+        evaluated for their values only, never part of the shape."""
+        return tuple(v.field for v in self.__dict__.values() if type(v) is Graded)
 
     def mesh(self, resolution: int = 128, bounds=None, method: str = "auto", **options) -> Mesh:
         """Polygonize this node; see :func:`sdf.mesh`."""

@@ -3,16 +3,23 @@
 from dataclasses import dataclass
 
 from sdf.nodes.base import Node
+from sdf.nodes.graded import Graded
 
 
 @dataclass(frozen=True, eq=False)
 class Lattice(Node):
     """Common keys. The field is (g − offset)/gradient_scale, so it is close to a distance near
-    the surface; with thickness > 0 it becomes the sheet |·| − thickness/2."""
+    the surface; with thickness > 0 it becomes the sheet |·| − thickness/2. Each key may be
+    graded (a ``Graded`` map): the value at p is then the uniform lattice's with the keys at p."""
 
-    period: float  # length of one cell
-    thickness: float = 0.0  # 0: the network g < offset; > 0: a wall of about this thickness
-    offset: float = 0.0  # level of g that is the surface
+    period: float | Graded  # length of one cell
+    thickness: float | Graded = 0.0  # 0: the network g < offset; > 0: a wall of about this thickness
+    offset: float | Graded = 0.0  # level of g that is the surface
+
+    @property
+    def graded(self) -> bool:
+        """Whether any key is a map (else the uniform lattice's own, faster path)."""
+        return type(self.period) is Graded or type(self.thickness) is Graded or type(self.offset) is Graded
 
 
 @dataclass(frozen=True, eq=False)

@@ -3,6 +3,7 @@
 from dataclasses import dataclass
 
 from sdf.nodes.base import Node
+from sdf.nodes.graded import Graded
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,10 +38,10 @@ class Morph(Node):
 @dataclass(frozen=True, eq=False)
 class Shell(Node):
     child: Node
-    thickness: float  # wall width, centred on the child's surface
+    thickness: float | Graded  # wall width, centred on the child's surface
 
 
 @dataclass(frozen=True, eq=False)
 class Offset(Node):
     child: Node
-    distance: float  # positive grows, negative shrinks
+    distance: float | Graded  # positive grows, negative shrinks
