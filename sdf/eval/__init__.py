@@ -17,6 +17,7 @@ from collections.abc import Callable, Mapping
 from typing import NamedTuple
 
 from sdf import nodes as n
+from sdf.eval import triangles as _triangles  # noqa: F401  (registers TriangleMesh's rules)
 from sdf.eval.batch import BATCH_EVALUATORS
 from sdf.eval.bounds import bounds
 from sdf.eval.gradient import _vg, gradient
@@ -50,7 +51,7 @@ class Registry(NamedTuple):
 
 # The node types in three groups, for the registries that leave whole groups to a fallback.
 _LEAVES = (n.Sphere, n.Ellipsoid, n.Box, n.Cylinder, n.Cone, n.Capsule, n.Torus, n.Plane,
-           n.Superellipsoid, n.Gyroid, n.SchwarzP, n.Diamond, n.Skeleton)  # no children
+           n.Superellipsoid, n.Gyroid, n.SchwarzP, n.Diamond, n.Skeleton, n.TriangleMesh)  # no children
 _NARY = (n.Blend, n.Union, n.Intersection, n.Difference)  # any number of children
 _FIXED = (n.Complement, n.Morph, n.Shell, n.Offset, n.Transform, n.Twist, n.Bend, n.Taper, n.Mirror,
           n.Repeat)  # one child (morph: exactly two)

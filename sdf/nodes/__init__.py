@@ -29,11 +29,12 @@ from sdf.nodes.primitives import (
     Torus,
 )
 from sdf.nodes.skeletal import Blend, Skeleton
+from sdf.nodes.triangles import TriangleMesh
 from sdf.nodes.warps import Bend, Mirror, Repeat, Taper, Transform, Twist
 
 __all__ = [
     "Bend", "Blend", "Box", "Capsule", "Complement", "Cone", "Cylinder", "Diamond", "Difference",
     "Ellipsoid", "Graded", "Gyroid", "Intersection", "Lattice", "Mirror", "Morph", "Node", "Offset", "Plane",
     "Repeat", "SchwarzP", "Shell", "Skeleton", "Sphere", "Superellipsoid", "Taper", "Torus",
-    "Transform", "Twist", "Union", "Vec3",
+    "Transform", "TriangleMesh", "Twist", "Union", "Vec3",
 ]

@@ -16,7 +16,7 @@ from pydantic import ValidationError
 
 from sdf import nodes as n
 from sdf.errors import SceneError, pointer
-from sdf.scene.build import build_node
+from sdf.scene.build import Sources, build_node
 from sdf.scene.models import (
     MAX_BEZIER_POINTS,
     MODELS,
@@ -30,11 +30,10 @@ from sdf.scene.models import (
 MAX_NODES = 10_000
 MAX_DEPTH = 128
 MAX_ERRORS = 100  # problems listed in one SceneError; the rest are counted
-MAP_KEYS = ("field", "from", "to")  # a graded parameter's keys (models.FieldMap), for pointers
 
 __all__ = [
     "MAX_BEZIER_POINTS", "MAX_DEPTH", "MAX_ERRORS", "MAX_NODES", "MODELS", "NODE_TYPES", "NodeModel",
-    "Rotation", "SceneNode", "check_size", "load", "validate",
+    "Rotation", "SceneNode", "Sources", "asset_ids", "check_size", "load", "validate",
 ]
 
 def _read(scene) -> Any:
@@ -92,10 +91,6 @@ def check_size(raw: Any, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH)
         if isinstance(obj.get("children"), list):
             for i, c in enumerate(obj["children"]):
                 stack.append((c, depth + 1, path + ("children", i)))
-        for key, value in obj.items():  # the node of a graded parameter's map (SPEC §6.2)
-            if key not in ("child", "children") and isinstance(value, dict) and isinstance(
-                    value.get("field"), dict):
-                stack.append((value["field"], depth + 1, path + (key, "field")))
     return count, deepest
 
 
@@ -113,8 +108,7 @@ def _data_path(raw: Any, loc: tuple) -> list:
             if not tagged and part == node_type and part in MODELS:
                 tagged = True  # the discriminator's tag comes first, before any key of the node
                 continue
-            if part not in here and not (node_type in MODELS and part in MODELS[node_type].model_fields
-                                         or node_type is None and part in MAP_KEYS):
+            if part not in here and not (node_type in MODELS and part in MODELS[node_type].model_fields):
                 continue
         elif isinstance(part, str) and not isinstance(here, dict):
             continue  # a union tag applied to a number or a list
@@ -150,11 +144,15 @@ def _message(error: dict) -> str:
     return msg
 
 
-def validate(raw: Any, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH) -> NodeModel:
-    """Validates raw JSON data into the scene models; raises SceneError listing every problem."""
+def validate(raw: Any, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH,
+             sources: Sources | None = None) -> NodeModel:
+    """Validates raw JSON data into the scene models; raises SceneError listing every problem.
+
+    Each ``mesh`` node's source is resolved here, with ``sources`` (assets, whether paths may be
+    read, the triangle limit; the defaults of :class:`Sources` without it)."""
     check_size(raw, max_nodes, max_depth)
     try:
-        return SCENE_ADAPTER.validate_python(raw)
+        return SCENE_ADAPTER.validate_python(raw, context={"sources": sources or Sources()})
     except ValidationError as exc:
         errors = [{"pointer": pointer(_data_path(raw, e["loc"])), "message": _message(e), "kind": e["type"]}
                   for e in exc.errors(include_url=False)[:MAX_ERRORS]]
@@ -166,7 +164,28 @@ def validate(raw: Any, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH) -
         raise SceneError.single([], "the scene is nested too deeply", "too_deep") from None
 
 
-def load(scene, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH) -> n.Node:
+def asset_ids(raw: Any) -> set[str]:
+    """The asset ids that the ``mesh`` nodes of raw JSON data name, by an iterative walk (into
+    every list and every dict value, so nodes under a graded parameter's map are found too).
+
+    >>> sorted(asset_ids({"type": "union", "children": [{"type": "mesh", "asset": "sha256:ab"},
+    ...                   {"type": "shell", "thickness": {"field": {"type": "mesh", "asset": "x"}}}]}))
+    ['sha256:ab', 'x']
+    """
+    found, stack = set(), [raw]
+    while stack:
+        obj = stack.pop()
+        if isinstance(obj, dict):
+            if obj.get("type") == "mesh" and isinstance(obj.get("asset"), str):
+                found.add(obj["asset"])
+            stack.extend(obj.values())
+        elif isinstance(obj, list):
+            stack.extend(obj)
+    return found
+
+
+def load(scene, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH,
+         sources: Sources | None = None) -> n.Node:
     """Parses and validates a scene (dict, JSON text or path) into an immutable node tree.
 
     Every problem in the scene is reported at once, each with a JSON Pointer to the value at
@@ -187,6 +206,9 @@ def load(scene, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH) -> n.Nod
     Node
         The root of the immutable node tree; call it on points (N, 3) for field values.
 
+    sources : Sources, optional
+        Where ``mesh`` nodes may take their triangles from: uploaded assets, whether a file path
+        may be read, the triangle limit (default ``Sources()``: no assets, paths allowed).
     Raises
     ------
     SceneError
@@ -217,8 +239,8 @@ def load(scene, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH) -> n.Nod
     """
     if isinstance(scene, n.Node):
         return scene
-    model = validate(_read(scene), max_nodes, max_depth)
+    model = validate(_read(scene), max_nodes, max_depth, sources)
     try:
-        return build_node(model)
+        return build_node(model, sources)
     except RecursionError:  # only with a max_depth raised past what Python's stack allows
         raise SceneError.single([], "the scene is nested too deeply", "too_deep") from None

@@ -8,6 +8,9 @@ scales, and the stretch that warps divide by.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -17,15 +20,15 @@ from sdf.eval.bounds import bounds
 from sdf.eval.curves import radius_slope, sample_skeleton
 from sdf.eval.point import superellipsoid_gauge
 from sdf.eval.slope import blend_scale, stretch
-from sdf.scene.models import MODELS, FieldMap
+from sdf.scene.models import MODELS
 
 if TYPE_CHECKING:
     from sdf.scene.models import Rotation
 
 # Each model names the dataclass it builds (``node``). Most take the model's keys as they are
-# (some then get a derived field by ``dataclasses.replace``); these four are built by their own
-# rule in ``build_node`` because their keys are converted first.
-_OWN_RULE = ("plane", "superellipsoid", "skeleton", "transform")
+# (some then get a derived field by ``dataclasses.replace``); these are built by their own
+# rule in ``build_node`` because their keys are converted first (a mesh: its resolved source).
+_OWN_RULE = ("plane", "superellipsoid", "skeleton", "transform", "mesh")
 _SIMPLE = {kind: model.node for kind, model in MODELS.items() if kind not in _OWN_RULE}
 _UNIT_DIRECTIONS = 20_000
 
@@ -41,8 +44,6 @@ def _keys(model) -> dict:
             value = tuple(build_node(c) for c in value)
         elif key == "child":
             value = build_node(value)
-        elif isinstance(value, FieldMap):  # a graded parameter (SPEC §6.2)
-            value = n.Graded(build_node(value.field), *value.from_, *value.to)
         elif isinstance(value, list):
             value = tuple(value)
         out[key] = value
@@ -63,11 +64,38 @@ def superellipsoid_scale(radii, exponents) -> float:
     return 0.99 * min(radii) / float(gauge.max())
 
 
-def build_node(model) -> n.Node:
-    """The node for one validated model (recursively for its children)."""
+@dataclass(frozen=True)
+class Sources:
+    """Where ``mesh`` nodes may take their triangles from, and how many they may have.
+
+    ``assets`` maps an asset id ("sha256:<hex>") to its (vertices, faces); ``allow_paths`` lets a
+    mesh name a file (the library's default; the service sets False); ``max_triangles`` caps
+    every mesh node. ``sdf.load`` and ``sdf.scene.validate`` resolve each mesh's source with it
+    during validation, so a problem is reported at the pointer of the key at fault.
+    """
+
+    assets: Mapping[str, tuple] = field(default_factory=lambda: MappingProxyType({}))
+    allow_paths: bool = True
+    max_triangles: int = 2_000_000
+
+
+def _mesh(model, sources: Sources | None) -> n.TriangleMesh:
+    triangles = model._triangles
+    if triangles is None:  # a model made without validation (model_construct): resolve it now
+        resolved = type(model).model_validate(model.model_dump(exclude_none=True),
+                                              context={"sources": sources or Sources()})
+        triangles = resolved._triangles
+    return n.TriangleMesh.of(*triangles)
+
+
+def build_node(model, sources: Sources | None = None) -> n.Node:
+    """The node for one validated model (recursively for its children). ``sources`` resolve a
+    mesh model that was not validated (validation resolves every mesh's source)."""
     kind = model.type
     keys = _keys(model)
     node_class = type(model).node
+    if kind == "mesh":
+        return _mesh(model, sources)
     if kind == "plane":
         normal = np.asarray(keys["normal"], dtype=np.float64)
         return node_class(normal=tuple(unit(normal)), offset=keys["offset"])

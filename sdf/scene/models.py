@@ -8,7 +8,10 @@ and a minimal example.
 
 from __future__ import annotations
 
+import base64
+import binascii
 import re
+import threading
 from typing import Annotated, ClassVar, Literal, Union
 
 from pydantic import (
@@ -17,12 +20,15 @@ from pydantic import (
     ConfigDict,
     Discriminator,
     Field,
+    PrivateAttr,
     Strict,
     Tag,
     TypeAdapter,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
+from pydantic_core import PydanticCustomError
 
 from sdf import nodes as n
 
@@ -170,6 +176,143 @@ class Torus(NodeModel):
     center: Vec3 = ORIGIN
 
 
+MESH_FORMATS = ("stl", "obj", "ply", "off", "glb")  # sdf.io.readers.FORMATS
+_TETRAHEDRON = {"vertices": [[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]],
+                "faces": [[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]]}
+Index = Annotated[int, Strict(), Field(ge=0)]
+
+
+_RESOLVED = threading.local()  # a mesh source's checked triangles, from its key's validator to the
+                               # model's own (a mesh node has no children: nothing runs between)
+
+
+def _sources(info: ValidationInfo):
+    """The Sources of this validation (``sdf.scene.build.Sources``; the defaults without one)."""
+    sources = info.context.get("sources") if isinstance(info.context, dict) else None
+    if sources is None:
+        from sdf.scene.build import Sources  # build imports this module: import at call time
+
+        sources = Sources()
+    return sources
+
+
+def _accept(info: ValidationInfo, vertices, faces):
+    """Checks a source's triangles (SceneError kinds mesh_invalid, too_many_triangles) and hands
+    them to the model's own validator through the validation context."""
+    from sdf.io.readers import check_triangles
+
+    sources = _sources(info)
+    try:
+        vertices, faces = check_triangles(vertices, faces)
+    except ValueError as exc:
+        raise PydanticCustomError("mesh_invalid", "{reason}", {"reason": str(exc)}) from None
+    if len(faces) > sources.max_triangles:
+        raise PydanticCustomError("too_many_triangles", "the mesh has {count} triangles, more than the "
+                                  "limit of {limit}", {"count": len(faces), "limit": sources.max_triangles})
+    _RESOLVED.triangles = (vertices, faces)
+
+
+def _read_file(info: ValidationInfo, data: bytes, fmt: str):
+    from sdf.io.readers import read_mesh
+
+    try:
+        vertices, faces = read_mesh(data, fmt)
+    except ValueError as exc:
+        raise PydanticCustomError("mesh_invalid", "{reason}", {"reason": str(exc)}) from None
+    _accept(info, vertices, faces)
+
+
+class Mesh(NodeModel):
+    node = n.TriangleMesh
+    category = "primitive"
+    description = ("triangle mesh: signed distance to its triangles, inside where the winding "
+                   "number is above 1/2")
+    minimal = {"type": "mesh", **_TETRAHEDRON}
+
+    type: Literal["mesh"]
+    asset: str | None = Field(None, pattern=r"^sha256:[0-9a-f]{64}$",
+                              description="an id from POST /v1/assets: 'sha256:<64 hex>'")
+    vertices: list[Vec3] | None = Field(None, min_length=1, description="[[x, y, z], …] (with faces)")
+    faces: list[tuple[Index, Index, Index]] | None = Field(
+        None, min_length=1, description="[[i, j, k], …], 0-based indices into vertices, "
+        "counter-clockwise seen from outside")
+    format: Literal[MESH_FORMATS] | None = Field(None, description="the format of data")
+    data: str | None = Field(None, description="base64 of a mesh file (with format)")
+    path: str | None = Field(None, description="a mesh file, its format from the extension (the "
+                             "library only: the service refuses it)")
+    _triangles: tuple | None = PrivateAttr(None)  # (vertices, faces), resolved and checked
+
+    @field_validator("asset")
+    @classmethod
+    def _asset(cls, asset, info: ValidationInfo):
+        sources = _sources(info)
+        if asset not in sources.assets:
+            raise PydanticCustomError("unknown_asset", "unknown asset {asset}: upload the mesh first "
+                                      "with POST /v1/assets and use the id it returns", {"asset": asset})
+        _accept(info, *sources.assets[asset])
+        return asset
+
+    @field_validator("faces")
+    @classmethod
+    def _faces(cls, faces, info: ValidationInfo):
+        vertices = info.data.get("vertices")
+        if vertices is not None:  # without vertices: reported by _one_source (or vertices' own error)
+            _accept(info, vertices, faces)
+        return faces
+
+    @field_validator("data")
+    @classmethod
+    def _data(cls, data, info: ValidationInfo):
+        fmt = info.data.get("format")
+        if fmt is None:
+            return data  # reported by _one_source (or format's own error)
+        try:
+            raw = base64.b64decode(data, validate=True)
+        except (binascii.Error, ValueError):
+            raise PydanticCustomError("mesh_invalid", "data is not valid base64") from None
+        _read_file(info, raw, fmt)
+        return data
+
+    @field_validator("path")
+    @classmethod
+    def _path(cls, path, info: ValidationInfo):
+        sources = _sources(info)
+        if not sources.allow_paths:
+            raise PydanticCustomError("path_not_allowed", "a mesh path is read only by the library; "
+                                      "upload the file with POST /v1/assets and give its asset id")
+        fmt = path.rsplit(".", 1)[-1].lower() if "." in path else ""
+        if fmt not in MESH_FORMATS:
+            raise PydanticCustomError("mesh_invalid", "the path's extension must name the format, one "
+                                      "of {formats}", {"formats": ", ".join(MESH_FORMATS)})
+        try:
+            with open(path, "rb") as file:
+                raw = file.read()
+        except OSError as exc:
+            raise PydanticCustomError("mesh_invalid", "cannot read mesh file {path}: {reason}",
+                                      {"path": path, "reason": exc.strerror or str(exc)}) from None
+        _read_file(info, raw, fmt)
+        return path
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        triangles, _RESOLVED.triangles = getattr(_RESOLVED, "triangles", None), None
+        given = [name for name, present in (("asset", self.asset is not None),
+                 ("vertices and faces", self.vertices is not None or self.faces is not None),
+                 ("data and format", self.data is not None or self.format is not None),
+                 ("path", self.path is not None)) if present]
+        if len(given) != 1:
+            raise ValueError("a mesh needs exactly one source: asset, vertices and faces, data and "
+                             f"format, or path (got {' and '.join(given) if given else 'none'})")
+        if (self.vertices is None) != (self.faces is None):
+            raise ValueError("vertices and faces go together: give both")
+        if (self.data is None) != (self.format is None):
+            raise ValueError("data and format go together: give both")
+        if triangles is None:
+            raise ValueError("the mesh's source was not resolved")  # only after a source's own error
+        self._triangles = triangles
+        return self
+
+
 class Plane(NodeModel):
     node = n.Plane
     category = "primitive"
@@ -203,63 +346,12 @@ class Superellipsoid(NodeModel):
     center: Vec3 = ORIGIN
 
 
-# --- field-driven parameters (SPEC §6.2) ----------------------------------------------------
-
-
-class FieldMap(BaseModel):
-    """A parameter that follows another node's field: u + (v − u)·clamp((f(p) − a)/(b − a), 0, 1)
-    at p, with f the field of ``field``, [a, b] = ``from`` and [u, v] = ``to``. Subclasses state
-    the limits of ``to``: those of the plain number."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True, populate_by_name=True)
-    field: SceneNode = Field(description="the node whose field value drives the parameter")
-    from_: tuple[Number, Number] = Field(alias="from", description="[a, b]: field values mapped to u and "
-                                         "v (a ≠ b); the map is clamped outside them")
-    to: tuple[Number, Number] = Field(description="[u, v]: the parameter where f = a and where f = b")
-
-    @field_validator("from_")
-    @classmethod
-    def _distinct(cls, v):
-        if v[0] == v[1]:
-            raise ValueError(f"from needs two different field values [a, b], got [{v[0]}, {v[1]}]")
-        return v
-
-
-class PositiveFieldMap(FieldMap):
-    """A field map whose values are positive (a lattice's period, a shell's thickness)."""
-
-    to: tuple[Positive, Positive] = Field(description="[u, v]: the parameter where f = a and where "
-                                          "f = b; both > 0")
-
-
-class NonNegativeFieldMap(FieldMap):
-    """A field map whose values are ≥ 0 (a lattice's thickness)."""
-
-    to: tuple[NonNegative, NonNegative] = Field(description="[u, v]: the parameter where f = a and "
-                                                "where f = b; both ≥ 0")
-
-
-def _graded(number, field_map: type[FieldMap]):
-    """A number, or a field map of it, told apart by the input's own form (an error names one)."""
-    return Annotated[
-        Union[Annotated[number, Tag("number")], Annotated[field_map, Tag("map")]],
-        Discriminator(lambda v: "map" if isinstance(v, (dict, BaseModel)) else "number"),
-    ]
-
-
-GradedNumber = _graded(Number, FieldMap)
-GradedPositive = _graded(Positive, PositiveFieldMap)
-GradedNonNegative = _graded(NonNegative, NonNegativeFieldMap)
-_GRADED = " (a number, or a map of another node's field: {field, from, to})"
-
-
 class _Lattice(NodeModel):
     category = "lattice"
 
-    period: GradedPositive = Field(description="length of one cell" + _GRADED)
-    thickness: GradedNonNegative = Field(0.0, description="0: the network g < offset; > 0: a sheet"
-                                         + _GRADED)
-    offset: GradedNumber = Field(0.0, description="level of g that is the surface" + _GRADED)
+    period: Positive = Field(description="length of one cell")
+    thickness: NonNegative = Field(0.0, description="0: the network g < offset; > 0: a sheet")
+    offset: Number = 0.0
 
 
 class Gyroid(_Lattice):
@@ -418,7 +510,7 @@ class Shell(NodeModel):
 
     type: Literal["shell"]
     child: SceneNode
-    thickness: GradedPositive = Field(description="wall width, centred on the surface" + _GRADED)
+    thickness: Positive
 
 
 class Offset(NodeModel):
@@ -429,7 +521,7 @@ class Offset(NodeModel):
 
     type: Literal["offset"]
     child: SceneNode
-    distance: GradedNumber = Field(description="positive grows, negative shrinks" + _GRADED)
+    distance: Number
 
 
 class Rotation(BaseModel):
@@ -535,10 +627,10 @@ MODELS: dict[str, type[NodeModel]] = {
     m.model_fields["type"].annotation.__args__[0]: m
     for m in (Sphere, Ellipsoid, Box, Cylinder, Cone, Capsule, Torus, Plane, Superellipsoid,
               Gyroid, SchwarzP, Diamond, Skeleton, Blend, Union_, Intersection, Difference,
-              Complement, Morph, Shell, Offset, Transform, Twist, Bend, Taper, Mirror, Repeat)
+              Complement, Morph, Shell, Offset, Transform, Twist, Bend, Taper, Mirror, Repeat, Mesh)
 }
 SceneNode = Annotated[Union[tuple(MODELS.values())], Field(discriminator="type")]
-for _model in (*MODELS.values(), FieldMap, PositiveFieldMap, NonNegativeFieldMap):
+for _model in MODELS.values():
     _model.model_rebuild()
 SCENE_ADAPTER = TypeAdapter(SceneNode)
 NODE_TYPES = tuple(MODELS)

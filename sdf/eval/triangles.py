@@ -1,0 +1,311 @@
+"""Every evaluator's rule for ``TriangleMesh`` (SPEC 6.1), in one module.
+
+The field is the exact Euclidean distance d to the nearest triangle (libigl's AABB tree,
+``igl.AABB.squared_distance``), negative where the generalized winding number w of the triangles
+is above 1/2. Acceleration structures are built once per mesh and process, cached by the node's
+``key`` (a bounded LRU, ``CACHE_MESHES``).
+
+The sign, by the kind of mesh:
+
+- Closed (every edge shared by two faces with opposite winding): w is an integer, constant on each
+  component of space minus the triangles, and it grows by exactly 1 across a face against its
+  normal. So each face has an integer w on its front side, ``front`` (measured once, by libigl's
+  fast winding number just in front of and behind its centroid), and a point's w is its closest
+  face's ``front``, plus 1 if the point is behind the surface there by the angle-weighted
+  pseudonormal test of its closest feature (face, edge or vertex; Bærentzen and Aanæs 2005).
+  That is exact wherever the closest feature's faces agree on ``front`` and no triangle crosses
+  them; faces that another triangle pierces (found once by casting every edge against the tree)
+  or that fail the front/back check send their points to the fast winding number instead.
+- Open: w is not an integer; every point's w comes from the fast winding number
+  (``igl.fast_winding_number``, Barill et al. 2018), whose error on our meshes is far below
+  ``WINDING_ERROR`` (measured: 4e-3 on an 82k-triangle sphere, away from the triangles).
+
+Each point's value depends on that point and the mesh only (the tree's query, the fast winding
+number and the numpy here are per point), so a point gets the same bits in any batch: sparse
+meshing equals dense meshing.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import OrderedDict
+
+import numpy as np
+
+from sdf.eval.bounds import bounds
+from sdf.eval.gradient import _vg
+from sdf.eval.interval import _interval
+from sdf.eval.point import field
+from sdf.eval.slope import lipschitz
+from sdf.nodes.triangles import TriangleMesh
+
+CACHE_MESHES = 8  # meshes whose acceleration structures a process keeps (least recently used go)
+WINDING_ERROR = 0.02  # bound assumed on |fast winding number − w| at one point (see above)
+BARY_TOL = 1e-9  # a closest point this close (in barycentric coordinates) to an edge is on it
+FRONT_STEP = 1e-4  # the front/back probes of a face: this fraction of its shortest edge away
+
+
+class _Accel:
+    """What one mesh's queries need, built once: the tree and, for a closed mesh, the tables of
+    the pseudonormal sign (face, edge and vertex normals, each face's front winding number)."""
+
+    def __init__(self, node: TriangleMesh):
+        import igl  # imported on first use: only mesh nodes need it
+
+        self.igl = igl
+        self.v = np.ascontiguousarray(node.vertices, dtype=np.float64)
+        self.f = np.ascontiguousarray(node.faces, dtype=np.int64)
+        self.tree = igl.AABB()
+        self.tree.init(self.v, self.f)
+        corners = self.v[self.f]
+        cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+        length = np.linalg.norm(cross, axis=1)
+        self.degenerate = ~(length > 0)
+        self.normals = cross / np.where(self.degenerate, 1.0, length)[:, None]
+        self.sides = node.closed
+        if self.sides:
+            self._side_tables(corners)
+
+    def winding(self, points: np.ndarray) -> np.ndarray:
+        """Fast winding number at each point (per point: the same value in any batch)."""
+        if not len(points):
+            return np.zeros(0)
+        return self.igl.fast_winding_number(self.v, self.f, np.ascontiguousarray(points))
+
+    def _side_tables(self, corners: np.ndarray) -> None:
+        f, nf, nv = self.f, len(self.f), len(self.v)
+        # Each face's front winding number, checked on both sides (w_back = w_front + 1).
+        edges = np.stack([corners[:, 2] - corners[:, 1], corners[:, 0] - corners[:, 2],
+                          corners[:, 1] - corners[:, 0]], axis=1)  # edge k is opposite vertex k
+        shortest = np.linalg.norm(edges, axis=2).min(axis=1)
+        centroid = corners.mean(axis=1)
+        step = (FRONT_STEP * shortest)[:, None] * self.normals
+        w = self.winding(np.concatenate([centroid + step, centroid - step]))
+        front, back = w[:nf], w[nf:]
+        self.front = np.rint(front).astype(np.int64)
+        ok = ((np.abs(front - self.front) < 0.25) & (np.abs(back - self.front - 1) < 0.25)
+              & ~self.degenerate)
+        ok &= ~self._pierced()
+        # Edge pseudonormals: the sum of the two faces' normals, per (face, local edge k).
+        directed = np.stack([f[:, [1, 2]], f[:, [2, 0]], f[:, [0, 1]]], axis=1).reshape(-1, 2)
+        undirected = np.sort(directed, axis=1)
+        order = np.lexsort((undirected[:, 1], undirected[:, 0]))  # closed: each edge twice
+        a, b = order[0::2], order[1::2]
+        face_a, face_b = a // 3, b // 3
+        edge_normals = np.empty((3 * nf, 3))
+        edge_normals[a] = edge_normals[b] = self.normals[face_a] + self.normals[face_b]
+        self.edge_normals = edge_normals.reshape(nf, 3, 3)
+        edge_ok = np.empty(3 * nf, dtype=bool)
+        edge_ok[a] = edge_ok[b] = ok[face_a] & ok[face_b] & (self.front[face_a] == self.front[face_b])
+        self.edge_ok = edge_ok.reshape(nf, 3)
+        # Vertex pseudonormals: incident face normals weighted by the face's angle there.
+        vertex_normals = np.zeros((nv, 3))
+        for k in range(3):
+            u, w2 = corners[:, (k + 1) % 3] - corners[:, k], corners[:, (k + 2) % 3] - corners[:, k]
+            cos = np.einsum("ij,ij->i", u, w2) / np.maximum(
+                np.linalg.norm(u, axis=1) * np.linalg.norm(w2, axis=1), np.finfo(float).tiny)
+            np.add.at(vertex_normals, f[:, k], np.arccos(np.clip(cos, -1.0, 1.0))[:, None] * self.normals)
+        self.vertex_normals = vertex_normals
+        low = np.full(nv, np.iinfo(np.int64).max)
+        high = np.full(nv, np.iinfo(np.int64).min)
+        good = np.ones(nv, dtype=bool)
+        for k in range(3):
+            np.minimum.at(low, f[:, k], self.front)
+            np.maximum.at(high, f[:, k], self.front)
+            np.logical_and.at(good, f[:, k], ok)
+        self.vertex_ok = good & (low == high)
+        self.face_ok = ok
+
+    def _pierced(self) -> np.ndarray:
+        """Faces that cross another triangle: pierced by an edge, or owning a piercing edge.
+
+        Two non-coplanar triangles that cross meet along a segment whose ends lie on edges of
+        one or the other, so casting every edge (as a ray from one end, hits with 0 < t < 1)
+        finds every crossing pair."""
+        f = self.f
+        undirected = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1),
+                               axis=0)
+        origin = np.ascontiguousarray(self.v[undirected[:, 0]])
+        direction = np.ascontiguousarray(self.v[undirected[:, 1]] - origin)
+        hits = self.tree.intersect_ray(self.v, f, origin, direction)
+        pierced = np.zeros(len(f), dtype=bool)
+        bad_edges = []
+        for e, edge_hits in enumerate(hits):
+            for face, t, *_ in edge_hits:
+                if 0.0 < t < 1.0 and not np.isin(undirected[e], f[face]).any():
+                    pierced[face] = True
+                    bad_edges.append(e)
+        if bad_edges:
+            owners = np.isin(np.sort(f[:, [0, 1]], axis=1).view("i8,i8"),
+                             undirected[bad_edges].view("i8,i8"))  # faces owning a bad edge
+            for pair in ([1, 2], [2, 0]):
+                owners |= np.isin(np.sort(f[:, pair], axis=1).view("i8,i8"), undirected[bad_edges].view("i8,i8"))
+            pierced |= owners.reshape(-1)
+        return pierced
+
+    def query(self, p: np.ndarray):
+        """Distance, closest face and closest point of each point (float64)."""
+        squared, face, closest = self.tree.squared_distance(self.v, self.f, p)
+        return np.sqrt(squared), face, closest
+
+    def inside(self, p: np.ndarray, d: np.ndarray, face: np.ndarray, closest: np.ndarray) -> np.ndarray:
+        """w > 1/2 at each point, from its closest point (closed meshes) or the winding number."""
+        if not self.sides:
+            return self.winding(p) > 0.5
+        tri = self.v[self.f[face]]
+        bary = _barycentric(tri, closest)
+        on = bary <= BARY_TOL  # the closest point is on the edge opposite each such vertex
+        zeros = on.sum(axis=1)
+        normal = self.normals[face].copy()
+        ok = self.face_ok[face].copy()
+        rows = np.flatnonzero(zeros == 1)  # on an edge
+        if len(rows):
+            k = np.argmax(on[rows], axis=1)
+            normal[rows] = self.edge_normals[face[rows], k]
+            ok[rows] = self.edge_ok[face[rows], k]
+        rows = np.flatnonzero(zeros >= 2)  # at a vertex
+        if len(rows):
+            vertex = self.f[face[rows], np.argmin(on[rows], axis=1)]
+            normal[rows] = self.vertex_normals[vertex]
+            ok[rows] = self.vertex_ok[vertex]
+        offset = p - closest
+        side = offset[:, 0] * normal[:, 0] + offset[:, 1] * normal[:, 1] + offset[:, 2] * normal[:, 2]
+        w = self.front[face] + (side < 0)
+        result = w > 0  # integers: w > 1/2 is w ≥ 1
+        ok &= (side != 0) | (d == 0)
+        ok &= np.isfinite(bary).all(axis=1)
+        rest = np.flatnonzero(~ok)
+        if len(rest):
+            result[rest] = self.winding(p[rest]) > 0.5
+        return result
+
+
+def _barycentric(tri: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates (N, 3) of points q in triangles tri (N, 3, 3); nan if degenerate."""
+    a = tri[:, 0]
+    e0, e1, e2 = tri[:, 1] - a, tri[:, 2] - a, q - a
+    d00, d01, d11 = (e0 * e0).sum(1), (e0 * e1).sum(1), (e1 * e1).sum(1)
+    d20, d21 = (e2 * e0).sum(1), (e2 * e1).sum(1)
+    denom = d00 * d11 - d01 * d01
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = (d11 * d20 - d01 * d21) / denom
+        w = (d00 * d21 - d01 * d20) / denom
+    return np.stack([1.0 - v - w, v, w], axis=1)
+
+
+_CACHE: OrderedDict[str, _Accel] = OrderedDict()
+_LOCK = threading.Lock()
+
+
+def accel(node: TriangleMesh) -> _Accel:
+    """The mesh's acceleration structures, built on first use in this process (LRU by key)."""
+    with _LOCK:
+        found = _CACHE.get(node.key)
+        if found is not None:
+            _CACHE.move_to_end(node.key)
+            return found
+    built = _Accel(node)  # outside the lock: a second thread may build it too, harmlessly
+    with _LOCK:
+        _CACHE[node.key] = built
+        _CACHE.move_to_end(node.key)
+        while len(_CACHE) > CACHE_MESHES:
+            _CACHE.popitem(last=False)
+    return built
+
+
+def signed(node: TriangleMesh, p: np.ndarray):
+    """Signed distance, closest face, closest point and the unsigned distance at points p."""
+    acc = accel(node)
+    q = np.ascontiguousarray(p, dtype=np.float64)
+    d, face, closest = acc.query(q)
+    inside = acc.inside(q, d, face, closest)
+    return np.where(inside, -d, d), face, closest, d, acc
+
+
+@field.register
+def _field(node: TriangleMesh, p):
+    if not len(p):
+        return np.zeros(0, dtype=p.dtype)
+    return signed(node, p)[0].astype(p.dtype, copy=False)
+
+
+@_vg.register
+def _value_gradient(node: TriangleMesh, p, eps):
+    value, face, closest, d, acc = signed(node, p)
+    offset = p - closest
+    safe = np.where(d > 0, d, 1.0)
+    g = np.where((d > 0)[:, None], offset / safe[:, None], acc.normals[face])  # on the surface: the face's
+    return value, g * np.where(value < 0, -1.0, 1.0)[:, None]                  # normal (sign +)
+
+
+def winding_drift(area: float, distance: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """Bound on |w(p) − w(c)| for |p − c| ≤ reach < distance = dist(c, triangles).
+
+    The solid angle of a triangle T seen from q is ∫_T n·(y − q)/|y − q|³ dA; its gradient in q
+    has the integrand (−n + 3 (n·u) u)/|y − q|³ with u the unit vector to y, of length
+    √(1 + 3 (n·u)²) ≤ 2. So |∇w(q)| ≤ (1/4π) ∫ 2/|y − q|³ dA ≤ A/(2π ρ³), ρ = dist(q,
+    triangles) ≥ distance − |q − c| along the segment from c to p, and integrating,
+    |w(p) − w(c)| ≤ ∫₀^reach A/(2π (distance − s)³) ds = A/(4π) ((distance − reach)⁻² − distance⁻²).
+    """
+    near = np.maximum(distance - reach, np.finfo(float).tiny)
+    return area / (4.0 * math.pi) * (1.0 / (near * near) - 1.0 / (distance * distance))
+
+
+@_interval.register
+def _interval_rule(node: TriangleMesh, center, half):
+    """d over the box is within d(c) ± |half| (a distance is 1-Lipschitz). The sign is fixed
+    over a box that misses the triangles when: the mesh is closed (w is constant there), or the
+    winding number at the centre is farther from 1/2 than it can move over the box
+    (``winding_drift``) plus twice ``WINDING_ERROR``. Otherwise the box gets ±(d + |half|)."""
+    if not len(center):
+        return np.zeros(0), np.zeros(0)
+    acc = accel(node)
+    c = np.ascontiguousarray(center, dtype=np.float64)
+    d, face, closest = acc.query(c)
+    reach = np.sqrt(np.einsum("ij,ij->i", half, half))
+    lo, hi = -(d + reach), d + reach
+    clear = np.flatnonzero(d > reach)  # the box misses every triangle
+    if len(clear):
+        dc, rc = d[clear], reach[clear]
+        if acc.sides:
+            inside = acc.inside(c[clear], dc, face[clear], closest[clear])
+            sure = np.ones(len(clear), dtype=bool)
+        else:
+            w = acc.winding(c[clear])
+            margin = winding_drift(node.area, dc, rc) + 2.0 * WINDING_ERROR
+            inside = w - margin > 0.5
+            sure = inside | (w + margin < 0.5)
+        rows = clear[sure]
+        inside = inside[sure]
+        dr, rr = d[rows], reach[rows]
+        lo[rows] = np.where(inside, -(dr + rr), dr - rr)
+        hi[rows] = np.where(inside, -(dr - rr), dr + rr)
+    return lo, hi
+
+
+def inside_reach(node: TriangleMesh) -> float:
+    """How far past the vertices' box a point can be inside (computed w > 1/2).
+
+    Closed: nowhere (w is 0 outside the hull of the vertices). Open: |w(q)| ≤ A/(4π ρ²) at
+    distance ρ from every triangle (each triangle's solid angle is at most its area over ρ²), so
+    the computed w stays below 1/2 once A/(4π ρ²) + WINDING_ERROR < 1/2."""
+    if node.closed:
+        return 0.0
+    return math.sqrt(node.area / (4.0 * math.pi * (0.5 - WINDING_ERROR))) * (1 + 1e-9)
+
+
+@bounds.register
+def _bounds(node: TriangleMesh, pad: float = 0.0):
+    grow = max(pad, inside_reach(node), 0.0)
+    return np.asarray(node.lo) - grow, np.asarray(node.hi) + grow
+
+
+@lipschitz.register
+def _slope(node: TriangleMesh):
+    """1 for a closed mesh (a true signed distance: the sign changes only on the triangles). An
+    open mesh's field jumps from +d to −d across the w = 1/2 sheet that spans a hole, away from
+    the triangles: no slope bound holds there, so inf (what ``lipschitz`` promises its users —
+    the blend's scale, and any bound built on a child's slope — when none is known; the mesher
+    and pruning rely on the interval rule above, which covers the jump)."""
+    return 1.0 if node.closed else math.inf
