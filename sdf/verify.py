@@ -35,7 +35,10 @@ from sdf.mesh.grid import MARGIN_CELLS, parse_bounds
 
 
 def boolean_nodes(node: n.Node, path: tuple = ()):
-    """Every boolean or blend node with its JSON path, depth first."""
+    """Every boolean or blend node with its JSON path, depth first.
+
+    The nodes of graded parameters' maps (SPEC §6.2) are skipped deliberately: only their
+    values are read, their surfaces are no part of the shape, so there is no mesh to check."""
     if isinstance(node, BOOLEAN_TYPES + (n.Blend,)):
         yield path, node
     if hasattr(node, "children"):
