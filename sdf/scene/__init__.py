@@ -30,6 +30,7 @@ from sdf.scene.models import (
 MAX_NODES = 10_000
 MAX_DEPTH = 128
 MAX_ERRORS = 100  # problems listed in one SceneError; the rest are counted
+MAP_KEYS = ("field", "from", "to")  # a graded parameter's keys (models.FieldMap), for pointers
 
 __all__ = [
     "MAX_BEZIER_POINTS", "MAX_DEPTH", "MAX_ERRORS", "MAX_NODES", "MODELS", "NODE_TYPES", "NodeModel",
@@ -91,6 +92,10 @@ def check_size(raw: Any, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH)
         if isinstance(obj.get("children"), list):
             for i, c in enumerate(obj["children"]):
                 stack.append((c, depth + 1, path + ("children", i)))
+        for key, value in obj.items():  # the node of a graded parameter's map (SPEC §6.2)
+            if key not in ("child", "children") and isinstance(value, dict) and isinstance(
+                    value.get("field"), dict):
+                stack.append((value["field"], depth + 1, path + (key, "field")))
     return count, deepest
 
 
@@ -108,7 +113,8 @@ def _data_path(raw: Any, loc: tuple) -> list:
             if not tagged and part == node_type and part in MODELS:
                 tagged = True  # the discriminator's tag comes first, before any key of the node
                 continue
-            if part not in here and not (node_type in MODELS and part in MODELS[node_type].model_fields):
+            if part not in here and not (node_type in MODELS and part in MODELS[node_type].model_fields
+                                         or node_type is None and part in MAP_KEYS):
                 continue
         elif isinstance(part, str) and not isinstance(here, dict):
             continue  # a union tag applied to a number or a list

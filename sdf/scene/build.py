@@ -20,7 +20,7 @@ from sdf.eval.bounds import bounds
 from sdf.eval.curves import radius_slope, sample_skeleton
 from sdf.eval.point import superellipsoid_gauge
 from sdf.eval.slope import blend_scale, stretch
-from sdf.scene.models import MODELS
+from sdf.scene.models import MODELS, FieldMap
 
 if TYPE_CHECKING:
     from sdf.scene.models import Rotation
@@ -44,6 +44,8 @@ def _keys(model) -> dict:
             value = tuple(build_node(c) for c in value)
         elif key == "child":
             value = build_node(value)
+        elif isinstance(value, FieldMap):  # a graded parameter (SPEC §6.2)
+            value = n.Graded(build_node(value.field), *value.from_, *value.to)
         elif isinstance(value, list):
             value = tuple(value)
         out[key] = value

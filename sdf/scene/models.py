@@ -346,12 +346,63 @@ class Superellipsoid(NodeModel):
     center: Vec3 = ORIGIN
 
 
+# --- field-driven parameters (SPEC §6.2) ----------------------------------------------------
+
+
+class FieldMap(BaseModel):
+    """A parameter that follows another node's field: u + (v − u)·clamp((f(p) − a)/(b − a), 0, 1)
+    at p, with f the field of ``field``, [a, b] = ``from`` and [u, v] = ``to``. Subclasses state
+    the limits of ``to``: those of the plain number."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True, populate_by_name=True)
+    field: SceneNode = Field(description="the node whose field value drives the parameter")
+    from_: tuple[Number, Number] = Field(alias="from", description="[a, b]: field values mapped to u and "
+                                         "v (a ≠ b); the map is clamped outside them")
+    to: tuple[Number, Number] = Field(description="[u, v]: the parameter where f = a and where f = b")
+
+    @field_validator("from_")
+    @classmethod
+    def _distinct(cls, v):
+        if v[0] == v[1]:
+            raise ValueError(f"from needs two different field values [a, b], got [{v[0]}, {v[1]}]")
+        return v
+
+
+class PositiveFieldMap(FieldMap):
+    """A field map whose values are positive (a lattice's period, a shell's thickness)."""
+
+    to: tuple[Positive, Positive] = Field(description="[u, v]: the parameter where f = a and where "
+                                          "f = b; both > 0")
+
+
+class NonNegativeFieldMap(FieldMap):
+    """A field map whose values are ≥ 0 (a lattice's thickness)."""
+
+    to: tuple[NonNegative, NonNegative] = Field(description="[u, v]: the parameter where f = a and "
+                                                "where f = b; both ≥ 0")
+
+
+def _graded(number, field_map: type[FieldMap]):
+    """A number, or a field map of it, told apart by the input's own form (an error names one)."""
+    return Annotated[
+        Union[Annotated[number, Tag("number")], Annotated[field_map, Tag("map")]],
+        Discriminator(lambda v: "map" if isinstance(v, (dict, BaseModel)) else "number"),
+    ]
+
+
+GradedNumber = _graded(Number, FieldMap)
+GradedPositive = _graded(Positive, PositiveFieldMap)
+GradedNonNegative = _graded(NonNegative, NonNegativeFieldMap)
+_GRADED = " (a number, or a map of another node's field: {field, from, to})"
+
+
 class _Lattice(NodeModel):
     category = "lattice"
 
-    period: Positive = Field(description="length of one cell")
-    thickness: NonNegative = Field(0.0, description="0: the network g < offset; > 0: a sheet")
-    offset: Number = 0.0
+    period: GradedPositive = Field(description="length of one cell" + _GRADED)
+    thickness: GradedNonNegative = Field(0.0, description="0: the network g < offset; > 0: a sheet"
+                                         + _GRADED)
+    offset: GradedNumber = Field(0.0, description="level of g that is the surface" + _GRADED)
 
 
 class Gyroid(_Lattice):
@@ -510,7 +561,7 @@ class Shell(NodeModel):
 
     type: Literal["shell"]
     child: SceneNode
-    thickness: Positive
+    thickness: GradedPositive = Field(description="wall width, centred on the surface" + _GRADED)
 
 
 class Offset(NodeModel):
@@ -521,7 +572,7 @@ class Offset(NodeModel):
 
     type: Literal["offset"]
     child: SceneNode
-    distance: Number
+    distance: GradedNumber = Field(description="positive grows, negative shrinks" + _GRADED)
 
 
 class Rotation(BaseModel):
@@ -630,7 +681,7 @@ MODELS: dict[str, type[NodeModel]] = {
               Complement, Morph, Shell, Offset, Transform, Twist, Bend, Taper, Mirror, Repeat, Mesh)
 }
 SceneNode = Annotated[Union[tuple(MODELS.values())], Field(discriminator="type")]
-for _model in MODELS.values():
+for _model in (*MODELS.values(), FieldMap, PositiveFieldMap, NonNegativeFieldMap):
     _model.model_rebuild()
 SCENE_ADAPTER = TypeAdapter(SceneNode)
 NODE_TYPES = tuple(MODELS)
