@@ -206,15 +206,15 @@ def load(scene, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH,
         Most nodes the scene may have (default ``MAX_NODES``, 10,000).
     max_depth : int, optional
         Deepest nesting allowed, the root alone being 1 (default ``MAX_DEPTH``, 128).
+    sources : Sources, optional
+        Where ``mesh`` nodes may take their triangles from: uploaded assets, whether a file path
+        may be read, the triangle limit (default ``Sources()``: no assets, paths allowed).
 
     Returns
     -------
     Node
         The root of the immutable node tree; call it on points (N, 3) for field values.
 
-    sources : Sources, optional
-        Where ``mesh`` nodes may take their triangles from: uploaded assets, whether a file path
-        may be read, the triangle limit (default ``Sources()``: no assets, paths allowed).
     Raises
     ------
     SceneError

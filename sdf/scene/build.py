@@ -94,10 +94,10 @@ def build_node(model, sources: Sources | None = None) -> n.Node:
     """The node for one validated model (recursively for its children). ``sources`` resolve a
     mesh model that was not validated (validation resolves every mesh's source)."""
     kind = model.type
-    keys = _keys(model)
-    node_class = type(model).node
     if kind == "mesh":
         return _mesh(model, sources)
+    keys = _keys(model)
+    node_class = type(model).node
     if kind == "plane":
         normal = np.asarray(keys["normal"], dtype=np.float64)
         return node_class(normal=tuple(unit(normal)), offset=keys["offset"])
