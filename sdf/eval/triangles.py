@@ -44,6 +44,7 @@ CACHE_MESHES = 8  # meshes whose acceleration structures a process keeps (least 
 WINDING_ERROR = 0.02  # bound assumed on |fast winding number − w| at one point (see above)
 BARY_TOL = 1e-9  # a closest point this close (in barycentric coordinates) to an edge is on it
 FRONT_STEP = 1e-4  # the front/back probes of a face: this fraction of its shortest edge away
+SURFACE_TOL = 1e-12  # a point this close (a fraction of the bounds' diagonal) is on the triangles
 
 
 class _Accel:
@@ -63,6 +64,8 @@ class _Accel:
         length = np.linalg.norm(cross, axis=1)
         self.degenerate = ~(length > 0)
         self.normals = cross / np.where(self.degenerate, 1.0, length)[:, None]
+        diagonal = float(np.linalg.norm(np.subtract(node.hi, node.lo)))
+        self.on_surface = SURFACE_TOL * diagonal  # closer than this is on the triangles (rounding)
         self.sides = node.closed
         if self.sides:
             self._side_tables(corners)
@@ -173,7 +176,7 @@ class _Accel:
         side = offset[:, 0] * normal[:, 0] + offset[:, 1] * normal[:, 1] + offset[:, 2] * normal[:, 2]
         w = self.front[face] + (side < 0)
         result = w > 0  # integers: w > 1/2 is w ≥ 1
-        ok &= (side != 0) | (d == 0)
+        ok &= (side != 0) | (d <= self.on_surface)  # on the surface either sign will do
         ok &= np.isfinite(bary).all(axis=1)
         rest = np.flatnonzero(~ok)
         if len(rest):
@@ -233,10 +236,11 @@ def _field(node: TriangleMesh, p):
 @_vg.register
 def _value_gradient(node: TriangleMesh, p, eps):
     value, face, closest, d, acc = signed(node, p)
-    offset = p - closest
-    safe = np.where(d > 0, d, 1.0)
-    g = np.where((d > 0)[:, None], offset / safe[:, None], acc.normals[face])  # on the surface: the face's
-    return value, g * np.where(value < 0, -1.0, 1.0)[:, None]                  # normal (sign +)
+    off = d > acc.on_surface  # on the surface (within rounding) the gradient is the face's normal
+    safe = np.where(off, d, 1.0)
+    g = np.where(off[:, None], (p - closest) / safe[:, None] * np.where(value < 0, -1.0, 1.0)[:, None],
+                 acc.normals[face])
+    return value, g
 
 
 def winding_drift(area: float, distance: np.ndarray, reach: np.ndarray) -> np.ndarray:
