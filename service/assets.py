@@ -38,17 +38,12 @@ PREFIX = "sdf:asset:"
 _MAGIC = b"SDFA\x01"
 _HEAD = struct.Struct("<5sQQ")  # magic, vertex count, face count
 INLINE_BYTES = 1 << 20  # pack and unpack larger assets on a thread
-# the media types of SPEC 3 that a mesh file may be uploaded as (sdf.io.readers.MEDIA_FORMATS)
-MEDIA_FORMATS = {"model/stl": "stl", "model/obj": "obj", "application/ply": "ply", "model/x-off": "off",
-                 "model/gltf-binary": "glb"}
 
 
 def media_formats() -> dict[str, str]:
-    """Media type → format, as the library's readers know them (the table above until they load)."""
-    try:
-        from sdf.io.readers import MEDIA_FORMATS as known
-    except ImportError:  # pragma: no cover - only before the readers exist
-        return dict(MEDIA_FORMATS)
+    """Media type → format, as the library's readers know them."""
+    from sdf.io.readers import MEDIA_FORMATS as known
+
     return dict(known)
 
 

@@ -19,7 +19,7 @@ from starlette.concurrency import run_in_threadpool
 import sdf
 from sdf.mesh import MeshSettings
 from sdf.mesh.grid import UNBOUNDED
-from sdf.scene import check_size, validate
+from sdf.scene import Sources, asset_ids, check_size, validate
 from sdf.scene.build import build_node
 from service.assets import ID as ASSET_ID
 from service.assets import AssetStore
@@ -76,10 +76,10 @@ def _service_messages(exc: sdf.SceneError, settings: Settings) -> sdf.SceneError
     return sdf.SceneError(errors) if errors != exc.errors else exc
 
 
-def _check_scene(raw: dict, settings: Settings, counted: tuple[int, int], sources=None) -> Scene:
+def _check_scene(raw: dict, settings: Settings, counted: tuple[int, int], sources: Sources) -> Scene:
     try:
-        model = validate(raw, settings.max_nodes, settings.max_depth)
-        node = build_node(model) if sources is None else build_node(model, sources=sources)
+        model = validate(raw, settings.max_nodes, settings.max_depth, sources=sources)  # reads mesh sources
+        node = build_node(model, sources=sources)
     except sdf.SceneError as exc:
         raise scene_problem(_service_messages(exc, settings), limits=limits(settings)) from None
     except (ValueError, ArithmeticError) as exc:
@@ -107,22 +107,14 @@ def has_mesh_nodes(raw) -> bool:
     return False
 
 
-def _sources(settings: Settings, assets: dict):
+def _sources(settings: Settings, assets: dict) -> Sources:
     """What mesh nodes may draw on here: the fetched assets, never a file of the server's own."""
-    try:
-        from sdf.scene import Sources
-    except ImportError:  # pragma: no cover - only before the library's mesh node exists
-        return None
     return Sources(assets=assets, allow_paths=False, max_triangles=settings.max_asset_triangles)
 
 
 async def _fetch_assets(raw: dict, store: AssetStore | None) -> dict:
     """The arrays of every asset the raw scene names that ``store`` holds (unknown ones are left
     out: building the scene then reports each at its pointer); 503 when the store does not answer."""
-    try:
-        from sdf.scene import asset_ids
-    except ImportError:  # pragma: no cover - only before the library's mesh node exists
-        return {}
     wanted = {i for i in asset_ids(raw) if isinstance(i, str) and ASSET_ID.fullmatch(i)}
     if not wanted or store is None:
         return {}

@@ -235,3 +235,54 @@ def test_api_key_field(browser):
         finally:
             tab.page.evaluate("() => localStorage.clear()")
             tab.close()
+
+
+def _mesh_file(fmt: str) -> bytes:
+    import sdf
+
+    return sdf.mesh(sdf.load({"type": "torus", "major_radius": 0.9, "minor_radius": 0.35}), 20).export(fmt)
+
+
+def test_a_mesh_file_is_uploaded_and_becomes_the_scene_or_joins_it(page, tmp_path):
+    import hashlib
+
+    page.open()
+    data = _mesh_file("off")
+    path = tmp_path / "ring.off"
+    path.write_bytes(data)
+    asset_id = "sha256:" + hashlib.sha256(data).hexdigest()
+    before = page.results()
+    page.page.locator("#mesh-file").set_input_files(str(path))  # the "mesh file…" button
+    page.wait_result(before)
+    assert json.loads(page.page.locator("#source").input_value()) == {"type": "mesh", "asset": asset_id}
+    upload = next(r for r in page.responses if r.url.endswith("/v1/assets"))
+    assert upload.status == 201 and upload.request.headers["content-type"] == "model/x-off"
+    assert upload.headers["location"] == f"/v1/assets/{asset_id}"
+    assert page.number("triangles") > 500
+    assert "triangles, closed, volume" in page.page.locator("#asset-note").inner_text()
+    # with "add" checked, a file dropped on the page joins the scene in a union
+    page.page.locator("#mesh-add").check()
+    stl = _mesh_file("stl")
+    before = page.results()
+    page.page.evaluate("""(bytes) => {
+        const data = new DataTransfer();
+        data.items.add(new File([new Uint8Array(bytes)], "ring.stl"));
+        for (const kind of ["dragenter", "dragover"]) {
+            document.body.dispatchEvent(new DragEvent(kind, {dataTransfer: data, bubbles: true, cancelable: true}));
+        }
+        window.__dropShown = !document.getElementById("drop").hidden;
+        document.body.dispatchEvent(new DragEvent("drop", {dataTransfer: data, bubbles: true, cancelable: true}));
+    }""", list(stl))
+    page.wait_result(before)
+    assert page.page.evaluate("() => window.__dropShown") and page.page.locator("#drop").is_hidden()
+    stl_id = "sha256:" + hashlib.sha256(stl).hexdigest()
+    assert json.loads(page.page.locator("#source").input_value()) == {
+        "type": "union", "children": [{"type": "mesh", "asset": asset_id}, {"type": "mesh", "asset": stl_id}]}
+    # a file the server does not read is refused on the page, without a request
+    posts = sum(1 for method, url in page.requests if url.endswith("/v1/assets"))
+    (tmp_path / "notes.txt").write_text("hello")
+    page.page.locator("#mesh-file").set_input_files(str(tmp_path / "notes.txt"))
+    page.page.wait_for_function("() => document.body.dataset.state === 'error'", timeout=TIMEOUT_MS)
+    assert "notes.txt: not a mesh file" in page.page.locator("#status").inner_text()
+    assert sum(1 for method, url in page.requests if url.endswith("/v1/assets")) == posts
+    assert page.errors == []
