@@ -44,6 +44,7 @@ CACHE_MESHES = 8  # meshes whose acceleration structures a process keeps (least 
 WINDING_ERROR = 0.02  # bound assumed on |fast winding number − w| at one point (see above)
 BARY_TOL = 1e-9  # a closest point this close (in barycentric coordinates) to an edge is on it
 FRONT_STEP = 1e-4  # the front/back probes of a face: this fraction of its shortest edge away
+ROUNDING = 1e-12  # relative slack of the interval rule for the rounding of d(c) and |half|
 SURFACE_TOL = 1e-12  # a point this close (a fraction of the bounds' diagonal) is on the triangles
 
 
@@ -139,12 +140,12 @@ class _Accel:
                 if 0.0 < t < 1.0 and not np.isin(undirected[e], f[face]).any():
                     pierced[face] = True
                     bad_edges.append(e)
-        if bad_edges:
-            owners = np.isin(np.sort(f[:, [0, 1]], axis=1).view("i8,i8"),
-                             undirected[bad_edges].view("i8,i8"))  # faces owning a bad edge
-            for pair in ([1, 2], [2, 0]):
-                owners |= np.isin(np.sort(f[:, pair], axis=1).view("i8,i8"), undirected[bad_edges].view("i8,i8"))
-            pierced |= owners.reshape(-1)
+        if bad_edges:  # and the faces that own a piercing edge
+            n = len(self.v)
+            bad = undirected[bad_edges, 0] * n + undirected[bad_edges, 1]
+            for pair in ([0, 1], [1, 2], [2, 0]):
+                ends = np.sort(f[:, pair], axis=1)
+                pierced |= np.isin(ends[:, 0] * n + ends[:, 1], bad)
         return pierced
 
     def query(self, p: np.ndarray):
@@ -268,6 +269,7 @@ def _interval_rule(node: TriangleMesh, center, half):
     c = np.ascontiguousarray(center, dtype=np.float64)
     d, face, closest = acc.query(c)
     reach = np.sqrt(np.einsum("ij,ij->i", half, half))
+    reach = reach + ROUNDING * (d + reach)  # d(c) and |half| are rounded: a few ulps of slack
     lo, hi = -(d + reach), d + reach
     clear = np.flatnonzero(d > reach)  # the box misses every triangle
     if len(clear):
