@@ -7,14 +7,15 @@ a worker thread so that the event loop keeps answering ``/healthz``.
 from __future__ import annotations
 
 import json
+import threading
 from typing import TypeVar
 
 from pydantic import BaseModel, ValidationError
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import ClientDisconnect, Request
 
-from service.problems import Problem, invalid, over_limit, pydantic_errors
 from sdf.errors import pointer
+from service.problems import Problem, invalid, over_limit, pydantic_errors
 
 M = TypeVar("M", bound=BaseModel)
 INLINE_BYTES = 64 * 1024  # parse smaller bodies on the loop: a thread hop costs more than they do
@@ -134,4 +135,14 @@ async def read_model(request: Request, model: type[M], limit: int) -> M:
     data = await read_bytes(request, limit)
     if len(data) <= INLINE_BYTES:
         return to_model(parse_json(data), model)
-    return await run_in_threadpool(lambda: to_model(parse_json(data), model))
+    return await run_in_threadpool(_parse_large, data, model)
+
+
+_LARGE = threading.Lock()
+
+
+def _parse_large(data: bytes, model: type[M]) -> M:
+    """On a thread, one large body at a time: json.loads holds the GIL for the whole text (~0.15 s for
+    4 MB), so parses side by side would make the event loop wait for several of them in a row."""
+    with _LARGE:
+        return to_model(parse_json(data), model)

@@ -36,6 +36,9 @@ class Bounds(_Envelope):
     def _ordered(self):
         if any(hi <= lo for lo, hi in zip(self.min, self.max)):
             raise ValueError(f"bounds max {list(self.max)} must exceed min {list(self.min)} on every axis")
+        if any(abs(hi - lo) == float("inf") for lo, hi in zip(self.min, self.max)):  # ±1e308: max − min overflows
+            raise ValueError("bounds are too large: max - min must be a finite number on every axis; use sizes "
+                             "up to about 1e300")
         return self
 
 

@@ -28,7 +28,6 @@ from service.problems import Problem, invalid, over_limit, scene_problem
 from service.settings import Settings
 
 CACHE_VERSION = 1  # bump when the service changes what a request produces
-INLINE_NODES = 64  # validate larger scenes on a thread, so the event loop keeps answering
 
 
 @dataclass(frozen=True)
@@ -128,14 +127,12 @@ async def _fetch_assets(raw: dict, store: AssetStore | None) -> dict:
 async def check_scene(raw: dict, settings: Settings, assets: AssetStore | None = None) -> Scene:
     """Validates ``raw`` under the limits: 413 past node count, depth or triangles, 422 with
     pointers. The assets it names are fetched from ``assets`` (the app's store)."""
-    try:
-        counted = check_size(raw, settings.max_nodes, settings.max_depth)
+    try:  # walks of the whole body, on a thread like everything after them (SPEC §6.7: the loop never stalls)
+        counted, meshes = await run_in_threadpool(
+            lambda: (check_size(raw, settings.max_nodes, settings.max_depth), has_mesh_nodes(raw)))
     except sdf.SceneError as exc:
         raise scene_problem(exc, limits=limits(settings)) from None
-    meshes = has_mesh_nodes(raw)
     sources = _sources(settings, await _fetch_assets(raw, assets) if meshes else {})
-    if counted[0] <= INLINE_NODES and not meshes:  # mesh nodes: triangles to read and index, on a thread
-        return _check_scene(raw, settings, counted, sources)
     return await run_in_threadpool(_check_scene, raw, settings, counted, sources)
 
 
@@ -167,6 +164,11 @@ def _check_bounds(scene: Scene, given) -> None:
     own = scene_bounds(scene.node)
     if own is None:
         raise invalid([{"pointer": "/bounds", "kind": "unbounded", "message": UNBOUNDED}])
+    _check_extent(own)
+
+
+def _check_extent(own) -> None:
+    """422 at /scene when the scene's own bounds are not finite or too large to grid."""
     lo, hi = own
     if not (np.isfinite(lo).all() and np.isfinite(hi).all()) or float(np.max(hi - lo)) > 1e150:
         raise invalid([{"pointer": "/scene", "kind": "out_of_range", "message":
@@ -221,6 +223,9 @@ async def plan_verify(request: VerifyRequest, settings: Settings, assets: AssetS
     as not comparable (bounded booleans inside it are checked over their own bounds)."""
     resolution = resolution_for(request.resolution, settings, DEFAULT_VERIFY_RESOLUTION)
     scene = await check_scene(request.scene, settings, assets)
+    own = scene_bounds(scene.node)
+    if own is not None:  # the booleans are checked over their own bounds: those must be griddable
+        _check_extent(own)
     bounds = None if request.bounds is None else (request.bounds.min, request.bounds.max)
     key = content_key("verify", scene=scene.canonical, resolution=resolution,
                       bounds=None if bounds is None else [list(bounds[0]), list(bounds[1])])

@@ -273,5 +273,6 @@ def _repeat(node: n.Repeat, pad=0.0):
     child = bounds(node.child, pad)
     if child is None:
         return None
-    half = (np.asarray(node.count) - 1.0) * 0.5 * np.asarray(node.spacing)
+    # float64 from the start: a count past int64 (2**64) would make an object array of Python ints
+    half = (np.asarray(node.count, dtype=np.float64) - 1.0) * 0.5 * np.asarray(node.spacing)
     return child[0] - half, child[1] + half

@@ -67,6 +67,8 @@ def parse_bounds(value) -> tuple[np.ndarray, np.ndarray] | None:
         raise ValueError("bounds must be {'min': [x, y, z], 'max': [x, y, z]} with finite numbers")
     if np.any(hi <= lo):
         raise ValueError(f"bounds max {hi.tolist()} must exceed min {lo.tolist()} on every axis")
+    if not np.isfinite(hi - lo).all():  # [-1e308, 1e308]: the extent overflows, and the grid step with it
+        raise ValueError("bounds are too large: max - min must be a finite number on every axis")
     return lo, hi
 
 

@@ -90,6 +90,10 @@ def check_size(raw: Any, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH)
         if isinstance(obj.get("child"), dict):
             stack.append((obj["child"], depth + 1, path + ("child",)))
         if isinstance(obj.get("children"), list):
+            if count + len(stack) + len(obj["children"]) > max_nodes:  # every entry would be a node:
+                # refuse a list of a million at once, before pydantic reports each entry of it
+                raise SceneError.single([], f"the scene has more than the limit of {max_nodes} nodes "
+                                        "(max_nodes)", "too_many_nodes")
             for i, c in enumerate(obj["children"]):
                 stack.append((c, depth + 1, path + ("children", i)))
         for key, value in obj.items():  # the node of a graded parameter's map (SPEC §6.2)
