@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema, model_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, WithJsonSchema, model_validator
 
 import sdf
 
@@ -17,6 +17,12 @@ FORMATS = tuple(sdf.EXPORTERS)
 Format = Literal[FORMATS]  # type: ignore[valid-type]
 DEFAULT_RESOLUTION = 128
 Vec3 = tuple[float, float, float]
+# Request fields take JSON's own types only (no "64" for 64, no 64.5 for an integer, no "yes" for true),
+# so that the OpenAPI schema accepts exactly what the server accepts.
+Int = Annotated[int, Strict()]
+Number = Annotated[float, Strict()]  # integers are numbers too
+Bool = Annotated[bool, Strict()]
+Point = tuple[Number, Number, Number]
 SCENE_MARK = "x-sdf-scene"  # service.openapi replaces this placeholder with a $ref to SceneNode
 SCENE_REF = {"type": "object", SCENE_MARK: True}
 Scene = Annotated[dict[str, Any], WithJsonSchema(SCENE_REF)]
@@ -29,8 +35,8 @@ class _Envelope(BaseModel):
 class Bounds(_Envelope):
     """An axis-aligned box to mesh; ``max`` must exceed ``min`` on every axis."""
 
-    min: Vec3
-    max: Vec3
+    min: Point
+    max: Point
 
     @model_validator(mode="after")
     def _ordered(self):
@@ -46,7 +52,7 @@ class MeshRequest(_Envelope):
     """A scene to polygonize, and how."""
 
     scene: Scene
-    resolution: int | None = Field(
+    resolution: Int | None = Field(
         None, ge=2, description="cells along the longest side of the bounds; default 128, at most the "
         "server's SDF_MAX_RESOLUTION (413 past it)", examples=[64])
     bounds: Bounds | None = Field(
@@ -58,11 +64,11 @@ class MeshRequest(_Envelope):
         "marching cubes rounds their sharp edges; 'exact': sharp booleans (smooth 0) are built by "
         "manifold3d from their children's meshes, so intersection curves stay crisp (smooth booleans "
         "and everything else stay in the field); the mesh is still closed and manifold")
-    decimate: float | None = Field(
+    decimate: Number | None = Field(
         None, gt=0, le=1, description="fraction of triangles to keep, in (0, 1]; the decimated mesh "
         "is still closed and manifold, of the same genus and components, and its volume is restored to "
         "the undecimated mesh's", examples=[0.1])
-    smooth: int | None = Field(
+    smooth: Int | None = Field(
         None, ge=0, description="iterations of Taubin smoothing (volume-preserving; done before "
         "decimating); at most the server's SDF_MAX_SMOOTH_ITERATIONS (413 past it)", examples=[10])
 
@@ -75,7 +81,7 @@ class EvaluateRequest(_Envelope):
         {"type": "array", "items": {"type": "array", "items": {"type": "number"},
                                     "minItems": 3, "maxItems": 3},
          "description": "[[x, y, z], …]; at most the server's SDF_MAX_POINTS (413 past it)"})]
-    gradient: bool = Field(False, description="also return the field gradient at each point")
+    gradient: Bool = Field(False, description="also return the field gradient at each point")
 
 
 class ValidateRequest(_Envelope):
@@ -91,7 +97,7 @@ class VerifyRequest(_Envelope):
     """A scene whose booleans to cross-check against manifold3d."""
 
     scene: Scene
-    resolution: int | None = Field(
+    resolution: Int | None = Field(
         None, ge=2, description="cells along the longest side of each boolean's own bounds; default 96, "
         "at most the server's SDF_MAX_RESOLUTION (413 past it)", examples=[64])
     bounds: Bounds | None = Field(
@@ -101,7 +107,7 @@ class VerifyRequest(_Envelope):
 
 DEFAULT_RENDER_COLOR = "#d9a441"
 HexColor = Annotated[str, Field(pattern=r"^#[0-9a-fA-F]{6}$")]
-Unit = Annotated[float, Field(ge=0, le=1)]
+Unit = Annotated[Number, Field(ge=0, le=1)]
 Color = HexColor | tuple[Unit, Unit, Unit]
 
 
@@ -109,21 +115,21 @@ class RenderRequest(_Envelope):
     """A scene to mesh and picture from a camera: a PNG preview rendered on the server."""
 
     scene: Scene
-    resolution: int | None = Field(
+    resolution: Int | None = Field(
         None, ge=2, description="as for /v1/mesh: cells along the longest side of the bounds; default 128, "
         "at most the server's SDF_MAX_RESOLUTION (413 past it)", examples=[96])
     bounds: Bounds | None = Field(None, description="as for /v1/mesh")
     booleans: Literal["field", "exact"] = Field("field", description="as for /v1/mesh")
-    width: int = Field(640, ge=16, description="picture width in pixels; at most SDF_MAX_IMAGE_SIZE (413)")
-    height: int = Field(480, ge=16, description="picture height in pixels; at most SDF_MAX_IMAGE_SIZE (413)")
-    azimuth: float = Field(30, ge=-360, le=360, description="camera angle about the z axis, degrees: 0 "
+    width: Int = Field(640, ge=16, description="picture width in pixels; at most SDF_MAX_IMAGE_SIZE (413)")
+    height: Int = Field(480, ge=16, description="picture height in pixels; at most SDF_MAX_IMAGE_SIZE (413)")
+    azimuth: Number = Field(30, ge=-360, le=360, description="camera angle about the z axis, degrees: 0 "
                            "looks from -y (the front), 90 from +x")
-    elevation: float = Field(20, ge=-90, le=90, description="camera angle above the xy-plane, degrees")
-    zoom: float = Field(1, gt=0, le=100, description="1 fits the mesh's bounding sphere; 2 is twice as close")
+    elevation: Number = Field(20, ge=-90, le=90, description="camera angle above the xy-plane, degrees")
+    zoom: Number = Field(1, gt=0, le=100, description="1 fits the mesh's bounding sphere; 2 is twice as close")
     color: Color | None = Field(None, description="surface colour, '#rrggbb' or [r, g, b] in 0..1; by default "
                                 "the scene root's own `color`, else #d9a441")
     background: Color = Field("#ffffff", description="background colour, '#rrggbb' or [r, g, b] in 0..1")
-    edges: bool = Field(False, description="draw the triangle edges too")
+    edges: Bool = Field(False, description="draw the triangle edges too")
 
     def view(self, scene_color=None) -> dict:
         """The camera and look, as ``sdf.render.render`` takes them (``scene_color``: the root's)."""
@@ -225,7 +231,8 @@ class JobCreated(BaseModel):
 
 class JobStatus(BaseModel):
     id: str
-    status: Literal["queued", "running", "done", "failed"]
+    status: Literal["queued", "running", "done", "failed", "cancelled"] = Field(
+        description="cancelled: by DELETE /v1/jobs/{id} (its result answers 409)")
     progress: float = Field(ge=0, le=1)
     format: str
     created_at: float

@@ -53,11 +53,12 @@ def _scalar_to_vec3(value):
     return (value, value, value) if isinstance(value, (int, float)) and not isinstance(value, bool) else value
 
 
-Color = Annotated[
-    tuple[Annotated[Number, Field(ge=0, le=1)], Annotated[Number, Field(ge=0, le=1)],
-          Annotated[Number, Field(ge=0, le=1)]],
-    BeforeValidator(_parse_color),
-]
+_Unit = Annotated[Number, Field(ge=0, le=1)]
+_Rgb = tuple[_Unit, _Unit, _Unit]
+HEX_COLOR = r"^#[0-9a-fA-F]{6}$"
+# Validated as [r, g, b]; the JSON schema shows what is accepted: '#rrggbb' too.
+Color = Annotated[_Rgb, BeforeValidator(_parse_color, json_schema_input_type=Union[
+    Annotated[str, Field(pattern=HEX_COLOR)], _Rgb])]
 
 
 class NodeModel(BaseModel):
@@ -606,7 +607,8 @@ class Transform(NodeModel):
     child: SceneNode
     translate: Vec3 = ORIGIN
     rotate: Rotation | None = None
-    scale: Annotated[PositiveVec3, BeforeValidator(_scalar_to_vec3)] = (1.0, 1.0, 1.0)
+    scale: Annotated[PositiveVec3, BeforeValidator(_scalar_to_vec3, json_schema_input_type=Union[
+        Positive, PositiveVec3])] = Field((1.0, 1.0, 1.0), description="[sx, sy, sz], or one number for all three")
 
 
 class Twist(NodeModel):
