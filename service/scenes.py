@@ -75,7 +75,28 @@ def _service_messages(exc: sdf.SceneError, settings: Settings) -> sdf.SceneError
     return sdf.SceneError(errors) if errors != exc.errors else exc
 
 
+def _check_redistance(raw, settings: Settings) -> None:
+    """413 for a ``redistance`` whose own resolution is past SDF_MAX_RESOLUTION: it meshes its
+    child at that resolution, as costly as a mesh request of it (an iterative walk)."""
+    limit, stack = settings.max_resolution, [(raw, "/scene")]
+    while stack:
+        value, at = stack.pop()
+        if isinstance(value, dict):
+            wanted = value.get("resolution")
+            if (value.get("type") == "redistance" and isinstance(wanted, int)
+                    and not isinstance(wanted, bool) and wanted > limit):
+                raise over_limit("max_resolution", limit,
+                                 f"redistance resolution {wanted} is over the limit of {limit} cells; "
+                                 "ask for less, or use a server with a higher SDF_MAX_RESOLUTION",
+                                 errors=[{"pointer": f"{at}/resolution", "message": f"at most {limit}",
+                                          "kind": "limit"}])
+            stack.extend((v, f"{at}/{k}") for k, v in value.items() if isinstance(v, (dict, list)))
+        elif isinstance(value, list):
+            stack.extend((v, f"{at}/{i}") for i, v in enumerate(value) if isinstance(v, (dict, list)))
+
+
 def _check_scene(raw: dict, settings: Settings, counted: tuple[int, int], sources: Sources) -> Scene:
+    _check_redistance(raw, settings)
     try:
         model = validate(raw, settings.max_nodes, settings.max_depth, sources=sources)  # reads mesh sources
         node = build_node(model, sources=sources)

@@ -48,6 +48,7 @@ MINIMAL = {
     "taper": {"type": "taper", "child": SPHERE, "rate": 0.1},
     "mirror": {"type": "mirror", "child": SPHERE, "axes": ["x"]},
     "repeat": {"type": "repeat", "child": SPHERE, "spacing": [3, 3, 3]},
+    "redistance": {"type": "redistance", "child": SPHERE, "resolution": 16},
     "mesh": {"type": "mesh", "vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
              "faces": [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]},
 }

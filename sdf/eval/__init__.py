@@ -8,7 +8,8 @@
 
 Each evaluator dispatches on the node's class (``functools.singledispatch``; ``batch`` keeps a
 dict, ``prune`` tests with isinstance); ``REGISTRIES`` names them so a test can check that every
-node type has a rule in each, or a named fallback.
+node type has a rule in each, or a named fallback. ``redistance``'s rules need the mesher, so
+they live in ``sdf.mesh.redistance`` and are registered when ``sdf.mesh`` is imported.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ _LEAVES = (n.Sphere, n.Ellipsoid, n.Box, n.Cylinder, n.Cone, n.Capsule, n.Torus,
            n.Superellipsoid, n.Gyroid, n.SchwarzP, n.Diamond, n.Skeleton, n.TriangleMesh)  # no children
 _NARY = (n.Blend, n.Union, n.Intersection, n.Difference)  # any number of children
 _FIXED = (n.Complement, n.Morph, n.Shell, n.Offset, n.Transform, n.Twist, n.Bend, n.Taper, n.Mirror,
-          n.Repeat)  # one child (morph: exactly two)
+          n.Repeat, n.Redistance)  # one child (morph: exactly two)
 
 REGISTRIES: dict[str, Registry] = {
     "point": Registry(field),  # every type: there is no fallback (it raises TypeError)

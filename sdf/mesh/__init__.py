@@ -16,6 +16,7 @@ import numpy as np
 
 from sdf import nodes as n
 from sdf.eval.gradient import normals as field_normals
+from sdf.mesh import redistance as _redistance  # noqa: F401 - registers its rules
 from sdf.mesh.dense import mesh_dense
 from sdf.mesh.exact import mesh_exact
 from sdf.mesh.grid import Grid, make_grid, mesh_bounds

@@ -14,6 +14,7 @@ from sdf.nodes.operators import (
     Intersection,
     Morph,
     Offset,
+    Redistance,
     Shell,
     Union,
 )
@@ -35,6 +36,6 @@ from sdf.nodes.warps import Bend, Mirror, Repeat, Taper, Transform, Twist
 __all__ = [
     "Bend", "Blend", "Box", "Capsule", "Complement", "Cone", "Cylinder", "Diamond", "Difference",
     "Ellipsoid", "Graded", "Gyroid", "Intersection", "Lattice", "Mirror", "Morph", "Node", "Offset", "Plane",
-    "Repeat", "SchwarzP", "Shell", "Skeleton", "Sphere", "Superellipsoid", "Taper", "Torus",
+    "Redistance", "Repeat", "SchwarzP", "Shell", "Skeleton", "Sphere", "Superellipsoid", "Taper", "Torus",
     "Transform", "TriangleMesh", "Twist", "Union", "Vec3",
 ]

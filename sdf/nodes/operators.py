@@ -45,3 +45,18 @@ class Shell(Node):
 class Offset(Node):
     child: Node
     distance: float | Graded  # positive grows, negative shrinks
+
+
+@dataclass(frozen=True, eq=False)
+class Redistance(Node):
+    """The Euclidean distance to the child's surface: the signed distance to the child's own mesh
+    at ``resolution`` over the child's bounds (``sdf.mesh.redistance`` builds and caches it).
+
+    It turns a field that is not a distance (a blend, a warp, a non-uniform scale) into one, so
+    "distance to the boundary" means what it says. Its inside is the mesh's, which is the child's
+    except within the mesh's error of the surface (under a cell of that resolution).
+    """
+
+    child: Node
+    resolution: int = 128  # cells along the longest side of the child's bounds
+    key: str = ""  # content key of the child and resolution (the per-process cache of its mesh)

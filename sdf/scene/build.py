@@ -8,6 +8,7 @@ scales, and the stretch that warps divide by.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -16,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sdf import nodes as n
+from sdf.errors import SceneError
 from sdf.eval.bounds import bounds
 from sdf.eval.curves import radius_slope, sample_skeleton
 from sdf.eval.point import superellipsoid_gauge
@@ -116,6 +118,12 @@ def build_node(model, sources: Sources | None = None) -> n.Node:
         return dataclasses.replace(node, lipschitz=stretch(node))
     if kind == "repeat":
         return dataclasses.replace(node, neighbours=repeat_neighbours(node))
+    if kind == "redistance":
+        if bounds(node.child) is None:
+            raise SceneError.single([], "redistance needs a bounded child: its distance comes from "
+                                    "the child's mesh over the child's own bounds", "unbounded")
+        content = f"{model.child.model_dump_json()}|{node.resolution}".encode()
+        return dataclasses.replace(node, key="sha256:" + hashlib.sha256(content).hexdigest())
     return node
 
 

@@ -576,6 +576,21 @@ class Offset(NodeModel):
     distance: GradedNumber = Field(description="positive grows, negative shrinks" + _GRADED)
 
 
+class Redistance(NodeModel):
+    node = n.Redistance
+    category = "modifier"
+    description = "the Euclidean distance to the child's surface, from the child's mesh at `resolution`"
+    minimal = {"type": "redistance", "resolution": 48, "child": {"type": "blend", "children": [
+        {"type": "skeleton", "shape": "point", "points": [[-0.4, 0, 0]], "radius": 0.5},
+        {"type": "skeleton", "shape": "point", "points": [[0.4, 0, 0]], "radius": 0.5}]}}
+
+    type: Literal["redistance"]
+    child: SceneNode
+    resolution: Annotated[int, Strict(), Field(ge=8, le=1024)] = Field(
+        128, description="cells along the longest side of the child's bounds for its mesh: the "
+        "distance is exact to that mesh, within about a cell of the child's surface")
+
+
 class Rotation(BaseModel):
     """Either ``axis`` and ``angle`` (degrees), or ``euler`` [x, y, z] in degrees (x, then y, then z)."""
 
@@ -680,7 +695,8 @@ MODELS: dict[str, type[NodeModel]] = {
     m.model_fields["type"].annotation.__args__[0]: m
     for m in (Sphere, Ellipsoid, Box, Cylinder, Cone, Capsule, Torus, Plane, Superellipsoid,
               Gyroid, SchwarzP, Diamond, Skeleton, Blend, Union_, Intersection, Difference,
-              Complement, Morph, Shell, Offset, Transform, Twist, Bend, Taper, Mirror, Repeat, Mesh)
+              Complement, Morph, Shell, Offset, Redistance, Transform, Twist, Bend, Taper, Mirror, Repeat,
+              Mesh)
 }
 SceneNode = Annotated[Union[tuple(MODELS.values())], Field(discriminator="type")]
 for _model in (*MODELS.values(), FieldMap, PositiveFieldMap, NonNegativeFieldMap):
