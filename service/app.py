@@ -18,6 +18,7 @@ from service import openapi, problems
 from service.assets import MemoryAssetStore, RedisAssetStore
 from service.cache import MemoryCache, NoCache, RedisCache, redis_client
 from service.deps import EXPOSED, Services
+from service.headers import HeadersMiddleware
 from service.jobs import Jobs, MemoryJobStore, RedisJobStore
 from service.observe import Metrics, ObserveMiddleware
 from service.routes import ROUTERS
@@ -87,5 +88,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                            allow_methods=["GET", "POST", "OPTIONS"],
                            allow_headers=["Content-Type", "X-API-Key", "If-None-Match", "X-Request-ID"],
                            expose_headers=list(EXPOSED), max_age=600)
+    app.add_middleware(HeadersMiddleware)  # HEAD as GET, nosniff, pages' CSP (SPEC §6.7)
     app.add_middleware(ObserveMiddleware, metrics=app.state.services.metrics)
     return app

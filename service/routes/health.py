@@ -25,7 +25,8 @@ async def readyz(svc: ServicesDep):
     """200 while workers are alive, the queue has room and Redis (when configured) answers."""
     pool = svc.pool
     if pool is None:
-        raise Problem(503, "the worker pool is not started yet", "not-ready", headers={"Retry-After": "1"})
+        raise Problem(503, "not ready: the worker pool is not started yet", "not-ready",
+                      headers={"Retry-After": "1"})
     state = {"status": "ready", "workers": pool.alive, "busy": pool.busy, "queued": pool.queued,
              "queue_limit": pool.queue_limit, "cache": svc.cache.backend, "jobs": svc.jobs.backend}
     reasons = []
@@ -37,7 +38,7 @@ async def readyz(svc: ServicesDep):
         reasons.append("Redis does not answer")
     if reasons:
         raise Problem(503, "not ready: " + "; ".join(reasons), "not-ready", headers={"Retry-After": "2"},
-                      state=state)
+                      state={**state, "status": "not ready"})
     return JSONResponse(state)
 
 

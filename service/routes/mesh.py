@@ -41,12 +41,18 @@ def etag_of(key: str) -> str:
     return f'"{key}"'
 
 
-def matches(if_none_match: str | None, etag: str) -> bool:
-    """RFC 9110 weak comparison of ``If-None-Match`` against our ETag (``*`` matches)."""
+def matches(if_none_match: str | None, etag: str, exists: bool = False) -> bool:
+    """RFC 9110 weak comparison of ``If-None-Match`` against our ETag; ``*`` matches only a result
+    that ``exists`` (is stored already), never one that would first have to be computed."""
     if not if_none_match:
         return False
     tags = [t.strip() for t in if_none_match.split(",")]
-    return any(t == "*" or t.removeprefix("W/") == etag for t in tags)
+    return any(t.removeprefix("W/") == etag for t in tags) or ("*" in tags and exists)
+
+
+async def stored(svc: Services, if_none_match: str | None, key: str) -> bool:
+    """Whether the result of ``key`` is stored, looked up only for ``If-None-Match: *``."""
+    return bool(if_none_match) and "*" in if_none_match and await svc.cache.get(key) is not None
 
 
 def not_modified(etag: str) -> Response:
@@ -108,7 +114,7 @@ async def mesh(request: Request, svc: ServicesDep, if_none_match: str | None = H
     timings = Timings()
     plan = await read_plan(request, svc.settings, timings, svc.assets)
     etag = etag_of(plan.key)
-    if matches(if_none_match, etag):
+    if matches(if_none_match, etag, await stored(svc, if_none_match, plan.key)):
         return not_modified(etag)
     entry, cache = await produce(svc, plan, timings)
     return file_response(entry, plan.key, timings, cache)

@@ -10,7 +10,7 @@ from service.cache import Entry
 from service.deps import ServicesDep, errors, request_body, require_api_key
 from service.models import MeshRequest, RenderRequest
 from service.problems import over_limit
-from service.routes.mesh import etag_of, matches, not_modified
+from service.routes.mesh import etag_of, matches, not_modified, stored
 from service.scenes import content_key, plan_mesh
 from service.work import Timings, run
 
@@ -57,7 +57,7 @@ async def render(request: Request, svc: ServicesDep, if_none_match: str | None =
     key = content_key("render", mesh=plan.key, view=view)
     timings.lap("validate")
     etag = etag_of(key)
-    if matches(if_none_match, etag):
+    if matches(if_none_match, etag, await stored(svc, if_none_match, key)):
         return not_modified(etag)
     entry = await svc.cache.get(key)
     timings.lap("cache", "hit" if entry else "miss")

@@ -115,3 +115,51 @@ def test_extreme_numbers_point_at_what_is_wrong(live):
 def test_numbers_sent_as_strings_are_refused(live, path):
     r = httpx.post(live + path, json={"scene": SPHERE, "resolution": "64"}, timeout=30)
     assert r.status_code == 422 and r.json()["errors"][0]["pointer"] == "/resolution", r.text[:300]
+
+
+def test_head_works_wherever_get_does(live):
+    for path in ("/healthz", "/readyz", "/v1/nodes", "/", "/docs", "/openapi.json", "/static/playground/index.html"):
+        got, head = httpx.get(live + path, timeout=30), httpx.head(live + path, timeout=30)
+        assert head.status_code == got.status_code == 200, path
+        assert head.content == b"" and head.headers["content-type"] == got.headers["content-type"], path
+    assert httpx.head(live + "/v1/mesh", timeout=30).status_code == 405  # POST only: no GET, no HEAD
+
+
+def test_every_answer_says_nosniff_and_pages_carry_their_csp(live):
+    answers = [httpx.get(live + p, timeout=30) for p in ("/healthz", "/metrics", "/v1/nodes", "/nowhere",
+                                                         "/static/playground/app.js")]
+    answers.append(httpx.post(live + "/v1/validate", json={"scene": SPHERE}, timeout=30))
+    answers.append(httpx.post(live + "/v1/validate", content=b"{", timeout=30))
+    for r in answers:
+        assert r.headers["x-content-type-options"] == "nosniff", r.url
+    for path in ("/", "/docs", "/static/playground/index.html"):
+        policy = httpx.get(live + path, timeout=30).headers["content-security-policy"]
+        assert "default-src 'self'" in policy and "script-src 'self'" in policy, path
+    docs = httpx.get(live + "/docs", timeout=30).headers["content-security-policy"]
+    assert "'sha256-" in docs and "unsafe-eval" not in docs and "script-src 'self' 'unsafe-inline'" not in docs
+
+
+def test_if_none_match_star_never_answers_for_a_result_that_does_not_exist(live):
+    body = {"scene": {**SPHERE, "radius": 0.777}, "resolution": 12}
+    first = httpx.post(live + "/v1/mesh", json=body, headers={"If-None-Match": "*"}, timeout=60)
+    assert first.status_code == 200 and first.content  # never computed: computed now, not 304
+    again = httpx.post(live + "/v1/mesh", json=body, headers={"If-None-Match": "*"}, timeout=60)
+    assert again.status_code == 304  # now it exists (cached)
+    assert httpx.post(live + "/v1/mesh", json=body, headers={"If-None-Match": first.headers["etag"]},
+                      timeout=60).status_code == 304
+
+
+def test_readyz_503_says_not_ready():
+    with run_server({"SDF_WORKERS": "1", "SDF_QUEUE": "0"}) as (base, process):
+        with httpx.Client(base_url=base, timeout=30) as client:
+            job = client.post("/v1/jobs", json={"scene": {"type": "gyroid", "period": 0.3, "thickness": 0.02},
+                                                "bounds": {"min": [-1] * 3, "max": [1] * 3}, "resolution": 192})
+            assert job.status_code == 202, job.text[:300]
+            for _ in range(100):  # the one worker busy, the queue (0) full
+                r = client.get("/readyz")
+                if r.status_code == 503:
+                    break
+                time.sleep(0.05)
+            assert r.status_code == 503, r.text
+            body = r.json()
+            assert body["state"]["status"] == "not ready" and body["detail"].startswith("not ready")
