@@ -6,7 +6,7 @@ import secrets
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Annotated
 
-from fastapi import Depends, Request, Security
+from fastapi import Depends, Request, Response, Security
 from fastapi.security import APIKeyHeader
 
 from service.assets import AssetStore
@@ -63,9 +63,13 @@ async def require_api_key(svc: ServicesDep, key: str | None = Security(API_KEY_H
                       "unauthorized", headers={"WWW-Authenticate": 'APIKey header="X-API-Key"'})
 
 
-def _problem(description: str) -> dict:
+def problem(description: str) -> dict:
+    """An OpenAPI response whose body is a problem (``application/problem+json``)."""
     return {"description": description,
             "content": {MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/ProblemBody"}}}}
+
+
+_problem = problem
 
 
 ERRORS = {
@@ -77,10 +81,61 @@ ERRORS = {
     503: _problem("saturated: every worker busy and the queue full (see Retry-After)"),
     504: _problem("the work ran past the time limit and was stopped"),
 }
+# What any operation may answer besides its own statuses (a problem, as every error is).
+DEFAULT_ERROR = problem("any other error, as a problem: e.g. 405, 408 (body too slow), 429, 500")
 
 
 def errors(*codes: int) -> dict:
     return {code: ERRORS[code] for code in codes}
+
+
+BINARY = "application/octet-stream"
+_BYTES = {"schema": {"type": "string", "format": "binary"}}
+
+
+def binary_content(*media_types: str) -> dict:
+    """The ``content`` of a file answer: ``application/octet-stream`` first, then the file's own media
+    types, each a binary string. A generated client takes the first media type it knows:
+    openapi-python-client reads ``application/octet-stream`` as bytes (and a ``+json`` type as JSON), so
+    it comes first. The server answers it when asked for it (``Accept: application/octet-stream``,
+    see ``negotiate``), else the file's own type."""
+    return {media: dict(_BYTES) for media in dict.fromkeys((BINARY, *media_types))}
+
+
+def _accepted(accept: str) -> set[str]:
+    """The media ranges an ``Accept`` header accepts (q > 0), lower case."""
+    out = set()
+    for part in accept.split(","):
+        media, *params = (p.strip() for p in part.split(";"))
+        q = next((p.split("=", 1)[1] for p in params if p.lower().startswith("q=")), "1")
+        try:
+            if float(q) > 0 and media:
+                out.add(media.lower())
+        except ValueError:
+            continue
+    return out
+
+
+def negotiate(request: Request, response: Response) -> Response:
+    """``response`` (a file) as ``application/octet-stream`` when the request's ``Accept`` asks for that
+    and not for the file's own media type; ``Vary: Accept`` either way.
+
+    >>> from starlette.requests import Request
+    >>> def ask(accept):
+    ...     request = Request({"type": "http", "headers": [(b"accept", accept.encode())]})
+    ...     return negotiate(request, Response(b"x", media_type="model/stl")).headers["content-type"]
+    >>> ask("application/octet-stream"), ask("model/stl, application/octet-stream"), ask("*/*")
+    ('application/octet-stream', 'model/stl', 'model/stl')
+    """
+    own = (response.media_type or "").lower()
+    accepted = _accepted(request.headers.get("accept", ""))
+    if BINARY in accepted and own not in accepted and own.split("/")[0] + "/*" not in accepted:
+        response.headers["content-type"] = BINARY
+        response.media_type = BINARY
+    vary = response.headers.get("vary")
+    if not vary or "accept" not in {v.strip().lower() for v in vary.split(",")}:
+        response.headers["vary"] = f"{vary}, Accept" if vary else "Accept"
+    return response
 
 
 def request_body(model: type, examples: dict | None = None) -> dict:

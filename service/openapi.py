@@ -17,7 +17,14 @@ from pydantic import TypeAdapter
 
 from sdf.scene import SceneNode
 from service.catalogue import EXAMPLES_DIR, example_files
-from service.models import SCENE_MARK, EvaluateRequest, MeshRequest, RenderRequest, ValidateRequest, VerifyRequest
+from service.models import (
+    SCENE_MARK,
+    EvaluateRequest,
+    MeshRequest,
+    RenderRequest,
+    ValidateRequest,
+    VerifyRequest,
+)
 
 log = logging.getLogger("service.openapi")
 SPEC_PATH = Path(__file__).resolve().parent.parent / "openapi" / "openapi.json"
@@ -126,12 +133,42 @@ def _problems_for_validation(spec: dict) -> None:
         spec["components"]["schemas"].pop(name, None)
 
 
+def _problems_on_every_error(spec: dict) -> None:
+    """Every 4xx/5xx an operation declares has its problem body, and ``default`` (any other status) is a
+    problem too, so that a generated client parses every error it meets."""
+    from service.deps import DEFAULT_ERROR, problem
+
+    for operations in spec["paths"].values():
+        for operation in operations.values():
+            responses = operation.setdefault("responses", {})
+            for status, response in responses.items():
+                if status[:1] in "45" and "$ref" not in response and not response.get("content"):
+                    responses[status] = {**response, **problem(response.get("description") or status)}
+            responses.setdefault("default", DEFAULT_ERROR)
+
+
+def _optional_key(spec: dict) -> None:
+    """The API key as an optional scheme: the server checks it only when ``SDF_API_KEY`` is set. The
+    document's ``security`` says "none, or the key" (``[{}, {key}]``) and the operations inherit it;
+    an operation-level requirement would make generators demand the key on every call."""
+    schemes = spec.get("components", {}).get("securitySchemes", {})
+    if not schemes:
+        return
+    spec["security"] = [{}, *({name: []} for name in schemes)]
+    for operations in spec["paths"].values():
+        for operation in operations.values():
+            if all(set(req) <= set(schemes) for req in operation.get("security", [{"": []}])):
+                operation.pop("security", None)
+
+
 def build(app: FastAPI) -> dict:
     """The full document for ``app``."""
     spec = get_openapi(title=app.title, version=app.version, description=DESCRIPTION, routes=app.routes,
                        tags=app.openapi_tags)
     spec.setdefault("components", {}).setdefault("schemas", {}).update(_components())
     _problems_for_validation(spec)
+    _problems_on_every_error(spec)
+    _optional_key(spec)
     spec["components"]["schemas"] = dict(sorted(spec["components"]["schemas"].items()))
     _add_examples(spec, load_examples())
     return spec

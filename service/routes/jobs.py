@@ -9,7 +9,7 @@ from fastapi import APIRouter, Depends, Request
 from fastapi.responses import JSONResponse, Response
 
 import sdf
-from service.deps import Services, ServicesDep, errors, request_body, require_api_key
+from service.deps import Services, ServicesDep, errors, negotiate, problem, request_body, require_api_key
 from service.models import JobCreated, JobStatus, MeshRequest
 from service.problems import Problem
 from service.routes.mesh import MESH_RESPONSES, file_response, read_plan
@@ -67,8 +67,7 @@ async def create_job(request: Request, svc: ServicesDep):
 
 @router.get("/{job_id}", operation_id="get_job", summary="A job's status and progress",
             response_model=None, responses={200: {"model": JobStatus}, **errors(401)} | {
-                404: {"description": "no such job (or it expired)", "content": {
-                    "application/problem+json": {"schema": {"$ref": "#/components/schemas/ProblemBody"}}}}})
+                404: problem("no such job (or it expired)")})
 async def get_job(svc: ServicesDep, job_id: str):
     """`status` is queued, running, done or failed; `progress` goes from 0 to 1; a failed job's
     `error` says why, as a problem."""
@@ -78,9 +77,9 @@ async def get_job(svc: ServicesDep, job_id: str):
 @router.get("/{job_id}/result", operation_id="get_job_result", summary="A finished job's mesh file",
             response_class=Response, responses={
                 **{k: v for k, v in MESH_RESPONSES.items() if k in (200, 401, 503)},
-                404: {"description": "no such job (or it expired)"},
-                409: {"description": "the job is not done (still running, or failed: see its error)"}})
-async def get_job_result(svc: ServicesDep, job_id: str):
+                404: problem("no such job, or it or its result expired"),
+                409: problem("the job is not done (still queued or running, or failed: see its error)")})
+async def get_job_result(request: Request, svc: ServicesDep, job_id: str):
     """The file, with the same headers as `POST /v1/mesh` gives."""
     job = await _job(svc, job_id)
     if job["status"] != "done":
@@ -97,4 +96,4 @@ async def get_job_result(svc: ServicesDep, job_id: str):
     timings = Timings()
     for stage, seconds in job.get("timings", {}).items():
         timings.add(stage, seconds)
-    return file_response(entry, job["key"], timings, "job")
+    return negotiate(request, file_response(entry, job["key"], timings, "job"))

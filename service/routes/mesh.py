@@ -10,7 +10,15 @@ from service.assets import AssetStore
 from service.body import read_model
 from service.cache import Entry
 from service.cluster import scheduler_for
-from service.deps import Services, ServicesDep, errors, request_body, require_api_key
+from service.deps import (
+    Services,
+    ServicesDep,
+    binary_content,
+    errors,
+    negotiate,
+    request_body,
+    require_api_key,
+)
 from service.models import MeshRequest
 from service.scenes import MeshPlan, plan_mesh
 from service.settings import Settings
@@ -29,9 +37,9 @@ _MESH_HEADERS = {
     "X-Cache": {"description": "hit or miss", "schema": {"type": "string"}},
 }
 MESH_RESPONSES = {
-    200: {"description": "the mesh file, in the media type of its format", "headers": _MESH_HEADERS,
-          "content": {media: {"schema": {"type": "string", "format": "binary"}}
-                      for media in dict.fromkeys(sdf.MEDIA_TYPES.values())}},
+    200: {"description": "the mesh file, in the media type of its format (application/octet-stream when "
+                         "the request's Accept asks for that instead)", "headers": _MESH_HEADERS,
+          "content": binary_content(*sdf.MEDIA_TYPES.values())},
     304: {"description": "If-None-Match matched the ETag: the client's copy is current"},
     **errors(400, 401, 413, 415, 422, 503, 504),
 }
@@ -117,4 +125,4 @@ async def mesh(request: Request, svc: ServicesDep, if_none_match: str | None = H
     if matches(if_none_match, etag, await stored(svc, if_none_match, plan.key)):
         return not_modified(etag)
     entry, cache = await produce(svc, plan, timings)
-    return file_response(entry, plan.key, timings, cache)
+    return negotiate(request, file_response(entry, plan.key, timings, cache))

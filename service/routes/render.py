@@ -7,7 +7,7 @@ from fastapi.responses import Response
 
 from service.body import read_model
 from service.cache import Entry
-from service.deps import ServicesDep, errors, request_body, require_api_key
+from service.deps import ServicesDep, binary_content, errors, negotiate, request_body, require_api_key
 from service.models import MeshRequest, RenderRequest
 from service.problems import over_limit
 from service.routes.mesh import etag_of, matches, not_modified, stored
@@ -36,8 +36,9 @@ def _check_size(body: RenderRequest, limit: int) -> None:
 
 @router.post("/render", operation_id="render", summary="Render a PNG preview of a scene",
              response_class=Response, openapi_extra=request_body(RenderRequest, {"csg": RENDER_EXAMPLE}),
-             responses={200: {"description": "the picture", "headers": _HEADERS,
-                              "content": {MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}}}},
+             responses={200: {"description": "the picture, a PNG (application/octet-stream when the "
+                              "request's Accept asks for that instead)", "headers": _HEADERS,
+                              "content": binary_content(MEDIA_TYPE)},
                         304: {"description": "If-None-Match matched the ETag"},
                         **errors(400, 401, 413, 415, 422, 503, 504)})
 async def render(request: Request, svc: ServicesDep, if_none_match: str | None = Header(
@@ -76,4 +77,4 @@ async def render(request: Request, svc: ServicesDep, if_none_match: str | None =
     headers = {"ETag": etag, "X-Mesh-Vertices": str(entry.meta["vertices"]), "X-Cache": hit,
                "X-Mesh-Triangles": str(entry.meta["triangles"]), "Server-Timing": timings.header(),
                "Content-Disposition": 'inline; filename="render.png"'}
-    return Response(entry.body, media_type=MEDIA_TYPE, headers=headers)
+    return negotiate(request, Response(entry.body, media_type=MEDIA_TYPE, headers=headers))
