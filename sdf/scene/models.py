@@ -246,6 +246,8 @@ class Mesh(NodeModel):
     @field_validator("asset")
     @classmethod
     def _asset(cls, asset, info: ValidationInfo):
+        if asset is None:  # an explicit null is the key left out (as the schema allows)
+            return asset
         sources = _sources(info)
         if asset not in sources.assets:
             raise PydanticCustomError("unknown_asset", "unknown asset {asset}: upload the mesh first "
@@ -257,7 +259,7 @@ class Mesh(NodeModel):
     @classmethod
     def _faces(cls, faces, info: ValidationInfo):
         vertices = info.data.get("vertices")
-        if vertices is not None:  # without vertices: reported by _one_source (or vertices' own error)
+        if vertices is not None and faces is not None:  # without vertices: reported by _one_source (or vertices' own error)
             _accept(info, vertices, faces)
         return faces
 
@@ -265,7 +267,7 @@ class Mesh(NodeModel):
     @classmethod
     def _data(cls, data, info: ValidationInfo):
         fmt = info.data.get("format")
-        if fmt is None:
+        if fmt is None or data is None:
             return data  # reported by _one_source (or format's own error)
         try:
             raw = base64.b64decode(data, validate=True)
@@ -277,6 +279,8 @@ class Mesh(NodeModel):
     @field_validator("path")
     @classmethod
     def _path(cls, path, info: ValidationInfo):
+        if path is None:
+            return path
         sources = _sources(info)
         if not sources.allow_paths:
             raise PydanticCustomError("path_not_allowed", "a mesh path is read only by the library; "
