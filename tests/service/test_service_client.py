@@ -91,7 +91,7 @@ def test_every_example_in_the_document_validates(served):
     assert checked >= 3 * len(EXAMPLES)
 
 
-# (body, the route it goes to): the schema and the server agree on each; the server's answer tells
+# (body, accepted): the served schema and the server (200, or a 4xx) agree on each
 _EDGES = [
     ({"scene": {"type": "sphere", "radius": 1, "color": "#a0B0c0"}}, True),
     ({"scene": {"type": "sphere", "radius": 1, "color": [1, 0.5, 0]}}, True),
