@@ -37,10 +37,14 @@ def main(argv: list[str] | None = None) -> int:
     from service.settings import get_settings
 
     keep_freed_memory()  # the mesh workers inherit it
-    level = args.log_level or get_settings().log_level
+    settings = get_settings()
+    level = args.log_level or settings.log_level
+    # SDF_MAX_CONNECTIONS: uvicorn answers 503 past that many open connections and tasks; idle
+    # keep-alive connections go after 5 s (a slow body is the app's: SDF_BODY_TIMEOUT_S, 408)
     uvicorn.run("service.app:create_app", factory=True, host=args.host, port=args.port,
                 access_log=False, log_config=log_config(level), log_level=level.lower(),
-                timeout_graceful_shutdown=5)
+                timeout_graceful_shutdown=5, limit_concurrency=settings.max_connections,
+                timeout_keep_alive=5)
     return 0
 
 

@@ -52,7 +52,7 @@ async def lifespan(app: FastAPI):
         svc.assets = RedisAssetStore(svc.redis, settings.asset_ttl_s, settings.asset_memory_bytes)
     else:
         svc.cache = MemoryCache(settings.cache_bytes) if settings.cache_bytes else NoCache()
-        store = MemoryJobStore()
+        store = MemoryJobStore(settings.job_result_bytes)
         svc.assets = MemoryAssetStore(settings.asset_memory_bytes, settings.asset_ttl_s)
     svc.pool = Pool(settings.workers, settings.queue,
                     on_restart=lambda reason: svc.metrics.restarts.labels(reason).inc())

@@ -6,6 +6,7 @@ a worker thread so that the event loop keeps answering ``/healthz``.
 
 from __future__ import annotations
 
+import asyncio
 import json
 import threading
 from typing import TypeVar
@@ -35,15 +36,27 @@ async def read_bytes(request: Request, limit: int, setting: str = "max_body_byte
         if size > limit:
             raise _too_large(limit, size, setting, hint)
     chunks, total = [], 0
+    timeout_s = _body_timeout(request)
     try:
-        async for chunk in request.stream():
-            total += len(chunk)
-            if total > limit:
-                raise _too_large(limit, None, setting, hint)
-            chunks.append(chunk)
+        async with asyncio.timeout(timeout_s):  # a slow body (one byte every few seconds) holds nothing long
+            async for chunk in request.stream():
+                total += len(chunk)
+                if total > limit:
+                    raise _too_large(limit, None, setting, hint)
+                chunks.append(chunk)
     except ClientDisconnect:
         raise Problem(400, "the client closed the connection before the body was complete") from None
+    except TimeoutError:
+        raise Problem(408, f"the request body did not arrive within {timeout_s:g} s (SDF_BODY_TIMEOUT_S; "
+                      f"{total} bytes came); send it faster, or send less", "request-timeout",
+                      headers={"Connection": "close"}, limit="body_timeout_s", limit_value=timeout_s,
+                      setting="SDF_BODY_TIMEOUT_S") from None
     return b"".join(chunks)
+
+
+def _body_timeout(request: Request) -> float:
+    services = getattr(request.app.state, "services", None)
+    return services.settings.body_timeout_s if services is not None else 30.0
 
 
 def _too_large(limit: int, size: int | None, setting: str, hint: str) -> Problem:

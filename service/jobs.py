@@ -37,9 +37,11 @@ MISSED_BEATS = 3  # a replica silent for this many heartbeats is taken for dead
 class MemoryJobStore:
     backend = "memory"
 
-    def __init__(self):
+    def __init__(self, result_bytes: int = 512 * 1024 * 1024):
         self._jobs: dict[str, dict] = {}
-        self._results: dict[str, Entry] = {}
+        self._results: dict[str, Entry] = {}  # in the order they finished: the oldest go first
+        self.result_bytes, self.used = result_bytes, 0  # SDF_JOB_RESULT_BYTES, and the bytes held
+        self._dropped: set[str] = set()  # jobs whose result went for the budget
 
     def _sweep(self) -> None:
         now = time.time()
@@ -50,10 +52,19 @@ class MemoryJobStore:
             expired |= {j["id"] for j in oldest[: len(oldest) - FINISHED_KEPT]}
         for job_id in expired:
             self._jobs.pop(job_id, None)
-            self._results.pop(job_id, None)
+            self._drop_result(job_id)
+            self._dropped.discard(job_id)
+
+    def _drop_result(self, job_id: str) -> Entry | None:
+        entry = self._results.pop(job_id, None)
+        if entry is not None:
+            self.used -= len(entry.body)
+        return entry
 
     async def save(self, job: dict, ttl_s: int) -> None:
         self._jobs[job["id"]] = dict(job)
+        if job["id"] in self._dropped and job["id"] not in self._results:  # dropped as it was saved
+            self._jobs[job["id"]]["error"] = self._drop_problem()
         self._sweep()
 
     async def get(self, job_id: str) -> dict | None:
@@ -62,7 +73,23 @@ class MemoryJobStore:
         return None if job is None else dict(job)
 
     async def save_result(self, job_id: str, entry: Entry, ttl_s: int) -> None:
+        """Keeps the result under the byte budget: the oldest finished results are dropped first, and
+        their jobs say so in ``error`` (a result larger than the whole budget is not kept at all)."""
+        self._drop_result(job_id)
         self._results[job_id] = entry
+        self.used += len(entry.body)
+        while self.used > self.result_bytes and self._results:
+            oldest = next(iter(self._results))
+            self._drop_result(oldest)
+            self._dropped.add(oldest)
+            if oldest in self._jobs:
+                self._jobs[oldest]["error"] = self._drop_problem()
+
+    def _drop_problem(self) -> dict:
+        return Problem(404, "the result was dropped to keep finished jobs' results in memory under "
+                       f"SDF_JOB_RESULT_BYTES ({self.result_bytes} bytes): newer results came; submit the job "
+                       "again (a cached mesh answers at once)", "job-not-found", limit="job_result_bytes",
+                       limit_value=self.result_bytes, setting="SDF_JOB_RESULT_BYTES").body()
 
     async def get_result(self, job_id: str) -> Entry | None:
         return self._results.get(job_id)

@@ -42,6 +42,10 @@ class Settings(BaseSettings):
     max_smooth_iterations: int = Field(100, ge=0, description="most Taubin smoothing iterations a "
                                        "request may ask for")
     max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024, description="largest request body, bytes")
+    body_timeout_s: float = Field(30.0, gt=0, description="a request body must arrive within this time, else "
+                                  "408 and the connection is closed")
+    max_connections: int = Field(1024, ge=1, description="most connections open at once (uvicorn's "
+                                 "limit_concurrency: 503 past it)")
     request_timeout_s: float = Field(60.0, gt=0, description="time limit of a request's work")
     job_timeout_s: float = Field(600.0, gt=0, description="time limit of one job's work")
     max_image_size: int = Field(2048, ge=16, description="largest width or height of a /v1/render picture, pixels")
@@ -55,6 +59,11 @@ class Settings(BaseSettings):
                          description="processes doing mesh and evaluation work")
     queue: int = Field(16, ge=0, description="requests allowed to wait for a worker before 503")
     max_jobs: int = Field(64, ge=1, description="jobs queued or running at once before 503")
+    worker_memory_bytes: int | None = Field(None, ge=64 * 1024 * 1024, description="memory ceiling of each "
+                                            "worker process (RLIMIT_DATA); work that would pass it is 413; "
+                                            "unset: the machine's memory / (2 × SDF_WORKERS)")
+    job_result_bytes: int = Field(512 * 1024 * 1024, ge=0, description="in-process budget of finished jobs' "
+                                  "results; past it the oldest results are dropped (their jobs say so)")
 
     # results
     cache_bytes: int = Field(256 * 1024 * 1024, ge=0, description="in-process cache budget; 0 = off")
@@ -88,10 +97,28 @@ class Settings(BaseSettings):
             return [part.strip() for part in text.split(",") if part.strip()]
         return value
 
-    @field_validator("api_key", "redis_url", "dask_scheduler", mode="before")
+    @field_validator("api_key", "redis_url", "dask_scheduler", "worker_memory_bytes", mode="before")
     @classmethod
     def _empty_is_unset(cls, value):
         return None if isinstance(value, str) and not value.strip() else value
+
+
+def machine_memory() -> int:
+    """Bytes of memory this process may use: the machine's, or its cgroup's limit when lower."""
+    total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            text = open(path).read().strip()
+        except OSError:
+            continue
+        if text.isdigit():
+            total = min(total, int(text))
+    return total
+
+
+def worker_memory(settings: Settings) -> int:
+    """Each worker's memory ceiling: ``SDF_WORKER_MEMORY_BYTES``, by default memory / (2 × workers)."""
+    return settings.worker_memory_bytes or machine_memory() // (2 * settings.workers)
 
 
 @lru_cache

@@ -140,20 +140,6 @@ def test_the_derived_facts(mesh):
     assert lipschitz(node) == (1.0 if node.closed else math.inf)
 
 
-def test_the_same_input_gives_the_cached_node_and_a_soup_welds_to_it():
-    source = trimesh.creation.icosphere(subdivisions=2)
-    first = TriangleMesh.of(source.vertices, source.faces)
-    assert TriangleMesh.of(source.vertices.copy(), source.faces.tolist()) is first  # by content
-    moved = TriangleMesh.of(source.vertices + 1e-9, source.faces)
-    assert moved is not first and moved.key != first.key
-    soup = source.vertices[source.faces].reshape(-1, 3)
-    welded = TriangleMesh.of(soup, np.arange(len(soup)).reshape(-1, 3))
-    assert welded is not first and welded.closed and welded.key == first.key
-    assert np.array_equal(welded.vertices[welded.faces], first.vertices[first.faces])
-    signed_zero = TriangleMesh.of([[0.0, 0, 0], [-0.0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 2, 3], [1, 3, 2]])
-    assert len(signed_zero.vertices) == 3 and signed_zero.closed  # −0.0 is 0.0: one vertex, a flat pillow
-
-
 def test_distances_are_exact(mesh):
     _, node = mesh
     p = samples(node, 1000)

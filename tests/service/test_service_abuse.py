@@ -7,7 +7,6 @@ Each attack is bounded in count and time; the figures it measures are printed (`
 
 from __future__ import annotations
 
-import json
 import socket
 import subprocess
 import sys
@@ -17,7 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 import httpx
 import pytest
 
-from svc_helpers import SPHERE, run_server
+from svc_helpers import SPHERE, poll_job, run_server
 
 BIG_UNION = b'{"scene":{"type":"union","children":[' + b"1," * (2 * 1024 * 1024 - 1) + b"1]}}"  # 4 MiB
 
@@ -163,3 +162,87 @@ def test_readyz_503_says_not_ready():
             assert r.status_code == 503, r.text
             body = r.json()
             assert body["state"]["status"] == "not ready" and body["detail"].startswith("not ready")
+
+
+def _slow_post(port: int, path: str = "/v1/validate") -> socket.socket:
+    """A connection that announces a 100-byte body and sends its first byte only."""
+    conn = socket.create_connection(("127.0.0.1", port), timeout=15)
+    conn.sendall(f"POST {path} HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                 "Content-Length: 100\r\n\r\n{".encode())
+    return conn
+
+
+def _answer(conn: socket.socket) -> tuple[bytes, bool]:
+    """What the server sent, and whether it then closed the connection."""
+    data = b""
+    try:
+        while chunk := conn.recv(65536):
+            data += chunk
+        return data, True
+    except TimeoutError:
+        return data, False
+    finally:
+        conn.close()
+
+
+def test_slow_bodies_get_408_and_are_closed_and_connections_are_capped():
+    """Issue 18: 400 connections sending a byte every 5 s all stayed open. Now each body has
+    SDF_BODY_TIMEOUT_S to arrive (408, connection closed) and SDF_MAX_CONNECTIONS caps them."""
+    with run_server({"SDF_BODY_TIMEOUT_S": "1.5", "SDF_MAX_CONNECTIONS": "24"}) as (base, process):
+        port = int(base.rsplit(":", 1)[1])
+        start = time.monotonic()
+        slow = [_slow_post(port) for _ in range(16)]
+        time.sleep(0.3)
+        assert httpx.get(base + "/healthz", timeout=5).status_code == 200  # served meanwhile
+        answers = [_answer(c) for c in slow]
+        took = time.monotonic() - start
+        print(f"\n16 slow bodies answered 408 and closed within {took:.1f} s")
+        for data, closed in answers:
+            assert data.startswith(b"HTTP/1.1 408"), data[:200]
+            assert b"SDF_BODY_TIMEOUT_S" in data and closed
+        assert took < 10
+        # past the cap, uvicorn refuses at once (503) instead of holding the connection
+        held = [_slow_post(port) for _ in range(30)]
+        time.sleep(0.3)
+        refused = httpx.get(base + "/healthz", timeout=5)
+        codes = [_answer(c)[0][:12] for c in held]
+        assert refused.status_code == 503 or any(c == b"HTTP/1.1 503" for c in codes), codes
+        assert httpx.get(base + "/healthz", timeout=5).status_code == 200  # and serves again after
+
+
+def _rss(pid: int) -> int:
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) * 1024
+    raise AssertionError("no VmRSS")
+
+
+def test_job_results_stay_under_their_byte_budget():
+    """Issue 18: 24 jobs with 109 MiB results took the API process from 101 MiB to 2.9 GiB. Now results
+    live under SDF_JOB_RESULT_BYTES: after 100 large jobs the process holds about the budget, the
+    oldest jobs say their result was dropped and the newest still download."""
+    budget = 24 * 1024 * 1024
+    env = {"SDF_JOB_RESULT_BYTES": str(budget), "SDF_CACHE_BYTES": "0", "SDF_WORKERS": "2",
+           "SDF_MAX_RESOLUTION": "160"}
+    with run_server(env) as (base, process), httpx.Client(base_url=base, timeout=60) as client:
+        before = _rss(process.pid)
+        ids, size = [], 0
+        for round_ in range(10):
+            batch = [client.post("/v1/jobs", json={"scene": {**SPHERE, "radius": 0.5 + (10 * round_ + i) / 1000},
+                                                   "resolution": 96, "format": "obj"}) for i in range(10)]
+            assert all(r.status_code == 202 for r in batch), batch[0].text
+            for r in batch:
+                status = poll_job(base, r.headers["location"])
+                assert status["status"] == "done", status
+                ids.append(status["id"])
+            size = size or len(client.get(f"/v1/jobs/{ids[-1]}/result").content)
+        held = _rss(process.pid) - before
+        print(f"\n100 jobs of {size / 2**20:.1f} MiB: API process RSS {before / 2**20:.0f} → "
+              f"{(before + held) / 2**20:.0f} MiB ({held / 2**20:+.0f} MiB; budget {budget / 2**20:.0f} MiB)")
+        assert 100 * size > 4 * budget  # the results would not fit
+        assert held < budget + 96 * 1024 * 1024
+        oldest = client.get(f"/v1/jobs/{ids[0]}").json()
+        assert oldest["status"] == "done" and "SDF_JOB_RESULT_BYTES" in oldest["error"]["detail"], oldest
+        assert client.get(f"/v1/jobs/{ids[0]}/result").status_code == 404
+        newest = client.get(f"/v1/jobs/{ids[-1]}/result")
+        assert newest.status_code == 200 and len(newest.content) > size // 2
