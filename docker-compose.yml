@@ -40,6 +40,11 @@ x-api-env: &api-env
   SDF_WORKERS: ${SDF_WORKERS:-2}
   SDF_QUEUE: ${SDF_QUEUE:-16}
   SDF_MAX_JOBS: ${SDF_MAX_JOBS:-64}
+  # fair sharing: one client (API key, else address) holds at most this share of workers, queue and jobs;
+  # jobs together at most SDF_JOB_SHARE of the workers; a request waits SDF_QUEUE_WAIT_S at most (then 503)
+  SDF_CLIENT_SHARE: ${SDF_CLIENT_SHARE:-0.5}
+  SDF_JOB_SHARE: ${SDF_JOB_SHARE:-0.5}
+  SDF_QUEUE_WAIT_S: ${SDF_QUEUE_WAIT_S:-10}
   # each worker's memory ceiling (empty: the container's memory / (2 × SDF_WORKERS)); jobs' results in memory
   SDF_WORKER_MEMORY_BYTES: ${SDF_WORKER_MEMORY_BYTES:-}
   SDF_JOB_RESULT_BYTES: ${SDF_JOB_RESULT_BYTES:-536870912}
@@ -48,12 +53,17 @@ x-api-env: &api-env
   SDF_CACHE_TTL_S: ${SDF_CACHE_TTL_S:-86400}
   SDF_JOB_TTL_S: ${SDF_JOB_TTL_S:-3600}
   SDF_JOB_HEARTBEAT_S: ${SDF_JOB_HEARTBEAT_S:-5}
+  # each Redis call gives up after this; then Redis rests 5 s (circuit breaker): meshes miss, jobs 503
+  SDF_REDIS_TIMEOUT_S: ${SDF_REDIS_TIMEOUT_S:-1}
   # uploaded meshes (POST /v1/assets): kept in Redis this long; each replica caches the ones it reads
   SDF_ASSET_TTL_S: ${SDF_ASSET_TTL_S:-604800}
   SDF_ASSET_MEMORY_BYTES: ${SDF_ASSET_MEMORY_BYTES:-536870912}
   # access
   SDF_CORS_ORIGINS: ${SDF_CORS_ORIGINS:-}
   SDF_API_KEY: ${SDF_API_KEY:-}
+  SDF_AUTH_FAILURES: ${SDF_AUTH_FAILURES:-20}
+  # nginx is the only peer of the api on the compose network: its X-Forwarded-For names the client
+  SDF_TRUSTED_PROXIES: ${SDF_TRUSTED_PROXIES:-10.0.0.0/8,172.16.0.0/12,192.168.0.0/16}
   SDF_LOG_LEVEL: ${SDF_LOG_LEVEL:-info}
   # the playground at GET /
   SDF_PLAYGROUND_JOB_RESOLUTION: ${SDF_PLAYGROUND_JOB_RESOLUTION:-160}

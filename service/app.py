@@ -46,7 +46,7 @@ async def lifespan(app: FastAPI):
     svc: Services = app.state.services
     settings = svc.settings
     if settings.redis_url:
-        svc.redis = redis_client(settings.redis_url)
+        svc.redis = redis_client(settings.redis_url, settings.redis_timeout_s)
         svc.cache = RedisCache(svc.redis, settings.cache_ttl_s)
         store = RedisJobStore(svc.redis)
         svc.assets = RedisAssetStore(svc.redis, settings.asset_ttl_s, settings.asset_memory_bytes)
@@ -55,7 +55,9 @@ async def lifespan(app: FastAPI):
         store = MemoryJobStore(settings.job_result_bytes)
         svc.assets = MemoryAssetStore(settings.asset_memory_bytes, settings.asset_ttl_s)
     svc.pool = Pool(settings.workers, settings.queue,
-                    on_restart=lambda reason: svc.metrics.restarts.labels(reason).inc())
+                    on_restart=lambda reason: svc.metrics.restarts.labels(reason).inc(),
+                    client_share=settings.client_share, job_share=settings.job_share,
+                    wait_s=settings.queue_wait_s)
     await svc.pool.start()
     svc.jobs = Jobs(store, svc.pool, svc.cache, settings, svc.metrics)
     await svc.jobs.start()

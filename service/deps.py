@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import secrets
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Annotated
 
@@ -11,9 +10,10 @@ from fastapi.security import APIKeyHeader
 
 from service.assets import AssetStore
 from service.cache import Cache
+from service.clients import gate
 from service.jobs import Jobs
 from service.observe import Metrics
-from service.problems import MEDIA_TYPE, Problem
+from service.problems import MEDIA_TYPE
 from service.settings import Settings
 from service.workers import Pool
 
@@ -53,14 +53,12 @@ ServicesDep = Annotated[Services, Depends(get_services)]
 """A route parameter ``svc: ServicesDep`` is the app's services (adds nothing to the OpenAPI)."""
 
 
-async def require_api_key(svc: ServicesDep, key: str | None = Security(API_KEY_HEADER)) -> None:
-    expected = svc.settings.api_key
-    if expected is None:
-        return
-    if key is None or not secrets.compare_digest(key.encode(), expected.encode()):
-        said = "is missing" if key is None else "is wrong"
-        raise Problem(401, f"the X-API-Key header {said}: this server needs an API key on /v1 calls",
-                      "unauthorized", headers={"WWW-Authenticate": 'APIKey header="X-API-Key"'})
+async def require_api_key(request: Request, svc: ServicesDep,
+                          key: str | None = Security(API_KEY_HEADER)) -> None:
+    """Checks the key (when the server has any: 401, or 429 after repeated wrong ones) and records
+    the caller (its key, else its address) for fair sharing and disconnect watching
+    (``service.clients``)."""
+    gate(request, svc.settings).admit(request, key)
 
 
 def problem(description: str) -> dict:

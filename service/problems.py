@@ -34,6 +34,8 @@ KINDS = {
     "worker-lost": "the worker process doing the work died (e.g. out of memory); retry with less",
     "not-ready": "the server cannot take work now (no worker, full queue, or Redis down)",
     "unauthorized": "the server needs an X-API-Key header on /v1 calls",
+    "too-many-attempts": "too many wrong API keys from this address: wait `Retry-After` seconds",
+    "client-closed": "the client closed the connection before the answer; its work was stopped",
     "job-not-found": "no such job: it never existed, or it finished and expired",
     "job-not-done": "the job has no result: it is still queued or running, or it failed",
     "asset-not-found": "no such asset: it was never uploaded, or it expired (SDF_ASSET_TTL_S); upload it again",

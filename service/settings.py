@@ -64,6 +64,14 @@ class Settings(BaseSettings):
                                             "unset: the machine's memory / (2 × SDF_WORKERS)")
     job_result_bytes: int = Field(512 * 1024 * 1024, ge=0, description="in-process budget of finished jobs' "
                                   "results; past it the oldest results are dropped (their jobs say so)")
+    client_share: float = Field(0.5, gt=0, le=1, description="most of the workers, of the queue and of "
+                                "SDF_MAX_JOBS that one client (an API key, else an address) holds; past it 503")
+    job_share: float = Field(0.5, gt=0, le=1, description="most of the workers that jobs together hold "
+                             "(at least one), so that requests are served during a flood of jobs")
+    queue_wait_s: float = Field(10.0, gt=0, description="longest wait of a request for a worker; past it "
+                                "503 with Retry-After (never a 504 for work that did not start)")
+    redis_timeout_s: float = Field(1.0, gt=0, le=60, description="socket timeout of each Redis call; after "
+                                   "a failure Redis is skipped for a few seconds (circuit breaker)")
 
     # results
     cache_bytes: int = Field(256 * 1024 * 1024, ge=0, description="in-process cache budget; 0 = off")
@@ -79,7 +87,13 @@ class Settings(BaseSettings):
     # wiring
     cors_origins: Annotated[list[str], NoDecode] = Field(
         default_factory=list, description="origins allowed by CORS: comma-separated or a JSON list; * for any")
-    api_key: str | None = Field(None, description="when set, every /v1 call needs header X-API-Key")
+    api_key: str | None = Field(None, description="when set, every /v1 call needs header X-API-Key: one "
+                                "key, or several comma-separated (each its own client)")
+    auth_failures: int = Field(20, ge=0, description="wrong API keys one address may send per minute; past "
+                               "it 429 with Retry-After (0 = no throttle)")
+    trusted_proxies: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="addresses or networks of proxies whose X-Forwarded-For / X-Real-IP "
+        "name the client (comma-separated)")
     redis_url: str | None = Field(None, description="shared cache and job state; in-process when unset")
     dask_scheduler: str | None = Field(None, description="Dask scheduler for blocks of large meshes")
     dask_min_resolution: int = Field(384, ge=2, description="smallest resolution meshed on the Dask cluster")
@@ -87,7 +101,7 @@ class Settings(BaseSettings):
     playground_job_resolution: int = Field(
         160, ge=2, description="the playground (GET /) meshes at this resolution or above through /v1/jobs")
 
-    @field_validator("cors_origins", mode="before")
+    @field_validator("cors_origins", "trusted_proxies", mode="before")
     @classmethod
     def _split_origins(cls, value):
         if isinstance(value, str):

@@ -196,6 +196,57 @@ def _die_with_parent() -> None:
         pass
 
 
+def _watch(api_pid: int) -> None:
+    """SIGKILL this worker as soon as the API process ``api_pid`` is gone.
+
+    The worker's parent is the fork server, not the API process, so PR_SET_PDEATHSIG alone fires
+    only when the fork server exits; and the fork server exits only once every holder of its
+    "alive" pipe has closed it, which multiprocessing hands to each forked child too. A busy
+    worker thus kept the fork server alive and itself with it (both ran on after kill -9 of the
+    API). So: close our copy of that pipe (the fork server then leaves when the API does, and
+    the death signal follows), and watch the API process itself from a thread (a pidfd on Linux
+    ≥ 5.3, else a poll every 0.2 s)."""
+    import select
+    from multiprocessing import forkserver
+
+    alive_fd = getattr(forkserver._forkserver, "_forkserver_alive_fd", None)
+    if alive_fd is not None:
+        try:
+            os.close(alive_fd)
+        except OSError:
+            pass
+        forkserver._forkserver._forkserver_alive_fd = None
+    try:
+        pidfd = os.pidfd_open(api_pid)
+    except ProcessLookupError:
+        os.kill(os.getpid(), signal.SIGKILL)
+        return
+    except (OSError, AttributeError):
+        pidfd = None
+
+    def wait() -> None:
+        if pidfd is not None:
+            select.select([pidfd], [], [])
+        else:
+            while os.getppid() != 1:
+                try:
+                    os.kill(api_pid, 0)
+                except ProcessLookupError:
+                    break
+                except PermissionError:
+                    pass
+                time.sleep(0.2)
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    threading.Thread(target=wait, name="sdf-watch-api", daemon=True).start()
+
+
+def serve_under(conn, api_pid: int) -> None:
+    """``serve(conn)`` in a worker that dies with the API process ``api_pid`` (see ``_watch``)."""
+    _watch(api_pid)
+    serve(conn)
+
+
 def _reply(kind: str, args: tuple, conn) -> tuple:
     try:
         return "ok", TASKS[kind](*args, progress=_Progress(conn))

@@ -2,9 +2,19 @@
 
 ``Pool(size, queue_limit)`` keeps ``size`` worker processes (forked from a preloaded fork server,
 so a replacement starts in milliseconds). A request takes an idle worker or waits in a FIFO
-queue; past ``queue_limit`` waiting requests it is refused at once (``Saturated`` → 503). Each
-task runs under a deadline: past it, the worker is killed (SIGKILL: the CPU is freed at once)
-and replaced (``TimedOut`` → 504). A task whose caller goes away is stopped the same way.
+queue; past ``queue_limit`` waiting requests it is refused at once (``Saturated`` → 503), and so
+is a request that waited for a worker longer than ``wait_s`` (503 rather than a 504 for work
+that never started). Each task runs under a deadline: past it, the worker is killed (SIGKILL: the
+CPU is freed at once) and replaced (``TimedOut`` → 504). A task whose caller goes away (a cancelled
+coroutine: a client that disconnected, a deleted job) is stopped the same way.
+
+Fair sharing: a task names its ``client``; one client holds at most ``client_share`` of the
+workers (at least one) and of the queue, so that another client is served while it floods. Tasks
+with ``counted=False`` are jobs: they do not count against the queue but together hold at most
+``job_share`` of the workers, so a flood of long jobs leaves workers to requests. Waiters are
+served first come, first served among those under their shares.
+
+Workers die with the API process: each one watches it (``service.tasks.serve_under``).
 
 Talking to a worker is a blocking pipe exchange, done on a small thread pool (one thread per
 worker), polled in short slices so that deadlines and cancellation take effect within 0.1 s.
@@ -15,10 +25,12 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import multiprocessing
+import os
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
@@ -28,7 +40,12 @@ PRELOAD = ["service.tasks"]  # imported once in the fork server: numpy, scipy, s
 
 
 class Saturated(Exception):
-    """Every worker is busy and the queue is full."""
+    """No worker for this task now: ``reason`` is queue (the queue is full), client (the client holds
+    its share of the workers and the queue) or wait (it waited for a worker past its ``wait_s``)."""
+
+    def __init__(self, reason: str = "queue"):
+        super().__init__(reason)
+        self.reason = reason
 
 
 class TimedOut(Exception):
@@ -47,13 +64,20 @@ class TaskFailed(Exception):
         self.tag, self.value = tag, value
 
 
+class _Waiter:
+    __slots__ = ("future", "counted", "client")
+
+    def __init__(self, future: asyncio.Future, counted: bool, client: str | None):
+        self.future, self.counted, self.client = future, counted, client
+
+
 class _Worker:
     def __init__(self, ctx, number: int):
         from service import tasks
 
         self.conn, child = ctx.Pipe(duplex=True)
-        self.process = ctx.Process(target=tasks.serve, args=(child,), name=f"sdf-worker-{number}",
-                                   daemon=True)
+        self.process = ctx.Process(target=tasks.serve_under, args=(child, os.getpid()),
+                                   name=f"sdf-worker-{number}", daemon=True)
         self.process.start()
         child.close()
         self._stopped = False
@@ -84,15 +108,21 @@ class _Worker:
 class Pool:
     """``size`` worker processes behind a bounded FIFO queue."""
 
-    def __init__(self, size: int, queue_limit: int, on_restart: Callable[[str], None] | None = None):
-        self.size, self.queue_limit = size, queue_limit
+    def __init__(self, size: int, queue_limit: int, on_restart: Callable[[str], None] | None = None, *,
+                 client_share: float = 1.0, job_share: float = 1.0, wait_s: float | None = None):
+        self.size, self.queue_limit, self.wait_s = size, queue_limit, wait_s
+        self.client_workers = max(1, math.floor(client_share * size + 1e-9))
+        self.client_queue = max(1, math.floor(client_share * queue_limit + 1e-9)) if queue_limit else 0
+        self.job_workers = max(1, math.floor(job_share * size + 1e-9))
+        self._held: Counter[str | None] = Counter()  # busy workers per client
+        self.jobs_busy = 0
         self._ctx = multiprocessing.get_context("forkserver")
         self._ctx.set_forkserver_preload(PRELOAD)
         self._threads = ThreadPoolExecutor(max_workers=size + 1, thread_name_prefix="sdf-pool")
         self._lock = threading.Lock()
         self._workers: list[_Worker] = []
         self._idle: list[_Worker] = []
-        self._waiters: deque[tuple[asyncio.Future, bool]] = deque()
+        self._waiters: deque[_Waiter] = deque()
         self._numbers = 0
         self._closing = threading.Event()
         self._on_restart = on_restart or (lambda reason: None)
@@ -119,9 +149,9 @@ class Pool:
         """Stops every worker: idle ones politely; busy ones are killed by their own exchange
         thread, which notices the closing within POLL_S."""
         self._closing.set()
-        for future, _ in self._waiters:
-            if not future.done():
-                future.cancel()
+        for waiter in self._waiters:
+            if not waiter.future.done():
+                waiter.future.cancel()
         idle, self._idle = list(self._idle), []
         loop = asyncio.get_running_loop()
         await loop.run_in_executor(None, lambda: [w.stop(kill=False) for w in idle])
@@ -137,7 +167,11 @@ class Pool:
 
     @property
     def queued(self) -> int:
-        return sum(1 for future, _ in self._waiters if not future.done())
+        return sum(1 for w in self._waiters if not w.future.done())
+
+    def held(self, client: str | None) -> int:
+        """Workers busy for ``client`` now."""
+        return self._held[client]
 
     @property
     def alive(self) -> int:
@@ -146,42 +180,74 @@ class Pool:
 
     # --- taking and giving back workers -------------------------------------------------------
 
-    async def _acquire(self, counted: bool, deadline: float) -> _Worker:
-        if self._idle and not self.queued:
-            self.busy += 1
+    def _eligible(self, client: str | None, job: bool) -> bool:
+        """Whether a task of ``client`` (a job or not) may take a worker now, within its shares."""
+        if client is not None and self._held[client] >= self.client_workers:
+            return False
+        return not job or self.jobs_busy < self.job_workers
+
+    def _take(self, client: str | None, job: bool) -> None:
+        self.busy += 1
+        self._held[client] += 1
+        self.jobs_busy += job
+
+    async def _acquire(self, counted: bool, deadline: float, client: str | None = None,
+                       wait_s: float | None = None) -> _Worker:
+        job = not counted
+        if self._idle and self._eligible(client, job):
+            self._take(client, job)
             return self._idle.pop()
-        if counted and sum(1 for f, c in self._waiters if c and not f.done()) >= self.queue_limit:
-            raise Saturated()
+        if counted:
+            waiting = [w for w in self._waiters if w.counted and not w.future.done()]
+            if len(waiting) >= self.queue_limit:
+                raise Saturated("queue")
+            if client is not None and sum(1 for w in waiting if w.client == client) >= self.client_queue:
+                raise Saturated("client")
         loop = asyncio.get_running_loop()
-        future = loop.create_future()
-        entry = (future, counted)
+        entry = _Waiter(loop.create_future(), counted, client)
         self._waiters.append(entry)
+        limit = max(deadline - loop.time(), 0)
+        waited_out = wait_s is not None and wait_s < limit
         try:
-            return await asyncio.wait_for(asyncio.shield(future), max(deadline - loop.time(), 0))
+            return await asyncio.wait_for(asyncio.shield(entry.future), min(limit, wait_s) if waited_out
+                                          else limit)
         except (asyncio.TimeoutError, asyncio.CancelledError) as exc:
-            if future.done() and not future.cancelled():
-                self._release(future.result())  # a worker arrived just as we gave up: pass it on
+            if entry.future.done() and not entry.future.cancelled():
+                self._release(entry.future.result(), client, job)  # it arrived as we gave up: pass it on
             else:
-                future.cancel()
+                entry.future.cancel()
             try:
                 self._waiters.remove(entry)
             except ValueError:
                 pass
             if isinstance(exc, asyncio.TimeoutError):
-                raise TimedOut() from None
+                raise (Saturated("wait") if counted else TimedOut()) from None
             raise
 
-    def _release(self, worker: _Worker | None) -> None:
+    def _release(self, worker: _Worker | None, client: str | None = None, job: bool = False) -> None:
         self.busy -= 1
-        if worker is None:  # a replacement could not be started: the pool is one smaller
+        self._held[client] -= 1
+        if self._held[client] <= 0:
+            del self._held[client]
+        self.jobs_busy -= job
+        if worker is not None:  # None: a replacement could not be started, the pool is one smaller
+            self._idle.append(worker)
+        self._dispatch()
+
+    def _dispatch(self) -> None:
+        """Idle workers to the first waiters that are within their shares (FIFO among those)."""
+        if not self._idle:
             return
-        while self._waiters:
-            future, _ = self._waiters.popleft()
-            if not future.done():
-                self.busy += 1
-                future.set_result(worker)
+        for waiter in list(self._waiters):
+            if not self._idle:
                 return
-        self._idle.append(worker)
+            if waiter.future.done():
+                self._waiters.remove(waiter)
+                continue
+            if self._eligible(waiter.client, not waiter.counted):
+                self._waiters.remove(waiter)
+                self._take(waiter.client, not waiter.counted)
+                waiter.future.set_result(self._idle.pop())
 
     def _replace(self, worker: _Worker, reason: str) -> _Worker | None:
         worker.stop(kill=True)
@@ -232,16 +298,21 @@ class Pool:
             return self._replace(worker, "error"), ("error", repr(exc))
 
     async def run(self, kind: str, args: tuple, timeout: float, *, counted: bool = True,
+                  client: str | None = None, wait_s: float | None = None,
                   on_progress: Callable[[float], None] | None = None,
                   on_start: Callable[[], None] | None = None):
-        """Runs ``kind(*args)`` on a worker; ``timeout`` covers the wait for a worker and the work.
+        """Runs ``kind(*args)`` on a worker; ``timeout`` covers the wait for a worker and the work,
+        ``wait_s`` (when given) the wait alone. ``client`` names whose share it uses;
+        ``counted=False`` makes it a job (see the module's notes).
 
         Raises Saturated, TimedOut, WorkerLost or TaskFailed; returns the task's result.
         """
         loop = asyncio.get_running_loop()
         deadline_loop = loop.time() + timeout
         deadline = time.monotonic() + timeout
-        worker = await self._acquire(counted, deadline_loop)
+        if wait_s is None and counted:
+            wait_s = self.wait_s
+        worker = await self._acquire(counted, deadline_loop, client, wait_s)
         if on_start is not None:
             on_start()
         cancel = threading.Event()
@@ -251,7 +322,8 @@ class Pool:
                 loop.call_soon_threadsafe(on_progress, value)
         future = loop.run_in_executor(self._threads, self._exchange, worker, kind, args, deadline,
                                       cancel, forward)
-        future.add_done_callback(lambda f: self._release(None if f.cancelled() else f.result()[0]))
+        future.add_done_callback(lambda f: self._release(None if f.cancelled() else f.result()[0], client,
+                                                         not counted))
         try:
             _, (tag, value) = await asyncio.shield(future)
         except asyncio.CancelledError:

@@ -90,7 +90,8 @@ def test_liveness_with_every_worker_busy(server):
         poller.join()
     statuses = [status for status, _, _ in outcomes]
     assert len(outcomes) == 5 and set(statuses) <= {200, 503}, outcomes
-    assert statuses.count(200) >= 3, outcomes  # one running and two queued always complete
+    # one running and the client's share of the queue (SDF_CLIENT_SHARE 0.5 of 2) always complete
+    assert statuses.count(200) >= 2, outcomes
     assert all(ra for status, ra, _ in outcomes if status == 503)
     assert all(size > 1000 for status, _, size in outcomes if status == 200)
     times = [t for t, status in latencies]

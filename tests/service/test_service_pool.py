@@ -84,15 +84,21 @@ def test_queue_is_bounded_and_fifo():
     run(scenario())
 
 
-def test_waiting_past_the_deadline_is_a_timeout():
+def test_waiting_past_the_deadline_is_saturated_not_a_timeout():
+    """A request that never got a worker answers 503 (retry), not 504; a job that waited is a timeout."""
     async def scenario():
         pool = Pool(1, 4)
         await pool.start()
         try:
             running = asyncio.create_task(pool.run("spin", (0.6,), timeout=5))
             await asyncio.sleep(0.05)
-            with pytest.raises(TimedOut):
+            with pytest.raises(Saturated) as caught:
                 await pool.run("spin", (0.01,), timeout=0.2)
+            assert caught.value.reason == "wait"
+            with pytest.raises(Saturated):
+                await pool.run("spin", (0.01,), timeout=5, wait_s=0.1)
+            with pytest.raises(TimedOut):
+                await pool.run("spin", (0.01,), timeout=0.2, counted=False)
             await running
             assert pool.restarts == 0 and pool.queued == 0
         finally:
