@@ -22,7 +22,7 @@ from service.headers import HeadersMiddleware
 from service.jobs import Jobs, MemoryJobStore, RedisJobStore
 from service.observe import Metrics, ObserveMiddleware
 from service.routes import ROUTERS
-from service.settings import Settings, get_settings
+from service.settings import Settings, get_settings, worker_memory
 from service.workers import Pool
 
 log = logging.getLogger("service")
@@ -57,7 +57,7 @@ async def lifespan(app: FastAPI):
     svc.pool = Pool(settings.workers, settings.queue,
                     on_restart=lambda reason: svc.metrics.restarts.labels(reason).inc(),
                     client_share=settings.client_share, job_share=settings.job_share,
-                    wait_s=settings.queue_wait_s)
+                    wait_s=settings.queue_wait_s, memory_bytes=worker_memory(settings))
     await svc.pool.start()
     svc.jobs = Jobs(store, svc.pool, svc.cache, settings, svc.metrics)
     await svc.jobs.start()

@@ -18,14 +18,21 @@ from starlette.concurrency import run_in_threadpool
 
 import sdf
 from sdf.mesh import MeshSettings
+from sdf.mesh.budget import sparse_peak_bytes
 from sdf.mesh.grid import UNBOUNDED
 from sdf.scene import Sources, asset_ids, check_size, validate
 from sdf.scene.build import build_node
 from service.assets import ID as ASSET_ID
 from service.assets import AssetStore
-from service.models import DEFAULT_RESOLUTION, DEFAULT_VERIFY_RESOLUTION, MeshRequest, VerifyRequest
+from service.cluster import scheduler_for
+from service.models import (
+    DEFAULT_RESOLUTION,
+    DEFAULT_VERIFY_RESOLUTION,
+    MeshRequest,
+    VerifyRequest,
+)
 from service.problems import Problem, invalid, over_limit, scene_problem
-from service.settings import Settings
+from service.settings import Settings, worker_memory
 
 CACHE_VERSION = 1  # bump when the service changes what a request produces
 
@@ -197,6 +204,19 @@ def _check_extent(own) -> None:
                         "sizes or give explicit bounds"}])
 
 
+def check_memory(node: sdf.Node, resolution: int, bounds, settings: Settings) -> None:
+    """413 naming SDF_WORKER_MEMORY_BYTES when the mesher's estimated peak would pass a worker's
+    ceiling (``sdf.mesh.budget``); the ceiling itself (RLIMIT_DATA) catches what this misses."""
+    limit = worker_memory(settings)
+    need = sparse_peak_bytes(node, resolution, bounds)
+    if need > limit:
+        raise over_limit("worker_memory_bytes", limit,
+                         f"meshing this scene at resolution {resolution} would need about {need / 2**30:.1f} GiB, "
+                         f"more than a worker's memory ceiling of {limit / 2**30:.1f} GiB "
+                         "(SDF_WORKER_MEMORY_BYTES): ask for a lower resolution, or fewer children under one "
+                         "boolean (the mesher bounds every child over every block)", estimate_bytes=need)
+
+
 def content_key(op: str, **parts) -> str:
     """SHA-256 of the canonical JSON of a request (sorted keys), with the engine's fingerprint."""
     text = json.dumps({"op": op, "engine": engine_fingerprint(), **parts}, sort_keys=True,
@@ -220,6 +240,8 @@ async def plan_mesh(request: MeshRequest, settings: Settings, assets: AssetStore
     scene = await check_scene(request.scene, settings, assets)
     bounds = None if request.bounds is None else (request.bounds.min, request.bounds.max)
     _check_bounds(scene, bounds)  # given bounds are finite and ordered already (service.models.Bounds)
+    if scheduler_for(settings, resolution) is None:  # meshed in a worker of ours, under its ceiling
+        await run_in_threadpool(check_memory, scene.node, resolution, bounds, settings)
     key = content_key("mesh", scene=scene.canonical, resolution=resolution,
                       bounds=None if bounds is None else [list(bounds[0]), list(bounds[1])],
                       format=request.format, booleans=request.booleans,

@@ -2,7 +2,7 @@
 
 A worker receives ``(kind, args)`` on its pipe, sends back any number of ``("progress", f)``
 messages and then one reply: ``("ok", result)``, ``("scene", errors)``, ``("value", message)``,
-``("memory", message)`` or ``("error", traceback)``. It never touches the network or the cache.
+``("memory", ceiling in bytes)`` or ``("error", traceback)``. It never touches the network or the cache.
 """
 
 from __future__ import annotations
@@ -241,10 +241,27 @@ def _watch(api_pid: int) -> None:
     threading.Thread(target=wait, name="sdf-watch-api", daemon=True).start()
 
 
-def serve_under(conn, api_pid: int) -> None:
-    """``serve(conn)`` in a worker that dies with the API process ``api_pid`` (see ``_watch``)."""
+def serve_under(conn, api_pid: int, memory_bytes: int | None = None) -> None:
+    """``serve(conn)`` in a worker that dies with the API process ``api_pid`` (see ``_watch``), its
+    memory capped at ``memory_bytes`` (see ``limit_memory``)."""
     _watch(api_pid)
+    limit_memory(memory_bytes)
     serve(conn)
+
+
+def limit_memory(memory_bytes: int | None) -> None:
+    """RLIMIT_DATA (the heap and every private mapping: numpy's arrays) at ``memory_bytes``, so
+    work that would pass SDF_WORKER_MEMORY_BYTES fails with MemoryError in this worker (a 413)
+    instead of growing until the machine kills something."""
+    global MEMORY_BYTES
+    if memory_bytes:
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_DATA, (memory_bytes, memory_bytes))
+        MEMORY_BYTES = memory_bytes
+
+
+MEMORY_BYTES: int | None = None  # this worker's ceiling, once set
 
 
 def _reply(kind: str, args: tuple, conn) -> tuple:
@@ -253,7 +270,7 @@ def _reply(kind: str, args: tuple, conn) -> tuple:
     except sdf.SceneError as exc:
         return "scene", exc.errors
     except MemoryError:
-        return "memory", "the work needs more memory than this worker has"
+        return "memory", MEMORY_BYTES
     except (ValueError, ArithmeticError) as exc:
         return "value", str(exc)
     except Exception:  # noqa: BLE001 - a bug: report it whole, keep serving

@@ -80,8 +80,9 @@ def task_problem(exc: Exception, timeout_s: float, setting: str = "SDF_REQUEST_T
             return invalid(errors)
         if exc.tag == "value":
             return invalid([{"pointer": "", "message": str(exc.value), "kind": "value_error"}])
-        if exc.tag == "memory":
-            return over_limit("memory", None, "the work needs more memory than a worker has; ask for a "
+        if exc.tag == "memory":  # value: the worker's ceiling in bytes
+            return over_limit("worker_memory_bytes", exc.value, "the work needs more memory than a worker's "
+                              "ceiling (SDF_WORKER_MEMORY_BYTES) allows; ask for a "
                               "lower resolution")
     return Problem(500, "the work failed unexpectedly; it has been logged", "internal-error")
 

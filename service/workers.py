@@ -72,11 +72,11 @@ class _Waiter:
 
 
 class _Worker:
-    def __init__(self, ctx, number: int):
+    def __init__(self, ctx, number: int, memory_bytes: int | None = None):
         from service import tasks
 
         self.conn, child = ctx.Pipe(duplex=True)
-        self.process = ctx.Process(target=tasks.serve_under, args=(child, os.getpid()),
+        self.process = ctx.Process(target=tasks.serve_under, args=(child, os.getpid(), memory_bytes),
                                    name=f"sdf-worker-{number}", daemon=True)
         self.process.start()
         child.close()
@@ -109,8 +109,10 @@ class Pool:
     """``size`` worker processes behind a bounded FIFO queue."""
 
     def __init__(self, size: int, queue_limit: int, on_restart: Callable[[str], None] | None = None, *,
-                 client_share: float = 1.0, job_share: float = 1.0, wait_s: float | None = None):
+                 client_share: float = 1.0, job_share: float = 1.0, wait_s: float | None = None,
+                 memory_bytes: int | None = None):
         self.size, self.queue_limit, self.wait_s = size, queue_limit, wait_s
+        self.memory_bytes = memory_bytes  # each worker's ceiling (RLIMIT_DATA), None: none
         self.client_workers = max(1, math.floor(client_share * size + 1e-9))
         self.client_queue = max(1, math.floor(client_share * queue_limit + 1e-9)) if queue_limit else 0
         self.job_workers = max(1, math.floor(job_share * size + 1e-9))
@@ -135,7 +137,7 @@ class Pool:
         with self._lock:
             self._numbers += 1
             number = self._numbers
-        worker = _Worker(self._ctx, number)
+        worker = _Worker(self._ctx, number, self.memory_bytes)
         with self._lock:
             self._workers.append(worker)
         return worker
@@ -289,6 +291,8 @@ class Pool:
                     if on_progress is not None:
                         on_progress(value)
                     continue
+                if tag == "memory":  # it hit its ceiling: a fresh worker, not one with a fragmented heap
+                    return self._replace(worker, "memory"), (tag, value)
                 return worker, (tag, value)
         except (EOFError, OSError):
             code = worker.process.exitcode if worker is not None else None

@@ -7,15 +7,16 @@ Each attack is bounded in count and time; the figures it measures are printed (`
 
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 
 import httpx
 import pytest
-
 from svc_helpers import SPHERE, poll_job, run_server
 
 BIG_UNION = b'{"scene":{"type":"union","children":[' + b"1," * (2 * 1024 * 1024 - 1) + b"1]}}"  # 4 MiB
@@ -246,3 +247,78 @@ def test_job_results_stay_under_their_byte_budget():
         assert client.get(f"/v1/jobs/{ids[0]}/result").status_code == 404
         newest = client.get(f"/v1/jobs/{ids[-1]}/result")
         assert newest.status_code == 200 and len(newest.content) > size // 2
+
+
+def _descendants(pid: int) -> list[int]:
+    """Every process under ``pid`` (by the parent ids of /proc/*/stat)."""
+    parents = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                parents[int(entry)] = int(open(f"/proc/{entry}/stat").read().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                pass
+    out, todo = [], [pid]
+    while todo:
+        here = todo.pop()
+        kids = [child for child, parent in parents.items() if parent == here]
+        out.extend(kids)
+        todo.extend(kids)
+    return out
+
+
+class _PeakRss:
+    """The largest RSS of any process under ``pid`` (the fork server, the workers), polled every 10 ms."""
+
+    def __init__(self, pid: int):
+        self.pid, self.peak, self._stop = pid, 0, threading.Event()
+
+    def __enter__(self):
+        self._thread = threading.Thread(target=self._poll, daemon=True)
+        self._thread.start()
+        return self
+
+    def _poll(self):
+        while not self._stop.is_set():
+            for child in _descendants(self.pid):
+                try:
+                    self.peak = max(self.peak, _rss(child))
+                except (OSError, AssertionError):
+                    pass
+            time.sleep(0.01)
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(5)
+
+
+def test_a_worker_has_a_memory_ceiling():
+    """Issue 18: a smooth union of 9,999 tiny spheres at 256³ (620 KB) grew a worker past 12 GiB. Now
+    the estimate refuses it with 413 naming SDF_WORKER_MEMORY_BYTES before any worker starts, and
+    work the estimate lets through (a fine gyroid's millions of triangles) meets the worker's
+    RLIMIT_DATA: MemoryError, 413, the worker replaced, its RSS under the ceiling throughout."""
+    import random
+
+    ceiling = 700 * 1024 * 1024
+    rng = random.Random(1)
+    spheres = {"type": "union", "smooth": 0.1, "children": [
+        {"type": "sphere", "radius": 0.01, "center": [round(rng.uniform(-1, 1), 3) for _ in range(3)]}
+        for _ in range(9999)]}
+    env = {"SDF_WORKER_MEMORY_BYTES": str(ceiling), "SDF_MAX_RESOLUTION": "256", "SDF_REQUEST_TIMEOUT_S": "60"}
+    with run_server(env) as (base, process), httpx.Client(base_url=base, timeout=90) as client:
+        with _PeakRss(process.pid) as rss:
+            start = time.perf_counter()
+            r = client.post("/v1/mesh", json={"scene": spheres, "resolution": 256})
+            refused_in = time.perf_counter() - start
+            assert r.status_code == 413, r.text[:300]
+            assert r.json()["setting"] == "SDF_WORKER_MEMORY_BYTES" and r.json()["limit_value"] == ceiling
+            gyroid = {"scene": {"type": "gyroid", "period": 0.2, "thickness": 0.03}, "resolution": 256,
+                      "bounds": {"min": [-1] * 3, "max": [1] * 3}}
+            r = client.post("/v1/mesh", json=gyroid)
+            assert r.status_code == 413, r.text[:300]
+            assert r.json()["setting"] == "SDF_WORKER_MEMORY_BYTES" and r.json()["limit_value"] == ceiling
+        print(f"\n9,999 spheres at 256³ refused in {refused_in:.2f} s; the gyroid stopped at its ceiling: "
+              f"worker peak RSS {rss.peak / 2**20:.0f} MiB under {ceiling / 2**20:.0f} MiB")
+        assert 0 < rss.peak < ceiling
+        assert client.post("/v1/mesh", json={"scene": SPHERE, "resolution": 32}).status_code == 200
+        assert 'sdf_worker_restarts_total{reason="memory"} 1.0' in client.get("/metrics").text  # replaced
