@@ -7,9 +7,12 @@ that fails (Redis gone) is a miss, never an error: the work is simply done again
 
 from __future__ import annotations
 
+import asyncio
+import inspect
 import json
 import logging
 import threading
+import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol
@@ -137,8 +140,69 @@ class NoCache(MemoryCache):
         super().__init__(0)
 
 
-def redis_client(url: str) -> Redis:
-    """An asyncio Redis client for ``url`` (import deferred: Redis is optional)."""
-    import redis.asyncio as redis
+class RedisDown(ConnectionError):
+    """Redis failed a moment ago: calls fail at once until ``Breaker.open_s`` has passed."""
 
-    return redis.Redis.from_url(url, socket_connect_timeout=2, socket_timeout=5)
+
+class Breaker:
+    """A Redis client behind a circuit breaker: after a call fails (refused, reset, or past the
+    socket timeout: a Redis that stalls), every call fails at once with ``RedisDown`` for
+    ``open_s`` seconds, then the next call tries again. So a stalled Redis costs one timeout per
+    ``open_s``, not one per call: the cache misses at once, jobs answer 503 at once."""
+
+    def __init__(self, client: Redis, open_s: float = 5.0):
+        self._client, self.open_s = client, open_s
+        self._open_until = 0.0
+        self.trips = 0
+
+    @property
+    def is_open(self) -> bool:
+        return time.monotonic() < self._open_until
+
+    def __getattr__(self, name: str):
+        attr = getattr(self._client, name)
+        if not callable(attr):
+            return attr
+
+        async def guarded(*args, **kwargs):
+            if self.is_open:
+                raise RedisDown(f"Redis failed less than {self.open_s:g} s ago; not trying again yet")
+            try:
+                result = attr(*args, **kwargs)
+                return await result if inspect.isawaitable(result) else result
+            except (RedisDown, asyncio.CancelledError):
+                raise
+            except Exception as exc:
+                if _is_outage(exc):
+                    self._open_until = time.monotonic() + self.open_s
+                    self.trips += 1
+                raise
+
+        return guarded
+
+    def pipeline(self, *args, **kwargs):
+        """The client's own pipeline (not behind the breaker; its calls still time out)."""
+        return self._client.pipeline(*args, **kwargs)
+
+    async def aclose(self) -> None:
+        await self._client.aclose()
+
+
+def _is_outage(exc: Exception) -> bool:
+    import redis.exceptions
+
+    return isinstance(exc, (redis.exceptions.ConnectionError, redis.exceptions.TimeoutError, OSError,
+                            asyncio.TimeoutError))
+
+
+def redis_client(url: str, timeout_s: float = 1.0, open_s: float = 5.0) -> Breaker:
+    """An asyncio Redis client for ``url`` behind a ``Breaker``: each call gives up after ``timeout_s``
+    (connecting, or waiting for an answer), and after a failure Redis rests ``open_s`` seconds
+    (import deferred: Redis is optional)."""
+    import redis.asyncio as redis
+    from redis.asyncio.retry import Retry
+    from redis.backoff import NoBackoff
+
+    client = redis.Redis.from_url(url, socket_connect_timeout=timeout_s, socket_timeout=timeout_s,
+                                  retry=Retry(NoBackoff(), 0))  # no retries: the breaker decides
+    return Breaker(client, open_s)

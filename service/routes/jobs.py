@@ -1,4 +1,5 @@
-"""Jobs: ``POST /v1/jobs`` (202 + Location), ``GET /v1/jobs/{id}``, ``GET /v1/jobs/{id}/result``."""
+"""Jobs: ``POST /v1/jobs`` (202 + Location), ``GET /v1/jobs/{id}``, ``GET /v1/jobs/{id}/result``,
+``DELETE /v1/jobs/{id}`` (cancel a queued or running job: 202; remove an ended one: 204)."""
 
 from __future__ import annotations
 
@@ -85,6 +86,7 @@ async def get_job_result(request: Request, svc: ServicesDep, job_id: str):
     if job["status"] != "done":
         why = job["error"]["detail"] if job["status"] == "failed" and job.get("error") else None
         detail = (f"job {job_id} failed: {why}" if why else
+                  f"job {job_id} was cancelled: it has no result" if job["status"] == "cancelled" else
                   f"job {job_id} is {job['status']} ({job['progress']:.0%}); poll /v1/jobs/{job_id}")
         raise Problem(409, detail, "job-not-done", status_of_job=job["status"])
     try:
@@ -97,3 +99,26 @@ async def get_job_result(request: Request, svc: ServicesDep, job_id: str):
     for stage, seconds in job.get("timings", {}).items():
         timings.add(stage, seconds)
     return negotiate(request, file_response(entry, job["key"], timings, "job"))
+
+
+@router.delete("/{job_id}", operation_id="delete_job", summary="Cancel a job, or remove an ended one",
+               status_code=202, response_model=None, responses={
+                   202: {"model": JobStatus, "description": "the job was queued or running: it is cancelled "
+                         "(its worker is stopped within a second) and its result answers 409"},
+                   204: {"description": "the job had ended: it and its result are removed"},
+                   **errors(401, 503), 404: problem("no such job (or it expired)")})
+async def delete_job(svc: ServicesDep, job_id: str):
+    """Cancels a queued or running job (202, with its status, now `cancelled`), on whichever replica
+    runs it; deleting a job that has ended (done, failed or cancelled) removes it and its result (204)."""
+    await _job(svc, job_id)  # 404 for an id that is not a job
+    try:
+        outcome = await svc.jobs.cancel(job_id)
+        job = await svc.jobs.get(job_id) if outcome == "cancelled" else None
+    except Exception as exc:  # noqa: BLE001 - Redis gone
+        raise _unavailable(exc) from None
+    if outcome is None:
+        raise Problem(404, f"there is no job {job_id}", "job-not-found")
+    if outcome == "removed":
+        return Response(status_code=204)
+    return JSONResponse(_status(job or {"id": job_id, "status": "cancelled"}), status_code=202,
+                        headers={"Location": f"/v1/jobs/{job_id}"})

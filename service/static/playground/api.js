@@ -79,21 +79,39 @@ const sleep = (ms, signal) => new Promise((resolve, reject) => {
   signal?.addEventListener("abort", () => { clearTimeout(timer); reject(signal.reason); }, { once: true });
 });
 
+// DELETE a job that is no longer wanted (its worker stops); keepalive: it survives leaving the page.
+export function cancelJob(location) {
+  return fetch(location, { method: "DELETE", headers: headers(false), keepalive: true }).catch(() => {});
+}
+
 // POST /v1/jobs, poll its Location (onProgress(fraction, status, id)), then fetch the result.
+// Aborting `signal` (a superseded request, the page left) cancels the job on the server.
 export async function job(body, { signal, onProgress } = {}) {
   const created = await (await call("/v1/jobs", {
     method: "POST", headers: headers(), body: JSON.stringify(body), signal,
   })).json();
   const location = created.location || `/v1/jobs/${created.id}`;
-  onProgress?.(0, created.status, created.id);
-  for (;;) {
-    const state = await (await call(location, { headers: headers(false), signal })).json();
-    onProgress?.(state.progress ?? 0, state.status, created.id);
-    if (state.status === "done") break;
-    if (state.status === "failed") throw new ApiError(state.error?.status || 500, state.error);
-    await sleep(POLL_MS, signal);
+  let ended = created.status === "done";
+  const abandon = () => { if (!ended) { ended = true; cancelJob(location); } };
+  signal?.addEventListener("abort", abandon, { once: true });
+  try {
+    onProgress?.(0, created.status, created.id);
+    for (;;) {
+      const state = await (await call(location, { headers: headers(false), signal })).json();
+      onProgress?.(state.progress ?? 0, state.status, created.id);
+      if (state.status === "done") break;
+      if (state.status === "failed" || state.status === "cancelled") {
+        ended = true;
+        throw new ApiError(state.error?.status || 409, state.error || { detail: `job ${state.status}` });
+      }
+      await sleep(POLL_MS, signal);
+    }
+    ended = true;
+    return { ...(await asFile(await call(`${location}/result`, { headers: headers(false), signal }))), job: created.id };
+  } finally {
+    signal?.removeEventListener("abort", abandon);
+    if (signal?.aborted) abandon();
   }
-  return { ...(await asFile(await call(`${location}/result`, { headers: headers(false), signal }))), job: created.id };
 }
 
 // POST /v1/assets: the file's bytes as its media type -> {id, vertices, triangles, closed, volume, …}.

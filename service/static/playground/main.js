@@ -103,7 +103,7 @@ async function run() {
     setState("error", "no scene");
     return;
   }
-  running?.abort();
+  running?.abort(); // a superseded mesh request is dropped (the server frees its worker), a job deleted
   const controller = new AbortController();
   running = controller;
   const started = performance.now();
@@ -270,6 +270,7 @@ async function start() {
     $("downloads").append(b);
   }
   $("source").addEventListener("input", schedule);
+  window.addEventListener("pagehide", () => running?.abort()); // leaving the page cancels its job
   $("source").addEventListener("keydown", (e) => { if (e.key === "Enter" && (e.ctrlKey || e.metaKey)) run(); });
   $("run").addEventListener("click", run);
   $("resolution-range").addEventListener("input", () => setResolution(Number($("resolution-range").value)));
