@@ -47,7 +47,8 @@ def test_spec_documents_every_node_type_and_error():
     assert {"200", "304", "413", "422", "503", "504"} <= set(mesh["responses"])
     assert "model/gltf-binary" in mesh["responses"]["200"]["content"]
     ids = {op["operationId"] for path in spec["paths"].values() for op in path.values()}
-    assert ids == {"mesh", "render", "evaluate", "validate", "verify", "list_nodes", "create_job", "get_job", "get_job_result",
+    assert ids == {"mesh", "render", "evaluate", "validate", "verify", "list_nodes", "create_job", "get_job",
+                   "get_job_result", "delete_job",
                    "create_asset", "get_asset",
                    "healthz", "readyz", "metrics"}
     assert "HTTPValidationError" not in json.dumps(spec)
