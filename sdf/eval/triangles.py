@@ -120,6 +120,10 @@ class _Accel:
             np.logical_and.at(good, f[:, k], ok)
         self.vertex_ok = good & (low == high)
         self.face_ok = ok
+        alpha, beta = _barycentric_rows(corners)
+        self.rows = np.ascontiguousarray(np.concatenate(
+            [self.normals, corners[:, 0], alpha, beta, self.front[:, None], ok[:, None]], axis=1,
+            dtype=np.float64))  # what ``inside`` needs of each face, in one row
 
     def _pierced(self) -> np.ndarray:
         """Faces that cross another triangle: pierced by an edge, or owning a piercing edge.
@@ -157,45 +161,55 @@ class _Accel:
         """w > 1/2 at each point, from its closest point (closed meshes) or the winding number."""
         if not self.sides:
             return self.winding(p) > 0.5
-        tri = self.v[self.f[face]]
-        bary = _barycentric(tri, closest)
-        on = bary <= BARY_TOL  # the closest point is on the edge opposite each such vertex
-        zeros = on.sum(axis=1)
-        normal = self.normals[face].copy()
-        ok = self.face_ok[face].copy()
-        rows = np.flatnonzero(zeros == 1)  # on an edge
-        if len(rows):
-            k = np.argmax(on[rows], axis=1)
-            normal[rows] = self.edge_normals[face[rows], k]
-            ok[rows] = self.edge_ok[face[rows], k]
-        rows = np.flatnonzero(zeros >= 2)  # at a vertex
-        if len(rows):
-            vertex = self.f[face[rows], np.argmin(on[rows], axis=1)]
-            normal[rows] = self.vertex_normals[vertex]
-            ok[rows] = self.vertex_ok[vertex]
+        row = np.take(self.rows, face, axis=0)  # one gather: normal, corner, bary, front, ok
+        r0, r1, r2 = (closest[:, k] - row[:, 3 + k] for k in range(3))
+        v = r0 * row[:, 6] + r1 * row[:, 7] + r2 * row[:, 8]
+        w = r0 * row[:, 9] + r1 * row[:, 10] + r2 * row[:, 11]
+        u = 1.0 - v - w
         offset = p - closest
-        side = offset[:, 0] * normal[:, 0] + offset[:, 1] * normal[:, 1] + offset[:, 2] * normal[:, 2]
-        w = self.front[face] + (side < 0)
-        result = w > 0  # integers: w > 1/2 is w ≥ 1
+        side = offset[:, 0] * row[:, 0] + offset[:, 1] * row[:, 1] + offset[:, 2] * row[:, 2]
+        ok = row[:, 13] > 0
+        # Closest points on an edge or a vertex (or of a degenerate face: nan) take the edge's or
+        # the vertex's pseudonormal and flag; the rest (most) are inside their face.
+        rows = np.flatnonzero(~((u > BARY_TOL) & (v > BARY_TOL) & (w > BARY_TOL)))
+        if len(rows):
+            bary = np.stack([u[rows], v[rows], w[rows]], axis=1)
+            on = bary <= BARY_TOL  # the closest point is on the edge opposite each such vertex
+            zeros = on.sum(axis=1)
+            at = face[rows]
+            normal = self.normals[at]
+            good = ok[rows] & np.isfinite(bary).all(axis=1)
+            edge = np.flatnonzero(zeros == 1)
+            if len(edge):
+                k = np.argmax(on[edge], axis=1)
+                normal[edge] = self.edge_normals[at[edge], k]
+                good[edge] &= self.edge_ok[at[edge], k]
+            vertex = np.flatnonzero(zeros >= 2)
+            if len(vertex):
+                corner = self.f[at[vertex], np.argmin(on[vertex], axis=1)]
+                normal[vertex] = self.vertex_normals[corner]
+                good[vertex] &= self.vertex_ok[corner]
+            o = offset[rows]
+            side[rows] = o[:, 0] * normal[:, 0] + o[:, 1] * normal[:, 1] + o[:, 2] * normal[:, 2]
+            ok[rows] = good
+        result = row[:, 12] + (side < 0) > 0  # w = front + 1 behind: w > 1/2 is w ≥ 1
         ok &= (side != 0) | (d <= self.on_surface)  # on the surface either sign will do
-        ok &= np.isfinite(bary).all(axis=1)
         rest = np.flatnonzero(~ok)
         if len(rest):
             result[rest] = self.winding(p[rest]) > 0.5
         return result
 
 
-def _barycentric(tri: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Barycentric coordinates (N, 3) of points q in triangles tri (N, 3, 3); nan if degenerate."""
-    a = tri[:, 0]
-    e0, e1, e2 = tri[:, 1] - a, tri[:, 2] - a, q - a
+def _barycentric_rows(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per face, the vectors α, β with barycentric (1 − v − w, v, w), v = (q − a)·α and
+    w = (q − a)·β of a point q in its plane (a: the first corner); nan for a degenerate face."""
+    a = corners[:, 0]
+    e0, e1 = corners[:, 1] - a, corners[:, 2] - a
     d00, d01, d11 = (e0 * e0).sum(1), (e0 * e1).sum(1), (e1 * e1).sum(1)
-    d20, d21 = (e2 * e0).sum(1), (e2 * e1).sum(1)
     denom = d00 * d11 - d01 * d01
     with np.errstate(divide="ignore", invalid="ignore"):
-        v = (d11 * d20 - d01 * d21) / denom
-        w = (d00 * d21 - d01 * d20) / denom
-    return np.stack([1.0 - v - w, v, w], axis=1)
+        scale = np.where(denom > 0, 1.0 / denom, np.nan)[:, None]
+    return (d11[:, None] * e0 - d01[:, None] * e1) * scale, (d00[:, None] * e1 - d01[:, None] * e0) * scale
 
 
 _CACHE: OrderedDict[str, _Accel] = OrderedDict()
