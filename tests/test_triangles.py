@@ -140,6 +140,20 @@ def test_the_derived_facts(mesh):
     assert lipschitz(node) == (1.0 if node.closed else math.inf)
 
 
+def test_the_same_input_gives_the_cached_node_and_a_soup_welds_to_it():
+    source = trimesh.creation.icosphere(subdivisions=2)
+    first = TriangleMesh.of(source.vertices, source.faces)
+    assert TriangleMesh.of(source.vertices.copy(), source.faces.tolist()) is first  # by content
+    moved = TriangleMesh.of(source.vertices + 1e-9, source.faces)
+    assert moved is not first and moved.key != first.key
+    soup = source.vertices[source.faces].reshape(-1, 3)
+    welded = TriangleMesh.of(soup, np.arange(len(soup)).reshape(-1, 3))
+    assert welded is not first and welded.closed and welded.key == first.key
+    assert np.array_equal(welded.vertices[welded.faces], first.vertices[first.faces])
+    signed_zero = TriangleMesh.of([[0.0, 0, 0], [-0.0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 2, 3], [1, 3, 2]])
+    assert len(signed_zero.vertices) == 3 and signed_zero.closed  # −0.0 is 0.0: one vertex, a flat pillow
+
+
 def test_distances_are_exact(mesh):
     _, node = mesh
     p = samples(node, 1000)
@@ -168,6 +182,27 @@ def test_the_crossing_faces_of_an_overlap_are_found():
     acc = accel(node)
     assert acc.sides and 0 < (~acc.face_ok).sum() < len(node.faces) / 4
     assert accel(TriangleMesh.of(*MESHES["closed"])).face_ok.all()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_each_trusted_face_has_its_own_front_winding_number(seed):
+    """The fronts are measured per piece of uncrossed faces: each trusted face's front must be
+    the brute-force w just in front of its own centroid (and w + 1 just behind)."""
+    rng = np.random.default_rng(seed)
+    parts = [icosphere(int(rng.integers(1, 3)), rng.uniform(-0.4, 0.4, 3), rng.uniform(0.25, 0.6))
+             for _ in range(int(rng.integers(2, 5)))]
+    offsets = np.cumsum([0] + [len(v) for v, _ in parts[:-1]])
+    node = TriangleMesh.of(np.concatenate([v for v, _ in parts]),
+                           np.concatenate([f + o for (_, f), o in zip(parts, offsets)]))
+    acc = accel(node)
+    corners = node.vertices[node.faces]
+    step = 1e-4 * acc.normals
+    front = brute_winding(corners.mean(axis=1) + step, node.vertices, node.faces)
+    back = brute_winding(corners.mean(axis=1) - step, node.vertices, node.faces)
+    trusted = acc.face_ok
+    assert trusted.sum() > len(node.faces) / 2
+    assert np.array_equal(acc.front[trusted], np.rint(front[trusted]))
+    assert np.allclose(back[trusted] - front[trusted], 1.0, atol=1e-6)
 
 
 def test_the_same_point_gets_the_same_bits_in_any_batch(mesh):

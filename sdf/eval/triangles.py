@@ -79,24 +79,13 @@ class _Accel:
 
     def _side_tables(self, corners: np.ndarray) -> None:
         f, nf, nv = self.f, len(self.f), len(self.v)
-        # Each face's front winding number, checked on both sides (w_back = w_front + 1).
-        edges = np.stack([corners[:, 2] - corners[:, 1], corners[:, 0] - corners[:, 2],
-                          corners[:, 1] - corners[:, 0]], axis=1)  # edge k is opposite vertex k
-        shortest = np.linalg.norm(edges, axis=2).min(axis=1)
-        centroid = corners.mean(axis=1)
-        step = (FRONT_STEP * shortest)[:, None] * self.normals
-        w = self.winding(np.concatenate([centroid + step, centroid - step]))
-        front, back = w[:nf], w[nf:]
-        self.front = np.rint(front).astype(np.int64)
-        ok = ((np.abs(front - self.front) < 0.25) & (np.abs(back - self.front - 1) < 0.25)
-              & ~self.degenerate)
-        ok &= ~self._pierced()
         # Edge pseudonormals: the sum of the two faces' normals, per (face, local edge k).
         directed = np.stack([f[:, [1, 2]], f[:, [2, 0]], f[:, [0, 1]]], axis=1).reshape(-1, 2)
         undirected = np.sort(directed, axis=1)
-        order = np.lexsort((undirected[:, 1], undirected[:, 0]))  # closed: each edge twice
+        order = np.argsort(undirected[:, 0] * nv + undirected[:, 1], kind="stable")  # closed: each edge twice
         a, b = order[0::2], order[1::2]
         face_a, face_b = a // 3, b // 3
+        self.front, ok = self._fronts(corners, face_a, face_b, undirected[a])
         edge_normals = np.empty((3 * nf, 3))
         edge_normals[a] = edge_normals[b] = self.normals[face_a] + self.normals[face_b]
         self.edge_normals = edge_normals.reshape(nf, 3, 3)
@@ -125,27 +114,79 @@ class _Accel:
             [self.normals, corners[:, 0], alpha, beta, self.front[:, None], ok[:, None]], axis=1,
             dtype=np.float64))  # what ``inside`` needs of each face, in one row
 
-    def _pierced(self) -> np.ndarray:
+    def _fronts(self, corners: np.ndarray, face_a: np.ndarray, face_b: np.ndarray, edges: np.ndarray):
+        """Each face's front winding number and whether it may be trusted (``ok``).
+
+        Off the triangles w is constant on each component of space, so two faces that share an
+        edge, neither degenerate nor crossed by another triangle, face the same component and
+        have the same front w. Such faces form pieces; w is measured (fast winding number just
+        in front of and behind the centroid, w_back = w_front + 1 checked) at a few faces of
+        each piece, and the piece takes it where they agree. The faces of the pieces where they
+        do not, and the crossed and degenerate faces, are measured one by one; they are ok when
+        their own check holds (crossed and degenerate faces: never)."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        nf = len(self.f)
+        bad = self.degenerate | self._pierced(edges)
+        joined = ~bad[face_a] & ~bad[face_b]
+        graph = coo_matrix((np.ones(int(joined.sum()), dtype=np.int8), (face_a[joined], face_b[joined])),
+                           shape=(nf, nf))
+        count, piece = connected_components(graph, directed=False)
+        by_piece = np.argsort(piece, kind="stable")
+        starts = np.searchsorted(piece[by_piece], np.arange(count))
+        sizes = np.diff(np.append(starts, nf))
+        picks = np.unique(np.concatenate([by_piece[starts], by_piece[starts + (sizes - 1) // 2],
+                                          by_piece[starts + sizes - 1]]))  # first, middle, last
+        picks = picks[~bad[picks]]
+        front_p, ok_p = self._measured(corners, picks)
+        agree = np.ones(count, dtype=bool)
+        value = np.zeros(count, dtype=np.int64)
+        value[piece[picks]] = front_p
+        np.logical_and.at(agree, piece[picks], ok_p & (front_p == value[piece[picks]]))
+        front = value[piece]
+        ok = agree[piece] & ~bad
+        alone = np.flatnonzero(~ok)  # measured one by one
+        if len(alone):
+            front[alone], ok[alone] = self._measured(corners, alone)
+            ok[alone] &= ~bad[alone]
+        return front, ok
+
+    def _measured(self, corners: np.ndarray, faces: np.ndarray):
+        """Front winding numbers of the faces, by the fast winding number just in front of and
+        behind each centroid, and whether both sides agree with w_back = w_front + 1."""
+        tri = corners[faces]
+        edges = np.stack([tri[:, 2] - tri[:, 1], tri[:, 0] - tri[:, 2], tri[:, 1] - tri[:, 0]], axis=1)
+        shortest = np.linalg.norm(edges, axis=2).min(axis=1)
+        centroid = tri.mean(axis=1)
+        step = (FRONT_STEP * shortest)[:, None] * self.normals[faces]
+        w = self.winding(np.concatenate([centroid + step, centroid - step]))
+        front, back = w[:len(faces)], w[len(faces):]
+        rounded = np.rint(front).astype(np.int64)
+        return rounded, (np.abs(front - rounded) < 0.25) & (np.abs(back - rounded - 1) < 0.25)
+
+    def _pierced(self, undirected: np.ndarray) -> np.ndarray:
         """Faces that cross another triangle: pierced by an edge, or owning a piercing edge.
 
         Two non-coplanar triangles that cross meet along a segment whose ends lie on edges of
         one or the other, so casting every edge (as a ray from one end, hits with 0 < t < 1)
-        finds every crossing pair."""
-        f = self.f
-        undirected = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1),
-                               axis=0)
+        finds every crossing pair. ``undirected``: the mesh's edges (a < b), each once, sorted."""
+        f, n = self.f, len(self.v)
         origin = np.ascontiguousarray(self.v[undirected[:, 0]])
         direction = np.ascontiguousarray(self.v[undirected[:, 1]] - origin)
-        hits = self.tree.intersect_ray(self.v, f, origin, direction)
+        # The first hit before t = 1 of each edge (the tree stops at t = 1: cheap), then every hit
+        # of the few edges that have one (on a clean mesh: none).
+        first, _, _ = self.tree.intersect_ray_first(self.v, f, origin, direction, 1.0)
+        some = np.flatnonzero(first >= 0)
+        hits = self.tree.intersect_ray(self.v, f, origin[some], direction[some]) if len(some) else []
         pierced = np.zeros(len(f), dtype=bool)
         bad_edges = []
-        for e, edge_hits in enumerate(hits):
+        for e, edge_hits in zip(some.tolist(), hits):
             for face, t, *_ in edge_hits:
                 if 0.0 < t < 1.0 and not np.isin(undirected[e], f[face]).any():
                     pierced[face] = True
                     bad_edges.append(e)
         if bad_edges:  # and the faces that own a piercing edge
-            n = len(self.v)
             bad = undirected[bad_edges, 0] * n + undirected[bad_edges, 1]
             for pair in ([0, 1], [1, 2], [2, 0]):
                 ends = np.sort(f[:, pair], axis=1)
