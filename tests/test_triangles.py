@@ -368,3 +368,33 @@ def test_a_mesh_under_a_field_map_is_reported_and_found():
     assert asset_ids(scene) == {ASSET}
     assert problem(scene)["pointer"] == "/distance/field/asset"
     assert asset_ids([{"children": [{"type": "mesh", "asset": "a"}, {"type": "mesh"}]}, 3]) == {"a"}
+
+
+def test_threads_asking_at_once_build_the_accelerations_once(monkeypatch):
+    import threading
+
+    import sdf.eval.triangles as triangles
+
+    builds = []
+
+    class Counted(triangles._Accel):
+        def __init__(self, node):
+            builds.append(node.key)
+            super().__init__(node)
+
+    monkeypatch.setattr(triangles, "_Accel", Counted)
+    vertices, faces = icosphere(3)
+    node = TriangleMesh.of(vertices * 1.5, faces)
+    start = threading.Barrier(4)
+    got = []
+
+    def ask():
+        start.wait()
+        got.append(accel(node))
+
+    threads = [threading.Thread(target=ask) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(builds) == 1 and all(a is got[0] for a in got)

@@ -254,22 +254,36 @@ def _barycentric_rows(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 _CACHE: OrderedDict[str, _Accel] = OrderedDict()
+_BUILDING: dict[str, threading.Lock] = {}  # per key, held by the thread building it
 _LOCK = threading.Lock()
 
 
 def accel(node: TriangleMesh) -> _Accel:
-    """The mesh's acceleration structures, built on first use in this process (LRU by key)."""
+    """The mesh's acceleration structures, built on first use in this process (LRU by key); a
+    thread that asks while another builds them waits for that build (the mesher's threads all
+    ask at once)."""
     with _LOCK:
         found = _CACHE.get(node.key)
         if found is not None:
             _CACHE.move_to_end(node.key)
             return found
-    built = _Accel(node)  # outside the lock: a second thread may build it too, harmlessly
-    with _LOCK:
-        _CACHE[node.key] = built
-        _CACHE.move_to_end(node.key)
-        while len(_CACHE) > CACHE_MESHES:
-            _CACHE.popitem(last=False)
+        building = _BUILDING.setdefault(node.key, threading.Lock())
+    with building:
+        with _LOCK:
+            found = _CACHE.get(node.key)
+            if found is not None:
+                _CACHE.move_to_end(node.key)
+                return found
+        try:
+            built = _Accel(node)
+            with _LOCK:
+                _CACHE[node.key] = built
+                _CACHE.move_to_end(node.key)
+                while len(_CACHE) > CACHE_MESHES:
+                    _CACHE.popitem(last=False)
+        finally:
+            with _LOCK:
+                _BUILDING.pop(node.key, None)
     return built
 
 
