@@ -35,18 +35,28 @@ def main() -> None:
     levels = (5, 6) if "--skip-million" in sys.argv else (5, 6, 8)  # 10k, 82k (100k), 1.3M triangles
     for level in levels:
         m = trimesh.creation.icosphere(subdivisions=level)
-        node = TriangleMesh.of(m.vertices, m.faces)
+        soup = m.vertices[m.faces].reshape(-1, 3)  # as an STL gives it: TriangleMesh.of welds it
+        start = time.perf_counter()
+        node = TriangleMesh.of(soup, np.arange(len(soup)).reshape(-1, 3))
+        welded = time.perf_counter() - start
+        start = time.perf_counter()
+        TriangleMesh.of(soup.copy(), np.arange(len(soup)).reshape(-1, 3))  # the same bytes: cached
+        again = time.perf_counter() - start
         start = time.perf_counter()
         accel(node)
         built = time.perf_counter() - start
-        print(f"{len(m.faces):>9} triangles: build {built:6.2f} s, near {rate(node, near):>9.0f} points/s, "
-              f"bulk {rate(node, bulk):>9.0f} points/s", flush=True)
+        print(f"{len(m.faces):>9} triangles: of {welded:5.2f} s (again {again:5.3f} s), build {built:6.2f} s, "
+              f"near {rate(node, near):>9.0f} points/s, bulk {rate(node, bulk):>9.0f} points/s", flush=True)
     m = trimesh.creation.icosphere(subdivisions=6)
     node = TriangleMesh.of(m.vertices, m.faces)
     accel(node)
+    times = {}
     for name, shape in (("analytic sphere", Sphere(radius=1.0)), (f"mesh ({len(m.faces)} triangles)", node)):
-        best = min(_timed(shape) for _ in range(2))
-        print(f"{name:>28} at 256³: {best:6.2f} s", flush=True)
+        runs = sorted(_timed(shape) for _ in range(5))
+        times[name] = runs[2]
+        print(f"{name:>28} at 256³: median {runs[2]:6.2f} s, min {runs[0]:6.2f} s (of 5)", flush=True)
+    sphere, meshed = times.values()
+    print(f"{'mesh / sphere':>28}: {meshed / sphere:6.1f}×", flush=True)
 
 
 def _timed(shape) -> float:
