@@ -16,7 +16,7 @@ import pytest
 import trees
 from hypothesis import given, note
 from hypothesis import strategies as st
-from test_sparse import _samples, assert_same_mesh, assert_welded
+from test_sparse import assert_intervals_hold, assert_same_mesh, assert_welded
 
 import sdf
 import sdf.eval.point as EVALUATION
@@ -185,12 +185,7 @@ def test_interval_bounds_of_graded_nodes_contain_sampled_values(scene, seed):
     node = sdf.load(scene)
     rng = np.random.default_rng(seed)
     center, half = _boxes(rng, 48)
-    lo, hi = interval(node, center, half)
-    points = _samples(rng, center, half, 24)
-    values = node(points.reshape(-1, 3)).reshape(len(center), -1)
-    slack = 1e-9 * (1 + np.abs(values))
-    assert np.all(values >= lo[:, None] - slack), "a sampled value lies below its interval"
-    assert np.all(values <= hi[:, None] + slack), "a sampled value lies above its interval"
+    assert_intervals_hold(node, rng, center, half)
 
 
 def test_interval_of_a_graded_lattice_is_tight_for_small_boxes():

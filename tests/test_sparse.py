@@ -75,6 +75,16 @@ def _boxes(rng: np.random.Generator, node: sdf.Node, count: int):
     return center, half
 
 
+def assert_intervals_hold(node: sdf.Node, rng, center: np.ndarray, half: np.ndarray) -> None:
+    """Values sampled in each box (centre, half-extent) lie within the node's interval there."""
+    lo, hi = interval(node, center, half)
+    points = _samples(rng, center, half, 24)
+    values = node(points.reshape(-1, 3)).reshape(len(center), -1)
+    slack = 1e-9 * (1 + np.abs(values))
+    assert np.all(values >= lo[:, None] - slack), "a sampled value lies below its interval"
+    assert np.all(values <= hi[:, None] + slack), "a sampled value lies above its interval"
+
+
 def _samples(rng, center, half, per_box: int) -> np.ndarray:
     u = rng.uniform(-1, 1, (len(center), per_box, 3))
     u[:, 0] = np.sign(u[:, 0])  # a corner of each box, where bounds are often tightest
@@ -87,12 +97,7 @@ def test_interval_bounds_contain_sampled_values(scene, seed):
     node = sdf.load(scene)
     rng = np.random.default_rng(seed)
     center, half = _boxes(rng, node, 64)
-    lo, hi = interval(node, center, half)
-    points = _samples(rng, center, half, 24)
-    values = node(points.reshape(-1, 3)).reshape(len(center), -1)
-    slack = 1e-9 * (1 + np.abs(values))
-    assert np.all(values >= lo[:, None] - slack), "a sampled value lies below its interval"
-    assert np.all(values <= hi[:, None] + slack), "a sampled value lies above its interval"
+    assert_intervals_hold(node, rng, center, half)
 
 
 @settings(property_settings(60), derandomize=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -81,6 +82,46 @@ def run_server(env: dict | None = None, startup_s: float = 30.0):
 
 
 NGINX_CONF = ROOT / "service" / "deploy" / "nginx.conf"
+
+
+def redis_answers(port: int) -> bool:
+    """Whether a Redis server on this loopback port answers PING."""
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.5) as s:
+            s.sendall(b"PING\r\n")
+            return s.recv(16).startswith(b"+PONG")
+    except OSError:
+        return False
+
+
+@contextlib.contextmanager
+def redis_server(prefix: str = "sdf-redis-"):
+    """A redis-server on a free loopback port, in the foreground (so a test may SIGSTOP it):
+    yields (url, pid); stopped by its PID after. Skipped without redis-server, unless CI is set."""
+    import pytest
+
+    binary = shutil.which("redis-server")
+    if binary is None:
+        if os.environ.get("CI"):
+            pytest.fail("redis-server is not installed, and CI is set: install the Debian package redis-server")
+        pytest.skip("redis-server is not on PATH (apt-get install -y redis-server)")
+    port, folder = free_port(), tempfile.mkdtemp(prefix=prefix)
+    process = subprocess.Popen([binary, "--bind", "127.0.0.1", "--port", str(port), "--save", "",
+                                "--appendonly", "no", "--dir", folder],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 10
+        while not redis_answers(port):
+            if time.monotonic() > deadline or process.poll() is not None:
+                raise RuntimeError("redis-server did not start")
+            time.sleep(0.05)
+        yield f"redis://127.0.0.1:{port}/0", process.pid
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(process.pid, signal.SIGCONT)  # a test may have paused it
+            process.terminate()
+        process.wait(10)
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def poll_job(base: str, location: str, tries: int = 600, pause_s: float = 0.05) -> dict:

@@ -6,46 +6,14 @@ left "running" until its time to live. Also: DELETE from any replica cancels the
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import shutil
 import signal
-import subprocess
-import tempfile
 import time
 
 import httpx
-import pytest
-from conftest import _redis_answers
-from svc_helpers import HEAVY, HEAVY_BOUNDS, free_port, run_server
+from svc_helpers import HEAVY, HEAVY_BOUNDS, redis_server, run_server
 from test_service_sharing import SLOW_MESH, alive, busy_worker, seconds_until_gone
-
-
-@contextlib.contextmanager
-def own_redis():
-    """A redis-server on a free loopback port: yields (url, pid); stopped by its PID after."""
-    binary = shutil.which("redis-server")
-    if binary is None:
-        if os.environ.get("CI"):
-            pytest.fail("redis-server is not installed, and CI is set")
-        pytest.skip("redis-server is not on PATH")
-    port, folder = free_port(), tempfile.mkdtemp(prefix="sdf-redis-stall-")
-    process = subprocess.Popen([binary, "--bind", "127.0.0.1", "--port", str(port), "--save", "",
-                                "--appendonly", "no", "--dir", folder],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 10
-        while not _redis_answers(port):
-            assert time.monotonic() < deadline and process.poll() is None, "redis-server did not start"
-            time.sleep(0.05)
-        yield f"redis://127.0.0.1:{port}/0", process.pid
-    finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(process.pid, signal.SIGCONT)
-            process.terminate()
-        process.wait(10)
-        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _stored(url: str, job_id: str) -> dict | None:
@@ -57,7 +25,7 @@ def _stored(url: str, job_id: str) -> dict | None:
 
 
 def test_a_stalled_redis_costs_no_request_its_timeout_and_loses_no_job_state():
-    with own_redis() as (url, redis_pid):
+    with redis_server("sdf-redis-stall-") as (url, redis_pid):
         env = {"SDF_REDIS_URL": url, "SDF_WORKERS": "2", "SDF_MAX_RESOLUTION": "256", "SDF_JOB_HEARTBEAT_S": "1",
                "SDF_CLIENT_SHARE": "1"}  # the job must not hold this client's share of the workers
         with run_server(env) as (base, _), httpx.Client(base_url=base, timeout=30) as http:
