@@ -30,7 +30,7 @@ import numpy as np
 
 from sdf import nodes as n
 from sdf.eval.gradient import normals as field_normals
-from sdf.eval.point import widest
+from sdf.eval.point import evaluate, widest
 from sdf.eval.prune import MARGIN, assess, flatten, primitive_count, prune_masks, restrict
 from sdf.mesh.extract import ZERO_BAND, extract_blocks, join, on_faces
 from sdf.mesh.grid import Grid
@@ -244,6 +244,14 @@ def _add(total: SparseStats, part: SparseStats) -> None:
     total.levels = [a + b for a, b in zip_longest(total.levels, part.levels, fillvalue=0)]
 
 
+def _warm(node: n.Node, grid: Grid) -> None:
+    """One evaluation of the whole tree here before any block starts, so per-process caches (a
+    mesh node's acceleration structures, a redistance's mesh) are built once in this process and
+    inherited by forked workers, not rebuilt in each (a few ms for an analytic tree)."""
+    centre = np.asarray(grid.origin) + grid.step * (np.asarray(grid.samples) - 1) / 2
+    evaluate(node, centre[None, :])
+
+
 def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
                 executor: Executor | None = None, stats: SparseStats | None = None):
     """Vertices, faces and normals of the zero set over ``grid``, evaluating only near it.
@@ -256,6 +264,8 @@ def mesh_sparse(node: n.Node, grid: Grid, dtype=np.float64, progress=None,
     root = flatten(node)
     starts, size = top_blocks(grid)
     stats.dense_primitive_evaluations = math.prod(grid.samples) * primitive_count(node)
+    if executor is None:
+        _warm(root, grid)
     pool, own = (executor, False) if executor is not None else (default_executor(grid, root), True)
     try:
         futures = [pool.submit(_block_task, root, start, size, grid, dtype) for start in starts]
