@@ -60,7 +60,10 @@ def test_analytic_gradient_matches_central_differences(exact_lattice_trig, scene
     values, grads = value_gradient(node, p)
     np.testing.assert_array_equal(values, sdf.evaluate(node, p))  # the value is the field's own
     fine, finer = central_difference(node, p, 1e-6), central_difference(node, p, 5e-7)
-    smooth = np.linalg.norm(fine - finer, axis=1) < 1e-5  # off kinks (boolean switches, edges)
+    # off kinks (boolean switches, edges), and farther from them than the step of the central
+    # differences that nodes without an analytic rule (cones, ellipsoids) fall back to
+    coarse = central_difference(node, p, 2e-4)
+    smooth = (np.linalg.norm(fine - finer, axis=1) < 1e-5) & (np.linalg.norm(fine - coarse, axis=1) < 2e-5)
     assert smooth.mean() > 0.8
     np.testing.assert_allclose(grads[smooth], fine[smooth], atol=2e-4)
 

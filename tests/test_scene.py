@@ -384,3 +384,17 @@ def test_mutated_scenes_only_ever_raise_scene_error(scene):
             assert e["pointer"] == "" or e["pointer"].startswith("/")
         return
     assert np.isfinite(node(np.zeros((1, 3)))).all()
+
+
+@pytest.mark.parametrize(("scene", "pointer"), [
+    ({"type": "sphere", "radius": 1, "center": [1e200, 0, 0]}, "/center"),
+    ({"type": "skeleton", "shape": "point", "points": [[1.34e154, 0, 0]], "radius": 1}, "/points"),
+    ({"type": "union", "children": [SPHERE, {"type": "sphere", "radius": 10**200}]}, "/children/1/radius"),
+])
+def test_numbers_whose_squares_overflow_are_refused_naming_the_value(scene, pointer):
+    errors = problems(scene)
+    assert [e["pointer"] for e in errors] == [pointer]
+    assert "out of range" in errors[0]["message"] and "e+" in errors[0]["message"]
+    near = json.loads(json.dumps(scene).replace("1e+200", "1e+150").replace("1.34e+154", "1e+150"))
+    if "10000000000" not in json.dumps(near):
+        assert np.isfinite(sdf.load(near)(np.zeros((1, 3)))).all()  # the limit itself still works

@@ -32,7 +32,10 @@ from pydantic_core import PydanticCustomError
 
 from sdf import nodes as n
 
-Number = Annotated[float, Strict()]  # a JSON number: integers are accepted, strings and booleans not
+# A JSON number: integers are accepted, strings and booleans not; at most MAX_MAGNITUDE in size
+# (NodeModel._in_range checks every number of a node).
+MAX_MAGNITUDE = 1e150
+Number = Annotated[float, Strict()]
 Count = Annotated[int, Strict(), Field(ge=1)]
 Vec3 = tuple[Number, Number, Number]
 Positive = Annotated[Number, Field(gt=0)]
@@ -72,6 +75,22 @@ class NodeModel(BaseModel):
     minimal: ClassVar[dict]  # a small scene that shows it (under a bounding parent if it is unbounded)
     name: str | None = Field(None, description="a label echoed in reports")
     color: Color | None = Field(None, description="[r, g, b] in 0..1, or '#rrggbb'")
+
+    @field_validator("*", mode="after")
+    @classmethod
+    def _in_range(cls, value):
+        """Numbers up to ±MAX_MAGNITUDE, so that squares of coordinates stay finite (a centre of
+        1e200 made the field inf everywhere). A check after validation: ge/le on ``Number``
+        itself would replace the fields' own ge/le and spoil their JSON schema."""
+        stack = [value]
+        while stack:
+            item = stack.pop()
+            if isinstance(item, (int, float)) and not isinstance(item, bool) and abs(item) > MAX_MAGNITUDE:
+                raise ValueError(f"{item:g} is out of range: numbers are limited to ±{MAX_MAGNITUDE:g}, "
+                                 "so that squares of coordinates stay finite")
+            if isinstance(item, (tuple, list)):
+                stack.extend(item)
+        return value
 
 
 # Pieces of the minimal examples.
