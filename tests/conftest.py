@@ -1,10 +1,21 @@
-"""Shared test set-up: a summary of the measured volume errors at the end of the run."""
+"""Shared test set-up: the hypothesis profile of CI, a summary of the measured volume errors at the
+end of the run, a Dask cluster."""
 
 from __future__ import annotations
 
+import os
+
 import pytest
+from hypothesis import settings
 
 _VOLUMES = pytest.StashKey[list]()
+
+# In CI the property tests draw the same examples every run (derandomize), so a submission lands
+# or not on its own merits, not on a draw; runs elsewhere keep exploring new examples. (Loaded here,
+# before the test modules build their settings from the default profile.)
+settings.register_profile("ci", derandomize=True, database=None)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 # Scripts, not tests. --doctest-modules (pyproject.toml) would import them for their docstrings:
 # the benchmarks are run by hand, and tests/peers needs fogleman/sdf in place of our package.
