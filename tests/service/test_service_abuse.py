@@ -98,17 +98,21 @@ def test_a_repeat_count_past_int64_is_no_500(live, path):
 
 def test_extreme_numbers_point_at_what_is_wrong(live):
     """Bounds of ±1e308 overflowed max − min into NaN cells ("cannot convert float NaN to integer" at
-    pointer ""); scenes whose own extent overflows are refused at /scene, by verify too."""
+    pointer ""); numbers whose squares overflow are refused where they stand, by verify too."""
     huge = {"min": [-1e308] * 3, "max": [1e308] * 3}
     for path in ("/v1/mesh", "/v1/render", "/v1/verify"):
         r = httpx.post(live + path, json={"scene": SPHERE, "resolution": 16, "bounds": huge}, timeout=30)
         assert r.status_code == 422, r.text[:300]
         assert [e["pointer"] for e in r.json()["errors"]] == ["/bounds"], r.text[:300]
         assert "NaN" not in r.text
+    # numbers past ±1e150 (whose squares overflow) are refused at the number itself
     far = {"type": "union", "children": [{**SPHERE, "center": [1e308, 0, 0]}, {**SPHERE, "center": [-1e308, 0, 0]}]}
     for path in ("/v1/mesh", "/v1/verify"):
         r = httpx.post(live + path, json={"scene": far, "resolution": 16}, timeout=30)
-        assert r.status_code == 422 and r.json()["errors"][0]["pointer"] == "/scene", r.text[:300]
+        assert r.status_code == 422, r.text[:300]
+        assert [e["pointer"] for e in r.json()["errors"]] == ["/scene/children/0/center",
+                                                             "/scene/children/1/center"], r.text[:300]
+        assert "out of range" in r.text and "NaN" not in r.text
 
 
 @pytest.mark.parametrize("path", ["/v1/mesh", "/v1/verify", "/v1/render", "/v1/jobs"])
