@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import json
 import threading
+from contextvars import ContextVar
 from typing import TypeVar
 
 from pydantic import BaseModel, ValidationError
@@ -20,6 +21,8 @@ from service.problems import Problem, invalid, over_limit, pydantic_errors
 
 M = TypeVar("M", bound=BaseModel)
 INLINE_BYTES = 64 * 1024  # parse smaller bodies on the loop: a thread hop costs more than they do
+# The size of the body being served (set by read_model): later steps run small ones on the loop too.
+BODY_BYTES: ContextVar[int | None] = ContextVar("body_bytes", default=None)
 _NON_FINITE = "NaN, Infinity and -Infinity are not JSON numbers; send a finite number"
 
 
@@ -146,6 +149,7 @@ async def read_model(request: Request, model: type[M], limit: int) -> M:
     """Reads, parses and validates the body of ``request`` as ``model``."""
     _check_content_type(request)
     data = await read_bytes(request, limit)
+    BODY_BYTES.set(len(data))
     if len(data) <= INLINE_BYTES:
         return to_model(parse_json(data), model)
     return await run_in_threadpool(_parse_large, data, model)

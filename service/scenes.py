@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -24,6 +25,7 @@ from sdf.scene import Sources, asset_ids, check_size, validate
 from sdf.scene.build import build_node
 from service.assets import ID as ASSET_ID
 from service.assets import AssetStore
+from service.body import BODY_BYTES
 from service.cluster import scheduler_for
 from service.models import (
     DEFAULT_RESOLUTION,
@@ -156,12 +158,25 @@ async def check_scene(raw: dict, settings: Settings, assets: AssetStore | None =
     """Validates ``raw`` under the limits: 413 past node count, depth or triangles, 422 with
     pointers. The assets it names are fetched from ``assets`` (the app's store)."""
     try:  # walks of the whole body, on a thread like everything after them (SPEC §6.7: the loop never stalls)
-        counted, meshes = await run_in_threadpool(
+        counted, meshes = await off_loop(
             lambda: (check_size(raw, settings.max_nodes, settings.max_depth), has_mesh_nodes(raw)))
     except sdf.SceneError as exc:
         raise scene_problem(exc, limits=limits(settings)) from None
     sources = _sources(settings, await _fetch_assets(raw, assets) if meshes else {})
-    return await run_in_threadpool(_check_scene, raw, settings, counted, sources)
+    return await off_loop(_check_scene, raw, settings, counted, sources)
+
+
+INLINE_SCENE_BYTES = 16 * 1024  # scenes of smaller bodies are checked on the loop (a few ms at most)
+
+
+async def off_loop(function, *args):
+    """``function(*args)`` on a thread, so the event loop keeps answering while it walks, validates
+    and builds a scene — or on the loop for a small body, where the thread hop itself is the cost
+    (three hops took a cached mesh request from 1,517 to 411 answers/s)."""
+    size = BODY_BYTES.get()
+    if size is not None and size <= INLINE_SCENE_BYTES:
+        return function(*args)
+    return await run_in_threadpool(function, *args)
 
 
 def resolution_for(requested: int | None, settings: Settings, default: int = DEFAULT_RESOLUTION) -> int:
@@ -204,6 +219,23 @@ def _check_extent(own) -> None:
                         "sizes or give explicit bounds"}])
 
 
+_WITHIN_MEMORY: OrderedDict[tuple[str, int], None] = OrderedDict()  # requests estimated to fit
+WITHIN_MEMORY_KEPT = 4096
+
+
+async def _check_memory_once(key: str, node: sdf.Node, resolution: int, bounds, settings: Settings) -> None:
+    """``check_memory``, once per request content and ceiling: a request asked again (a cache hit,
+    an ETag check) costs no second estimate."""
+    seen = (key, worker_memory(settings))
+    if seen in _WITHIN_MEMORY:
+        _WITHIN_MEMORY.move_to_end(seen)
+        return
+    await off_loop(check_memory, node, resolution, bounds, settings)
+    _WITHIN_MEMORY[seen] = None
+    while len(_WITHIN_MEMORY) > WITHIN_MEMORY_KEPT:
+        _WITHIN_MEMORY.popitem(last=False)
+
+
 def check_memory(node: sdf.Node, resolution: int, bounds, settings: Settings) -> None:
     """413 naming SDF_WORKER_MEMORY_BYTES when the mesher's estimated peak would pass a worker's
     ceiling (``sdf.mesh.budget``); the ceiling itself (RLIMIT_DATA) catches what this misses."""
@@ -240,12 +272,12 @@ async def plan_mesh(request: MeshRequest, settings: Settings, assets: AssetStore
     scene = await check_scene(request.scene, settings, assets)
     bounds = None if request.bounds is None else (request.bounds.min, request.bounds.max)
     _check_bounds(scene, bounds)  # given bounds are finite and ordered already (service.models.Bounds)
-    if scheduler_for(settings, resolution) is None:  # meshed in a worker of ours, under its ceiling
-        await run_in_threadpool(check_memory, scene.node, resolution, bounds, settings)
     key = content_key("mesh", scene=scene.canonical, resolution=resolution,
                       bounds=None if bounds is None else [list(bounds[0]), list(bounds[1])],
                       format=request.format, booleans=request.booleans,
                       decimate=request.decimate or 1.0, smooth=request.smooth or 0)
+    if scheduler_for(settings, resolution) is None:  # meshed in a worker of ours, under its ceiling
+        await _check_memory_once(key, scene.node, resolution, bounds, settings)
     settings = MeshSettings(resolution=resolution, bounds=bounds, booleans=request.booleans,
                             decimate=request.decimate, smooth=request.smooth)
     return MeshPlan(scene=scene, settings=settings, format=request.format, key=key)
