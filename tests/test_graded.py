@@ -16,7 +16,7 @@ import pytest
 import trees
 from hypothesis import given, note
 from hypothesis import strategies as st
-from test_sparse import assert_intervals_hold, assert_same_mesh, assert_welded
+from test_sparse import assert_intervals_hold, assert_same_mesh, assert_sparse_equals_dense, assert_welded
 
 import sdf
 import sdf.eval.point as EVALUATION
@@ -285,11 +285,7 @@ def test_sparse_equals_dense_on_a_graded_lattice(dtype):
 def test_sparse_equals_dense_on_random_graded_scenes(scene, resolution):
     note(json.dumps(scene))
     node = sdf.load(scene)
-    dense = sdf.mesh(node, resolution, method="dense")
-    sparse = sdf.mesh(node, resolution, method="sparse")
-    assert_same_mesh(dense, sparse)
-    if len(sparse.faces):
-        assert_welded(sparse)
+    assert_sparse_equals_dense(node, resolution)
 
 
 # --- the scene language -------------------------------------------------------------------------

@@ -45,6 +45,15 @@ def assert_welded(mesh: sdf.Mesh) -> None:
     assert mesh.degenerate_faces() == 0
 
 
+def assert_sparse_equals_dense(node: sdf.Node, resolution: int) -> None:
+    """The sparse mesh is the dense one (canonically ordered), and it is welded."""
+    dense = sdf.mesh(node, resolution, method="dense")
+    sparse = sdf.mesh(node, resolution, method="sparse")
+    assert_same_mesh(dense, sparse)
+    if len(sparse.faces):
+        assert_welded(sparse)
+
+
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 @pytest.mark.parametrize("path", SCENES, ids=[p.stem for p in SCENES])
 def test_sparse_equals_dense_on_benchmark_scenes(path, dtype):
@@ -60,11 +69,7 @@ def test_sparse_equals_dense_on_benchmark_scenes(path, dtype):
 @given(bounded_trees(max_leaves=5), st.sampled_from([12, 17, 24]))
 def test_sparse_equals_dense_on_random_trees(scene, resolution):
     node = sdf.load(scene)
-    dense = sdf.mesh(node, resolution, method="dense")
-    sparse = sdf.mesh(node, resolution, method="sparse")
-    assert_same_mesh(dense, sparse)
-    if len(sparse.faces):
-        assert_welded(sparse)
+    assert_sparse_equals_dense(node, resolution)
 
 
 def _boxes(rng: np.random.Generator, node: sdf.Node, count: int):
