@@ -56,8 +56,6 @@ def address_of(request: Request, trusted: list) -> str:
     """The client's address: the peer, or what a trusted proxy says the peer was.
 
     >>> from starlette.requests import Request
-
-from service.problems import Problem
     >>> def req(peer, **headers):
     ...     return Request({"type": "http", "client": (peer, 1), "headers": [
     ...         (k.replace("_", "-").encode(), v.encode()) for k, v in headers.items()]})
