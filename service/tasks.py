@@ -293,8 +293,15 @@ def serve(conn) -> None:
         if message is None:
             return
         kind, args = message
-        reply = _reply(kind, args, conn)
         try:
-            conn.send(reply)
+            reply = _reply(kind, args, conn)
+        except MemoryError:  # past the ceiling outside the task itself (its traceback, its reply)
+            reply = ("memory", MEMORY_BYTES)
+        try:
+            try:
+                conn.send(reply)
+            except MemoryError:  # the reply (a big mesh file) did not fit under the ceiling when pickled
+                reply = None
+                conn.send(("memory", MEMORY_BYTES))
         except (BrokenPipeError, OSError):
             return

@@ -28,6 +28,7 @@ import logging
 import math
 import multiprocessing
 import os
+import signal
 import threading
 import time
 from collections import Counter, deque
@@ -50,6 +51,14 @@ class Saturated(Exception):
 
 class TimedOut(Exception):
     """The task (or its wait for a worker) ran past its deadline; its work was stopped."""
+
+
+EXIT_WAIT_S = 0.5  # how long a worker whose pipe closed is given to exit, for its exit code
+# How a worker under RLIMIT_DATA dies when an allocation fails where Python cannot raise MemoryError:
+# CPython's "Cannot allocate memory" fatal error aborts, native code may crash, and a MemoryError that
+# escapes the serving loop exits with 1. Under a ceiling these deaths are the ceiling (413); a kill
+# (SIGKILL, SIGTERM) is not.
+MEMORY_DEATHS = (1, -signal.SIGABRT, -signal.SIGSEGV, -signal.SIGBUS)
 
 
 class WorkerLost(Exception):
@@ -295,7 +304,12 @@ class Pool:
                     return self._replace(worker, "memory"), (tag, value)
                 return worker, (tag, value)
         except (EOFError, OSError):
-            code = worker.process.exitcode if worker is not None else None
+            code = None
+            if worker is not None:
+                worker.process.join(EXIT_WAIT_S)  # reap it, for its exit code
+                code = worker.process.exitcode
+            if self.memory_bytes and code in MEMORY_DEATHS:  # it died at its ceiling (see MEMORY_DEATHS)
+                return self._replace(worker, "memory"), ("memory", self.memory_bytes)
             return self._replace(worker, "crashed"), ("lost", code)
         except Exception as exc:  # noqa: BLE001 - a broken exchange leaves the worker in doubt
             log.exception("pool exchange failed")
