@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import io
 import json
-from pathlib import Path
 
 import pytest
 import trimesh
-
 from test_service_jobs import job_and_direct
 
-BENCH = Path(__file__).resolve().parents[3] / "shared" / "bench"
+from sdf.bench import DEFAULT_SCENES
+
 SPHERE = {"type": "sphere", "radius": 1}
 CSG = {"type": "intersection", "children": [
     {"type": "difference", "children": [{"type": "box", "size": [2, 2, 2]}, {"type": "sphere", "radius": 1.25}]},
@@ -22,10 +21,7 @@ CSG = {"type": "intersection", "children": [
 
 
 def s2() -> dict:
-    path = BENCH / "S2_csg.json"
-    if not path.is_file():
-        pytest.skip(f"{path} is not here")
-    return json.loads(path.read_text())
+    return json.loads((DEFAULT_SCENES / "S2_csg.json").read_text())
 
 
 def s2_reference_volume(segments: int = 256) -> float:
