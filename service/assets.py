@@ -27,7 +27,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
-from starlette.concurrency import run_in_threadpool
+
+from service.body import off_loop
 
 if TYPE_CHECKING:
     from redis.asyncio import Redis
@@ -86,13 +87,6 @@ def frozen(asset: Asset) -> Asset:
     for array in (asset.vertices, asset.faces):
         array.flags.writeable = False
     return asset
-
-
-async def _off_loop(function, *args, size: int):
-    """``function(*args)``, on a thread when ``size`` bytes make it long enough to stall the loop."""
-    if size <= INLINE_BYTES:
-        return function(*args)
-    return await run_in_threadpool(function, *args)
 
 
 class TooLarge(Exception):
@@ -233,7 +227,7 @@ class RedisAssetStore:
 
     async def put(self, asset: Asset) -> None:
         meta_key, data_key = self._keys(asset.meta["id"])
-        data = await _off_loop(pack, asset.vertices, asset.faces, size=asset.nbytes)
+        data = await off_loop(pack, asset.vertices, asset.faces, size=asset.nbytes, inline_bytes=INLINE_BYTES)
         async with self._redis.pipeline(transaction=True) as pipe:
             pipe.set(data_key, data, ex=self._ttl)
             pipe.set(meta_key, json.dumps(asset.meta, separators=(",", ":")), ex=self._ttl)
@@ -257,7 +251,7 @@ class RedisAssetStore:
                 meta, data, pttl = await pipe.execute()
             if meta is None or data is None:
                 continue
-            vertices, faces = await _off_loop(unpack, data, size=len(data))
+            vertices, faces = await off_loop(unpack, data, size=len(data), inline_bytes=INLINE_BYTES)
             asset = Asset(json.loads(meta), vertices, faces)
             if pttl and pttl > 0:  # forget it here no later than Redis does
                 self._recent.put(asset, self._clock() + pttl / 1000)

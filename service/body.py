@@ -18,6 +18,7 @@ from starlette.requests import ClientDisconnect, Request
 
 from sdf.errors import pointer
 from service.problems import Problem, invalid, over_limit, pydantic_errors
+from service.settings import get_settings
 
 M = TypeVar("M", bound=BaseModel)
 INLINE_BYTES = 64 * 1024  # parse smaller bodies on the loop: a thread hop costs more than they do
@@ -57,9 +58,18 @@ async def read_bytes(request: Request, limit: int, setting: str = "max_body_byte
     return b"".join(chunks)
 
 
+async def off_loop(function, *args, size: int | None, inline_bytes: int):
+    """``function(*args)`` on a thread, so the event loop keeps answering while it works — or on
+    the loop when ``size`` (the bytes it works on) is at most ``inline_bytes``, where the thread hop
+    itself is the cost. An unknown size (None) goes to the thread."""
+    if size is not None and size <= inline_bytes:
+        return function(*args)
+    return await run_in_threadpool(function, *args)
+
+
 def _body_timeout(request: Request) -> float:
     services = getattr(request.app.state, "services", None)
-    return services.settings.body_timeout_s if services is not None else 30.0
+    return (services.settings if services is not None else get_settings()).body_timeout_s
 
 
 def _too_large(limit: int, size: int | None, setting: str, hint: str) -> Problem:

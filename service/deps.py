@@ -67,17 +67,14 @@ def problem(description: str) -> dict:
             "content": {MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/ProblemBody"}}}}
 
 
-_problem = problem
-
-
 ERRORS = {
-    400: _problem("malformed JSON, or a body nested too deeply to parse"),
-    401: _problem("X-API-Key missing or wrong (only when the server sets SDF_API_KEY)"),
-    413: _problem("over a server limit: the body names the limit, its value and its setting"),
-    415: _problem("the body is not JSON"),
-    422: _problem("invalid request: `errors` lists each problem with a JSON Pointer"),
-    503: _problem("saturated: every worker busy and the queue full (see Retry-After)"),
-    504: _problem("the work ran past the time limit and was stopped"),
+    400: problem("malformed JSON, or a body nested too deeply to parse"),
+    401: problem("X-API-Key missing or wrong (only when the server sets SDF_API_KEY)"),
+    413: problem("over a server limit: the body names the limit, its value and its setting"),
+    415: problem("the body is not JSON"),
+    422: problem("invalid request: `errors` lists each problem with a JSON Pointer"),
+    503: problem("saturated: every worker busy and the queue full (see Retry-After)"),
+    504: problem("the work ran past the time limit and was stopped"),
 }
 # What any operation may answer besides its own statuses (a problem, as every error is).
 DEFAULT_ERROR = problem("any other error, as a problem: e.g. 405, 408 (body too slow), 429, 500")

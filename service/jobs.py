@@ -28,7 +28,6 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
-import math
 import time
 import uuid
 from collections import Counter
@@ -40,7 +39,7 @@ from service.observe import Metrics
 from service.problems import Problem
 from service.settings import Settings
 from service.work import task_problem
-from service.workers import Pool, Saturated, TaskFailed, TimedOut, WorkerLost
+from service.workers import Pool, Saturated, TaskFailed, TimedOut, WorkerLost, share_of
 
 log = logging.getLogger("service.jobs")
 SAVE_INTERVAL_S = 0.25  # progress reaches a shared store at most this often
@@ -194,7 +193,7 @@ class Jobs:
     @property
     def client_jobs(self) -> int:
         """Most jobs one client may have queued or running (SDF_CLIENT_SHARE of SDF_MAX_JOBS)."""
-        return max(1, math.floor(self.settings.client_share * self.settings.max_jobs + 1e-9))
+        return share_of(self.settings.client_share, self.settings.max_jobs)
 
     async def start(self) -> None:
         """Starts the heartbeat and the cancellation watch (a shared store only: in-process jobs

@@ -15,7 +15,6 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-from starlette.concurrency import run_in_threadpool
 
 import sdf
 from sdf.mesh import MeshSettings
@@ -25,7 +24,7 @@ from sdf.scene import Sources, asset_ids, check_size, validate
 from sdf.scene.build import build_node
 from service.assets import ID as ASSET_ID
 from service.assets import AssetStore
-from service.body import BODY_BYTES
+from service.body import BODY_BYTES, off_loop
 from service.cluster import scheduler_for
 from service.models import (
     DEFAULT_RESOLUTION,
@@ -118,33 +117,15 @@ def _check_scene(raw: dict, settings: Settings, counted: tuple[int, int], source
                  depth=counted[1])
 
 
-def has_mesh_nodes(raw) -> bool:
-    """Whether any node of the raw scene is a ``mesh`` (an iterative walk: its depth is checked already).
-
-    >>> has_mesh_nodes({"type": "union", "children": [{"type": "sphere"}, {"type": "mesh", "asset": "x"}]})
-    True
-    """
-    stack = [raw]
-    while stack:
-        value = stack.pop()
-        if isinstance(value, dict):
-            if value.get("type") == "mesh":
-                return True
-            stack.extend(value.values())
-        elif isinstance(value, list):
-            stack.extend(value)
-    return False
-
-
 def _sources(settings: Settings, assets: dict) -> Sources:
     """What mesh nodes may draw on here: the fetched assets, never a file of the server's own."""
     return Sources(assets=assets, allow_paths=False, max_triangles=settings.max_asset_triangles)
 
 
-async def _fetch_assets(raw: dict, store: AssetStore | None) -> dict:
-    """The arrays of every asset the raw scene names that ``store`` holds (unknown ones are left
-    out: building the scene then reports each at its pointer); 503 when the store does not answer."""
-    wanted = {i for i in asset_ids(raw) if isinstance(i, str) and ASSET_ID.fullmatch(i)}
+async def _fetch_assets(named: set[str], store: AssetStore | None) -> dict:
+    """The arrays of every asset id in ``named`` that ``store`` holds (unknown ones are left out:
+    building the scene then reports each at its pointer); 503 when the store does not answer."""
+    wanted = {i for i in named if ASSET_ID.fullmatch(i)}
     if not wanted or store is None:
         return {}
     try:
@@ -158,25 +139,21 @@ async def check_scene(raw: dict, settings: Settings, assets: AssetStore | None =
     """Validates ``raw`` under the limits: 413 past node count, depth or triangles, 422 with
     pointers. The assets it names are fetched from ``assets`` (the app's store)."""
     try:  # walks of the whole body, on a thread like everything after them (SPEC §6.7: the loop never stalls)
-        counted, meshes = await off_loop(
-            lambda: (check_size(raw, settings.max_nodes, settings.max_depth), has_mesh_nodes(raw)))
+        counted, named = await _for_body(
+            lambda: (check_size(raw, settings.max_nodes, settings.max_depth), asset_ids(raw)))
     except sdf.SceneError as exc:
         raise scene_problem(exc, limits=limits(settings)) from None
-    sources = _sources(settings, await _fetch_assets(raw, assets) if meshes else {})
-    return await off_loop(_check_scene, raw, settings, counted, sources)
+    sources = _sources(settings, await _fetch_assets(named, assets))
+    return await _for_body(_check_scene, raw, settings, counted, sources)
 
 
 INLINE_SCENE_BYTES = 16 * 1024  # scenes of smaller bodies are checked on the loop (a few ms at most)
 
 
-async def off_loop(function, *args):
-    """``function(*args)`` on a thread, so the event loop keeps answering while it walks, validates
-    and builds a scene — or on the loop for a small body, where the thread hop itself is the cost
-    (three hops took a cached mesh request from 1,517 to 411 answers/s)."""
-    size = BODY_BYTES.get()
-    if size is not None and size <= INLINE_SCENE_BYTES:
-        return function(*args)
-    return await run_in_threadpool(function, *args)
+async def _for_body(function, *args):
+    """``function(*args)`` on a thread, or on the loop for a small request body (three thread hops
+    took a cached mesh request from 1,517 to 411 answers/s)."""
+    return await off_loop(function, *args, size=BODY_BYTES.get(), inline_bytes=INLINE_SCENE_BYTES)
 
 
 def resolution_for(requested: int | None, settings: Settings, default: int = DEFAULT_RESOLUTION) -> int:
@@ -230,7 +207,7 @@ async def _check_memory_once(key: str, node: sdf.Node, resolution: int, bounds, 
     if seen in _WITHIN_MEMORY:
         _WITHIN_MEMORY.move_to_end(seen)
         return
-    await off_loop(check_memory, node, resolution, bounds, settings)
+    await _for_body(check_memory, node, resolution, bounds, settings)
     _WITHIN_MEMORY[seen] = None
     while len(_WITHIN_MEMORY) > WITHIN_MEMORY_KEPT:
         _WITHIN_MEMORY.popitem(last=False)
@@ -278,9 +255,9 @@ async def plan_mesh(request: MeshRequest, settings: Settings, assets: AssetStore
                       decimate=request.decimate or 1.0, smooth=request.smooth or 0)
     if scheduler_for(settings, resolution) is None:  # meshed in a worker of ours, under its ceiling
         await _check_memory_once(key, scene.node, resolution, bounds, settings)
-    settings = MeshSettings(resolution=resolution, bounds=bounds, booleans=request.booleans,
-                            decimate=request.decimate, smooth=request.smooth)
-    return MeshPlan(scene=scene, settings=settings, format=request.format, key=key)
+    meshing = MeshSettings(resolution=resolution, bounds=bounds, booleans=request.booleans,
+                           decimate=request.decimate, smooth=request.smooth)
+    return MeshPlan(scene=scene, settings=meshing, format=request.format, key=key)
 
 
 @dataclass(frozen=True)

@@ -127,9 +127,11 @@ def asset_task(data: bytes, fmt: str, max_triangles: int, progress=None) -> dict
     indices out of range, coordinates not finite), or ``{"over": triangles}`` past the limit.
 
     STL has no shared vertices (each triangle spells out its corners), so its corners are welded
-    where they are bit for bit equal: the same triangles, and ``closed`` then means what it says."""
+    where they are equal (``sdf.nodes.triangles.weld_exact``, as the mesh node itself does): the same
+    triangles, and ``closed`` then means what it says."""
     from sdf.io.readers import read_mesh
     from sdf.mesh.indexed import Mesh
+    from sdf.nodes.triangles import weld_exact
 
     start = time.perf_counter()
     try:
@@ -152,23 +154,6 @@ def asset_task(data: bytes, fmt: str, max_triangles: int, progress=None) -> dict
             "volume": mesh.volume if closed else None}
     return {"vertices": mesh.vertices, "faces": mesh.faces.astype(np.int32), "meta": meta,
             "timings": {"read": parsed - start, "check": time.perf_counter() - parsed}}
-
-
-def weld_exact(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One vertex per distinct position (bitwise), in order of first use; the faces re-indexed.
-
-    >>> v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0], [0, 0, 0], [0, 0, 1]])
-    >>> w, f = weld_exact(v, np.array([[0, 1, 2], [3, 4, 5]]))
-    >>> w.tolist(), f.tolist()
-    ([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [[0, 1, 2], [1, 0, 3]])
-    """
-    v = np.ascontiguousarray(vertices, dtype=np.float64)
-    rows = v.view(np.dtype((np.void, 24))).ravel()
-    _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
-    order = np.argsort(first, kind="stable")  # keep the order in which positions first appear
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    return v[first[order]], rank[inverse.ravel()][faces]
 
 
 def spin_task(seconds: float, progress=None) -> dict:

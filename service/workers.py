@@ -40,6 +40,15 @@ POLL_S = 0.1  # how soon a deadline or a cancellation is noticed
 PRELOAD = ["service.tasks"]  # imported once in the fork server: numpy, scipy, skimage, sdf
 
 
+def share_of(fraction: float, total: int) -> int:
+    """A share of ``total`` places: ``fraction`` of them rounded down, at least one.
+
+    >>> share_of(0.5, 2), share_of(0.5, 5), share_of(0.1, 4), share_of(1.0, 3)
+    (1, 2, 1, 3)
+    """
+    return max(1, math.floor(fraction * total + 1e-9))
+
+
 class Saturated(Exception):
     """No worker for this task now: ``reason`` is queue (the queue is full), client (the client holds
     its share of the workers and the queue) or wait (it waited for a worker past its ``wait_s``)."""
@@ -122,9 +131,9 @@ class Pool:
                  memory_bytes: int | None = None):
         self.size, self.queue_limit, self.wait_s = size, queue_limit, wait_s
         self.memory_bytes = memory_bytes  # each worker's ceiling (RLIMIT_DATA), None: none
-        self.client_workers = max(1, math.floor(client_share * size + 1e-9))
-        self.client_queue = max(1, math.floor(client_share * queue_limit + 1e-9)) if queue_limit else 0
-        self.job_workers = max(1, math.floor(job_share * size + 1e-9))
+        self.client_workers = share_of(client_share, size)
+        self.client_queue = share_of(client_share, queue_limit) if queue_limit else 0
+        self.job_workers = share_of(job_share, size)
         self._held: Counter[str | None] = Counter()  # busy workers per client
         self.jobs_busy = 0
         self._ctx = multiprocessing.get_context("forkserver")

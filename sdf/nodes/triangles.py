@@ -27,7 +27,13 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 def weld_exact(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The same triangles with equal vertices merged (an STL is a triangle soup), the vertices in
     first-use order; nothing moves, so the field is unchanged. (−0.0 becomes 0.0 first, so equal
-    coordinates have equal bits; NaN is refused before, by ``check_triangles``.)"""
+    coordinates have equal bits; NaN is refused before, by ``check_triangles``.)
+
+    >>> v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0], [0, 0, 0], [0, 0, 1]])
+    >>> w, f = weld_exact(v, np.array([[0, 1, 2], [3, 4, 5]]))
+    >>> w.tolist(), f.tolist()
+    ([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], [[0, 1, 2], [1, 0, 3]])
+    """
     v = np.ascontiguousarray(vertices, dtype=np.float64) + 0.0
     if not len(v):
         return v, faces
