@@ -6,6 +6,7 @@ import os
 import shutil
 import struct
 import subprocess
+import zipfile
 from pathlib import Path
 
 import meshkit
@@ -16,7 +17,7 @@ import trimesh
 from sdf.io.export import EXPORTERS, MEDIA_TYPES, export
 from sdf.mesh.indexed import Mesh
 
-FORMATS = ["glb", "gltf", "obj", "stl", "ply", "off"]
+FORMATS = ["glb", "gltf", "obj", "stl", "ply", "off", "3mf"]
 JS = Path(__file__).parent / "js"
 
 
@@ -72,6 +73,7 @@ def test_formats_and_media_types():
         "stl": "model/stl",
         "ply": "application/ply",
         "off": "model/x-off",
+        "3mf": "model/3mf",
     }
 
 
@@ -202,6 +204,9 @@ def test_empty_mesh_exports(fmt):
         assert b"element vertex 0\n" in header and b"element face 0\n" in header and body == b""
     elif fmt == "off":
         assert data.split() == [b"OFF", b"0", b"0", b"0"]
+    elif fmt == "3mf":  # a package whose build has no items
+        model = zipfile.ZipFile(io.BytesIO(data)).read("3D/3dmodel.model")
+        assert b"<build/>" in model and b"<object" not in model
     else:  # obj: comments only
         assert fmt == "obj" and all(line.startswith(b"#") for line in data.splitlines())
 

@@ -5,6 +5,7 @@
 - ``interval``: sound bounds of the field over boxes; ``prune``: the tree restricted to a box.
 - ``bounds``: a box that holds every point where f ≤ pad; ``slope``: Lipschitz bounds.
 - ``curves`` and ``kernels``: the skeletal curves' distances and the blending kernels they share.
+- ``color``: the surface colour at points (SPEC §6.3), for a mesh's vertices.
 
 Each evaluator dispatches on the node's class (``functools.singledispatch``; ``batch`` keeps a
 dict, ``prune`` tests with isinstance); ``REGISTRIES`` names them so a test can check that every
@@ -21,6 +22,7 @@ from sdf import nodes as n
 from sdf.eval import triangles as _triangles  # noqa: F401  (registers TriangleMesh's rules)
 from sdf.eval.batch import BATCH_EVALUATORS
 from sdf.eval.bounds import bounds
+from sdf.eval.color import _rule as _color_rule
 from sdf.eval.gradient import _vg, gradient
 from sdf.eval.interval import _interval
 from sdf.eval.point import evaluate, field
@@ -74,6 +76,11 @@ REGISTRIES: dict[str, Registry] = {
         leaves=tuple(c for c in (*_LEAVES, *_NARY, *_FIXED) if c not in BATCH_EVALUATORS),
         reason="only types that come in the hundreds under one boolean (spheres, capsules) repay "
                "stacking their parameters into (C, N) arrays"),
+    "color": Registry(
+        _color_rule, fallback="the leaf's own colour, else the default #d9a441 (color.linear)",
+        leaves=_LEAVES,
+        reason="a node without children has no colours to choose or mix: its colour is its own "
+               "or the one above it"),
     "prune": Registry(
         _NARY,  # the classes that prune.assess tests for with isinstance
         fallback="interval() of the whole node, with no mask (prune.assess)",

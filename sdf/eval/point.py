@@ -371,8 +371,8 @@ def _offset(node: n.Offset, p):
 # --- warps ------------------------------------------------------------------------------------
 
 
-@field.register
-def _transform(node: n.Transform, p):
+def transform_points(node: n.Transform, p):
+    """The points in the child's frame: q = S⁻¹ Rᵀ (p − t)."""
     q = p - _vec(node.translate, p)
     if node.rotation != IDENTITY:
         (a, b, c), (d, e, f), (g, h, i) = node.rotation  # q ← Rᵀ q, written out (no BLAS)
@@ -380,7 +380,12 @@ def _transform(node: n.Transform, p):
         q = np.stack([a * x + d * y + g * z, b * x + e * y + h * z, c * x + f * y + i * z], axis=1)
     if node.scale != (1.0, 1.0, 1.0):
         q = q / _vec(node.scale, p)
-    return min(node.scale) * field(node.child, q)
+    return q
+
+
+@field.register
+def _transform(node: n.Transform, p):
+    return min(node.scale) * field(node.child, transform_points(node, p))
 
 
 def _rotate_pair(u, v, angle):
@@ -388,45 +393,52 @@ def _rotate_pair(u, v, angle):
     return c * u + s * v, c * v - s * u
 
 
-@field.register
-def _twist(node: n.Twist, p):
-    x, y = _rotate_pair(p[:, 0], p[:, 1], math.radians(node.rate) * p[:, 2])
-    return field(node.child, np.stack([x, y, p[:, 2]], axis=1)) / node.lipschitz
-
-
-@field.register
-def _bend(node: n.Bend, p):
-    x, z = _rotate_pair(p[:, 0], p[:, 2], math.radians(node.rate) * p[:, 0])
-    return field(node.child, np.stack([x, p[:, 1], z], axis=1)) / node.lipschitz
-
-
-@field.register
-def _taper(node: n.Taper, p):
-    s = taper_scale(node, p[:, 2])
-    q = np.stack([p[:, 0] / s, p[:, 1] / s, p[:, 2]], axis=1)
-    return field(node.child, q) / node.lipschitz
-
-
-@field.register
-def _mirror(node: n.Mirror, p):
+def warp_points(node: n.Twist | n.Bend | n.Taper | n.Mirror, p):
+    """The points where a warp samples its child (the field and the colours use the same)."""
+    if isinstance(node, n.Twist):
+        x, y = _rotate_pair(p[:, 0], p[:, 1], math.radians(node.rate) * p[:, 2])
+        return np.stack([x, y, p[:, 2]], axis=1)
+    if isinstance(node, n.Bend):
+        x, z = _rotate_pair(p[:, 0], p[:, 2], math.radians(node.rate) * p[:, 0])
+        return np.stack([x, p[:, 1], z], axis=1)
+    if isinstance(node, n.Taper):
+        s = taper_scale(node, p[:, 2])
+        return np.stack([p[:, 0] / s, p[:, 1] / s, p[:, 2]], axis=1)
     q = p.copy()
     for axis in node.axes:
         i = AXIS_INDEX[axis]
         q[:, i] = np.abs(q[:, i])
-    return field(node.child, q)
+    return q
+
+
+@field.register
+def _stretching_warp(node: n.Twist | n.Bend | n.Taper, p):
+    return field(node.child, warp_points(node, p)) / node.lipschitz
+
+
+@field.register
+def _mirror(node: n.Mirror, p):
+    return field(node.child, warp_points(node, p))
+
+
+def repeat_points(node: n.Repeat, p):
+    """The points in the frames of the copies that can reach each point's cell (one when the
+    child stays in its cell): the repeat is the union of the child at each."""
+    spacing, cell = _vec(node.spacing, p), repeat_cell(node, p)
+    if not any(node.neighbours):
+        yield p - spacing * cell
+        return
+    # The child overflows its cell: the union of the copies that can reach this cell.
+    low, high = (-np.inf, np.inf) if node.count is None else repeat_range(node, p)
+    for offset in product(*(range(-k, k + 1) for k in node.neighbours)):
+        yield p - spacing * np.clip(cell + _vec(offset, p), low, high)
 
 
 @field.register
 def _repeat(node: n.Repeat, p):
-    spacing, cell = _vec(node.spacing, p), repeat_cell(node, p)
-    if not any(node.neighbours):
-        return field(node.child, p - spacing * cell)
-    # The child overflows its cell: the union of the copies that can reach this cell.
-    low, high = (-np.inf, np.inf) if node.count is None else repeat_range(node, p)
     out = None
-    for offset in product(*(range(-k, k + 1) for k in node.neighbours)):
-        copy = np.clip(cell + _vec(offset, p), low, high)
-        value = field(node.child, p - spacing * copy)
+    for q in repeat_points(node, p):
+        value = field(node.child, q)
         out = value if out is None else np.minimum(out, value)
     return out
 

@@ -38,7 +38,15 @@ def assess(node: n.Node, center: np.ndarray, half: np.ndarray):
 
 
 def _subset(node: n.Node, keep: tuple[bool, ...]) -> n.Node:
-    """The node restricted to the kept children, in their original order."""
+    """The node restricted to the kept children, in their original order, with its colour (a
+    node's colour overrides its subtree's, so the child that replaces it takes it: SPEC §6.3)."""
+    out = _subset_shape(node, keep)
+    if node.color is None or out.color == node.color:
+        return out
+    return dataclasses.replace(out, color=node.color)
+
+
+def _subset_shape(node: n.Node, keep: tuple[bool, ...]) -> n.Node:
     kept = tuple(c for c, k in zip(node.children, keep) if k)
     if isinstance(node, n.Blend):
         return dataclasses.replace(node, children=kept)
@@ -87,6 +95,15 @@ def _mergeable(parent: n.Node, index: int, child: n.Node) -> bool:
     return isinstance(child, n.Union) if index > 0 else isinstance(child, n.Difference)
 
 
+def _coloured_children(node: n.Node) -> tuple[n.Node, ...]:
+    """The children of a boolean that is spliced into its parent, each with the boolean's colour
+    when it has one (its colour overrides theirs, SPEC §6.3)."""
+    if node.color is None:
+        return node.children
+    return tuple(c if c.color == node.color else dataclasses.replace(c, color=node.color)
+                 for c in node.children)
+
+
 def flatten(node: n.Node) -> n.Node:
     """Merges nested sharp booleans into one n-ary node, so root pruning reaches their children.
 
@@ -97,7 +114,7 @@ def flatten(node: n.Node) -> n.Node:
         return node
     merged: list[n.Node] = []
     for i, child in enumerate(flatten(c) for c in node.children):
-        merged.extend(child.children if _mergeable(node, i, child) else (child,))
+        merged.extend(_coloured_children(child) if _mergeable(node, i, child) else (child,))
     return dataclasses.replace(node, children=tuple(merged))
 
 

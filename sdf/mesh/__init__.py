@@ -9,12 +9,14 @@ Decimation and smoothing come after, from ``sdf.post``.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from concurrent.futures import Executor
 
 import numpy as np
 
 from sdf import nodes as n
+from sdf.eval.color import colors as field_colors
 from sdf.eval.gradient import normals as field_normals
 from sdf.mesh import redistance as _redistance  # noqa: F401 - registers its rules
 from sdf.mesh.dense import mesh_dense
@@ -121,7 +123,14 @@ def mesh_with(node: n.Node, settings: MeshSettings, *, progress=None, executor: 
         # An exact-boolean mesh is not the field's zero set at its crisp edges: normals from the mesh.
         field = None if settings.booleans == "exact" else node
         out = postprocess(out, settings.decimate, settings.smooth, node=field, eps=grid.normal_eps)
-    return out
+    return with_colors(out, node)
+
+
+def with_colors(mesh: Mesh, node: n.Node) -> Mesh:
+    """``mesh`` with the colours of ``node`` at its final vertices (SPEC §6.3), when the scene has
+    any: after exact booleans, decimation and smoothing, so each keeps them."""
+    colors = field_colors(node, mesh.vertices) if len(mesh.faces) else None
+    return mesh if colors is None else dataclasses.replace(mesh, colors=colors)
 
 
 def _extract(node: n.Node, grid: Grid, settings: MeshSettings, progress, executor, stats) -> Mesh:

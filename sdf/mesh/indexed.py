@@ -38,11 +38,14 @@ class Mesh:
         (F, 3) int64 vertex indices, counter-clockwise seen from outside.
     normals : numpy.ndarray
         (V, 3) float64 unit outward normals (from the field gradient).
+    colors : numpy.ndarray, optional
+        (V, 3) float64 sRGB vertex colours in 0..1 (SPEC §6.3), or None when the scene has none.
     """
 
     vertices: np.ndarray  # (V, 3) float64, scene coordinates
     faces: np.ndarray  # (F, 3) int64, CCW seen from outside
     normals: np.ndarray  # (V, 3) float64, unit outward
+    colors: np.ndarray | None = None  # (V, 3) float64 sRGB in 0..1, or None
 
     def __post_init__(self) -> None:
         vertices = np.ascontiguousarray(self.vertices, dtype=np.float64).reshape(-1, 3)
@@ -57,6 +60,11 @@ class Mesh:
         object.__setattr__(self, "vertices", vertices)
         object.__setattr__(self, "faces", faces)
         object.__setattr__(self, "normals", normals)
+        if self.colors is not None:
+            colors = np.ascontiguousarray(self.colors, dtype=np.float64).reshape(-1, 3)
+            if colors.shape != vertices.shape:
+                raise ValueError(f"colors must match vertices: got {colors.shape} for {vertices.shape}")
+            object.__setattr__(self, "colors", colors)
 
     @staticmethod
     def empty() -> Mesh:
@@ -72,7 +80,7 @@ class Mesh:
         Parameters
         ----------
         fmt : str
-            One of ``glb``, ``gltf``, ``obj``, ``stl``, ``ply``, ``off`` (case-insensitive;
+            One of ``glb``, ``gltf``, ``obj``, ``stl``, ``ply``, ``off``, ``3mf`` (case-insensitive;
             the keys of :data:`sdf.io.export.EXPORTERS`).
 
         Returns
@@ -104,10 +112,10 @@ class Mesh:
         3 1 2 3
         >>> tet.export("GLB")[:4], len(tet.export("stl"))
         (b'glTF', 284)
-        >>> tet.export("3mf")
+        >>> tet.export("dxf")
         Traceback (most recent call last):
           ...
-        ValueError: unknown mesh format '3mf': choose one of glb, gltf, obj, stl, ply, off
+        ValueError: unknown mesh format 'dxf': choose one of glb, gltf, obj, stl, ply, off, 3mf
         """
         from sdf.io.export import export
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -31,6 +31,10 @@ class Node:
     >>> (~shape)([[0.0, 0.0, 2.0]])
     array([-0.5])
     """
+
+    # The node's own surface colour, sRGB in 0..1 (SPEC §6.3: it overrides its subtree's), or
+    # None. Keyword-only, so every subclass keeps its positional fields; only sdf.eval.color reads it.
+    color: tuple[float, float, float] | None = field(default=None, kw_only=True, repr=False)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Field values at ``points`` (N, 3): f < 0 inside, f > 0 outside."""

@@ -94,7 +94,15 @@ def _mesh(model, sources: Sources | None) -> n.TriangleMesh:
 
 def build_node(model, sources: Sources | None = None) -> n.Node:
     """The node for one validated model (recursively for its children). ``sources`` resolve a
-    mesh model that was not validated (validation resolves every mesh's source)."""
+    mesh model that was not validated (validation resolves every mesh's source). The model's
+    ``color`` is kept on the node (SPEC §6.3)."""
+    node = _build_node(model, sources)
+    color = getattr(model, "color", None)
+    return node if color is None else dataclasses.replace(node, color=tuple(map(float, color)))
+
+
+def _build_node(model, sources: Sources | None) -> n.Node:
+    """The node for one model, without its colour."""
     kind = model.type
     if kind == "mesh":
         return _mesh(model, sources)

@@ -1,0 +1,212 @@
+"""Colour evaluation: ``colors(node, points)`` → the surface colour at each point (SPEC §6.3).
+
+A node's own ``color`` overrides its subtree; a leaf without one (or one above) is ``DEFAULT``.
+A sharp boolean takes the colour of the child whose value it returns (a cut wall is the
+cutter's), a smooth one mixes the two children its smooth minimum takes with the minimum's own
+weight, a blend mixes by the children's potentials, a morph by t; the other operators pass the
+colour of the child at the point where they sample it. Colours are mixed in linear light.
+
+It is meant for a mesh's final vertices, not for the grid: a subtree without any colour is one
+constant and costs nothing, and the points are grouped into tiles over which the tree is pruned
+as the sparse mesher prunes it (``sdf.eval.prune``), so a wide union evaluates only the children
+that can win in each tile. A dropped child never wins, and its weight in a smooth minimum or a
+blend is exactly 0, so pruning does not change a colour.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache, singledispatch
+
+import numpy as np
+
+from sdf import nodes as n
+from sdf.eval.point import (
+    CHUNK,
+    boolean_rows,
+    child_values,
+    field,
+    potential,
+    repeat_points,
+    transform_points,
+    warp_points,
+)
+
+DEFAULT_HEX = "#d9a441"
+DEFAULT = tuple(int(DEFAULT_HEX[i : i + 2], 16) / 255.0 for i in (1, 3, 5))  # sRGB, 0..1
+TILES = 16  # tiles along the longest side of the points' box, for pruning
+TILE_MIN_POINTS = 4096  # fewer points than this are coloured by the whole tree
+
+
+def srgb_to_linear(c) -> np.ndarray:
+    """sRGB in 0..1 → linear light (IEC 61966-2-1)."""
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(c) -> np.ndarray:
+    """Linear light in 0..1 → sRGB (the inverse of :func:`srgb_to_linear`), clipped to 0..1."""
+    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
+    return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+def shape_children(node: n.Node) -> tuple[n.Node, ...]:
+    """The children that make the surface (not the nodes of graded parameters)."""
+    if hasattr(node, "children"):
+        return tuple(node.children)
+    return (node.child,) if hasattr(node, "child") else ()
+
+
+@lru_cache(maxsize=4096)
+def has_color(node: n.Node) -> bool:
+    """Whether the node or any node of its shape has its own ``color``."""
+    return node.color is not None or any(has_color(c) for c in shape_children(node))
+
+
+def colors(node: n.Node, points, chunk: int = CHUNK) -> np.ndarray | None:
+    """The sRGB colour (N, 3) in 0..1 of the surface of ``node`` at ``points`` (N, 3), or None
+    when no node of the tree has a colour.
+
+    >>> from sdf.nodes import Box, Sphere
+    >>> red = Sphere(radius=1.0, color=(1.0, 0.0, 0.0))
+    >>> blue = Box(size=(1.0, 1.0, 1.0), color=(0.0, 0.0, 1.0))
+    >>> colors(red - blue, [[1.0, 0.0, 0.0], [0.5, 0.0, 0.0]]).round(3).tolist()
+    [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    >>> colors(Sphere(radius=1.0), [[1.0, 0.0, 0.0]]) is None
+    True
+    """
+    if not has_color(node):
+        return None
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points must have shape (N, 3), got {pts.shape}")
+    out = np.empty((len(pts), 3))
+    for tree, index in _pruned(node, pts):
+        for start in range(0, len(index), chunk):
+            part = index[start : start + chunk]
+            out[part] = linear(tree, pts[part])
+    return linear_to_srgb(out)
+
+
+def _pruned(node: n.Node, pts: np.ndarray):
+    """[(tree, point indices)]: the tree pruned for each tile of points (sdf.eval.prune)."""
+    from sdf.eval.prune import assess, flatten, prune
+
+    everything = [(node, np.arange(len(pts)))]
+    root = flatten(node)
+    if len(pts) < TILE_MIN_POINTS or not isinstance(root, (n.Union, n.Intersection, n.Difference, n.Blend)):
+        return everything
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    size = max(float((hi - lo).max()), 1e-12) / TILES
+    cell = np.minimum(((pts - lo) / size).astype(np.int64), TILES - 1)
+    tiles, tile_of = np.unique(cell, axis=0, return_inverse=True)
+    tile_of = tile_of.reshape(-1)
+    half = np.full((len(tiles), 3), size * 0.5 * (1 + 1e-9))
+    center = lo + (tiles + 0.5) * size
+    mask = assess(root, center, half)[2]
+    order = np.argsort(tile_of, kind="stable")
+    starts = np.searchsorted(tile_of[order], np.arange(len(tiles) + 1))
+    return [(tree, np.concatenate([order[starts[t] : starts[t + 1]] for t in boxes]))
+            for tree, boxes in prune(root, mask)]
+
+
+def _constant(color, count: int) -> np.ndarray:
+    return np.broadcast_to(srgb_to_linear(color), (count, 3))
+
+
+def linear(node: n.Node, p: np.ndarray) -> np.ndarray:
+    """Linear-light colour (N, 3) of ``node``'s surface at ``p`` (one chunk)."""
+    if node.color is not None:
+        return _constant(node.color, len(p))
+    if not has_color(node):
+        return _constant(DEFAULT, len(p))
+    return _rule(node, p)
+
+
+@singledispatch
+def _rule(node: n.Node, p: np.ndarray) -> np.ndarray:
+    """The colour of a node without a colour of its own over a coloured subtree."""
+    return _constant(DEFAULT, len(p))  # a leaf: has_color is its own colour, handled by linear()
+
+
+def _gather(children, p: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Σᵢ weightsᵢ · colourᵢ, each child's colour taken only where its weight is non-zero."""
+    out = np.zeros((len(p), 3))
+    for child, w in zip(children, weights):
+        where = np.flatnonzero(w)
+        if len(where):
+            out[where] += w[where, None] * linear(child, p[where])
+    return out
+
+
+def min_weights(rows: np.ndarray, k: float) -> np.ndarray:
+    """(C, N) weights of each row in the (smooth) minimum over the rows of ``rows``.
+
+    Sharp: 1 for the smallest row. Smooth (``point.reduce_min``'s m − k/4·h² of the two smallest
+    values m ≤ m₂, h = max(k − (m₂ − m), 0)/k): the same value is mix(m₂, m, 1 − h/2) − k·(h/2)(1 − h/2),
+    so the second smallest takes h/2 and the smallest 1 − h/2 (equal values: half each).
+    """
+    count = len(rows)
+    first = np.argmin(rows, axis=0)
+    weights = np.zeros(rows.shape)
+    columns = np.arange(rows.shape[1])
+    if k <= 0 or count == 1:
+        weights[first, columns] = 1.0
+        return weights
+    masked = rows.copy()
+    masked[first, columns] = np.inf
+    second = np.argmin(masked, axis=0)
+    m, m2 = rows[first, columns], masked[second, columns]
+    h = np.maximum(k - (m2 - m), 0.0) / k
+    weights[first, columns] = 1.0 - 0.5 * h
+    weights[second, columns] += 0.5 * h
+    return weights
+
+
+@_rule.register
+def _boolean(node: n.Union | n.Intersection | n.Difference, p):
+    rows = boolean_rows(node, child_values(node, p))
+    return _gather(node.children, p, min_weights(rows, node.smooth))
+
+
+@_rule.register
+def _blend(node: n.Blend, p):
+    potentials = np.array([potential(c, p, node) for c in node.children], dtype=np.float64)
+    total = potentials.sum(axis=0)
+    far = ~(total > 0)  # no potential reaches here (away from the surface): an equal mix
+    potentials[:, far] = 1.0
+    return _gather(node.children, p, potentials / potentials.sum(axis=0))
+
+
+@_rule.register
+def _morph(node: n.Morph, p):
+    a, b = node.children
+    return (1.0 - node.t) * linear(a, p) + node.t * linear(b, p)
+
+
+@_rule.register
+def _passed(node: n.Complement | n.Shell | n.Offset | n.Redistance, p):
+    return linear(node.child, p)
+
+
+@_rule.register
+def _transform(node: n.Transform, p):
+    return linear(node.child, transform_points(node, p))
+
+
+@_rule.register
+def _warp(node: n.Twist | n.Bend | n.Taper | n.Mirror, p):
+    return linear(node.child, warp_points(node, p))
+
+
+@_rule.register
+def _repeat(node: n.Repeat, p):
+    copies = list(repeat_points(node, p))
+    if len(copies) == 1:
+        return linear(node.child, copies[0])
+    nearest = np.argmin([field(node.child, q) for q in copies], axis=0)  # the copy the union takes
+    out = np.empty((len(p), 3))
+    for i, q in enumerate(copies):
+        where = np.flatnonzero(nearest == i)
+        if len(where):
+            out[where] = linear(node.child, q[where])
+    return out
