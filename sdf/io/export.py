@@ -23,6 +23,7 @@ from collections.abc import Callable
 import numpy as np
 
 from sdf.eval.color import srgb_to_linear
+from sdf.io.gltf_compress import COMPRESSIONS, compress
 from sdf.io.threemf import MEDIA_TYPE as THREEMF_MEDIA_TYPE
 from sdf.io.threemf import export_3mf
 from sdf.mesh.indexed import Mesh
@@ -109,9 +110,9 @@ def _gltf_parts(mesh: Mesh) -> tuple[dict, bytes]:
     return doc, binary
 
 
-def export_glb(mesh: Mesh) -> bytes:
-    """Binary glTF 2.0 (one JSON chunk, one BIN chunk)."""
-    doc, binary = _gltf_parts(mesh)
+def export_glb(mesh: Mesh, compression: str = "none") -> bytes:
+    """Binary glTF 2.0 (one JSON chunk, one BIN chunk); ``compression`` as in sdf.io.gltf_compress."""
+    doc, binary = compress(*_gltf_parts(mesh), compression)
     chunk_json = _pad4(json.dumps(doc, separators=(",", ":")).encode(), b" ")
     chunks = [struct.pack("<II", len(chunk_json), 0x4E4F534A), chunk_json]
     if binary:
@@ -120,9 +121,9 @@ def export_glb(mesh: Mesh) -> bytes:
     return struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body
 
 
-def export_gltf(mesh: Mesh) -> bytes:
-    """glTF 2.0 JSON with the buffer embedded as a base64 data URI."""
-    doc, binary = _gltf_parts(mesh)
+def export_gltf(mesh: Mesh, compression: str = "none") -> bytes:
+    """glTF 2.0 JSON with the buffer embedded as a base64 data URI; ``compression`` as for glb."""
+    doc, binary = compress(*_gltf_parts(mesh), compression)
     if not binary:
         return json.dumps(doc, separators=(",", ":")).encode()
     prefix = "data:application/octet-stream;base64,"
@@ -242,7 +243,7 @@ MEDIA_TYPES: dict[str, str] = {
 }
 
 
-def export(mesh: Mesh, fmt: str) -> bytes:
+def export(mesh: Mesh, fmt: str, compression: str = "none") -> bytes:
     """Serialise ``mesh`` in format ``fmt``.
 
     Parameters
@@ -251,6 +252,9 @@ def export(mesh: Mesh, fmt: str) -> bytes:
         The mesh to write.
     fmt : str
         One of ``glb``, ``gltf``, ``obj``, ``stl``, ``ply``, ``off``, ``3mf`` (case-insensitive).
+    compression : str
+        For ``glb`` and ``gltf`` only: ``none`` (default), ``quantize``, ``meshopt`` or ``draco``
+        (SPEC §6.5; sdf.io.gltf_compress).
 
     Returns
     -------
@@ -261,7 +265,7 @@ def export(mesh: Mesh, fmt: str) -> bytes:
     Raises
     ------
     ValueError
-        If ``fmt`` is not a known format.
+        If ``fmt`` is not a known format, or ``compression`` not one for it.
 
     Examples
     --------
@@ -282,4 +286,10 @@ def export(mesh: Mesh, fmt: str) -> bytes:
     except (KeyError, AttributeError):
         valid = ", ".join(EXPORTERS)
         raise ValueError(f"unknown mesh format {fmt!r}: choose one of {valid}") from None
+    if compression != "none":
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"unknown compression {compression!r}: choose one of {', '.join(COMPRESSIONS)}")
+        if fmt.lower() not in ("glb", "gltf"):
+            raise ValueError(f"compression {compression!r} is for glb and gltf, not {fmt.lower()}")
+        return exporter(mesh, compression)
     return exporter(mesh)

@@ -74,7 +74,7 @@ class Mesh:
     def __repr__(self) -> str:
         return f"Mesh(vertices={len(self.vertices)}, triangles={len(self.faces)})"
 
-    def export(self, fmt: str) -> bytes:
+    def export(self, fmt: str, compression: str = "none") -> bytes:
         """Serialise to bytes in ``fmt``; the same as :func:`sdf.io.export.export`.
 
         Parameters
@@ -82,6 +82,8 @@ class Mesh:
         fmt : str
             One of ``glb``, ``gltf``, ``obj``, ``stl``, ``ply``, ``off``, ``3mf`` (case-insensitive;
             the keys of :data:`sdf.io.export.EXPORTERS`).
+        compression : str
+            glb and gltf only: ``none``, ``quantize``, ``meshopt`` or ``draco`` (SPEC §6.5).
 
         Returns
         -------
@@ -119,7 +121,7 @@ class Mesh:
         """
         from sdf.io.export import export
 
-        return export(self, fmt)
+        return export(self, fmt, compression)
 
     # -- measures ---------------------------------------------------------
 
