@@ -17,6 +17,7 @@ from tqdm import tqdm
 
 import sdf
 from sdf.allocator import keep_freed_memory
+from sdf.io.gltf_compress import COMPRESSIONS
 from sdf.mesh import METHODS, MeshSettings, mesh_with
 from sdf.mesh.cluster import dask_executor
 
@@ -36,6 +37,9 @@ def _mesh(args) -> int:
     fmt = args.format or (Path(args.output).suffix.lstrip(".").lower() if args.output else "glb")
     if fmt not in sdf.EXPORTERS:
         raise ValueError(f"unknown format {fmt!r}; use one of {', '.join(sdf.EXPORTERS)}")
+    compression = args.compression or request.get("compression", "none")
+    if compression != "none" and fmt not in ("glb", "gltf"):  # before meshing, not after
+        raise ValueError(f"compression {compression!r} is for glb and gltf, not {fmt}")
     node = sdf.load(request["scene"])
     settings = MeshSettings(
         resolution=args.resolution or request.get("resolution", 128), bounds=request.get("bounds"),
@@ -51,7 +55,7 @@ def _mesh(args) -> int:
         with dask_executor(args.dask) if args.dask else contextlib.nullcontext() as executor:
             mesh = mesh_with(node, settings, progress=progress, executor=executor)
         progress(1.0)
-    data = mesh.export(fmt)
+    data = mesh.export(fmt, compression)
     if args.output:
         Path(args.output).write_bytes(data)
     else:
@@ -86,6 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("-o", "--output", help="output file; its extension picks the format")
     m.add_argument("-f", "--format", choices=sorted(sdf.EXPORTERS), help="format (default: from -o, else glb)")
     m.add_argument("-r", "--resolution", type=int, help="cells along the longest side (default 128)")
+    m.add_argument("-c", "--compression", choices=COMPRESSIONS,
+                   help="glb/gltf geometry compression (default none): quantize, meshopt or draco")
     m.add_argument("-m", "--method", choices=METHODS, default="auto")
     m.add_argument("--dask", metavar="ADDRESS",
                    help="run the sparse mesher's blocks on the Dask scheduler at ADDRESS (tcp://host:8786)")

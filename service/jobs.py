@@ -390,7 +390,7 @@ class Jobs:
                 task.add_done_callback(self._tasks.discard)
 
         args = (plan.scene.node, plan.settings, plan.format,
-                scheduler_for(self.settings, plan.settings.resolution))
+                scheduler_for(self.settings, plan.settings.resolution), plan.compression)
         timeout = self.settings.job_timeout_s
         try:
             result = await self.pool.run("mesh", args, timeout, counted=False, client=client,

@@ -9,9 +9,19 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, Strict, WithJsonSchema, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationInfo,
+    WithJsonSchema,
+    field_validator,
+    model_validator,
+)
 
 import sdf
+from sdf.io.gltf_compress import COMPRESSIONS
 
 FORMATS = tuple(sdf.EXPORTERS)
 Format = Literal[FORMATS]  # type: ignore[valid-type]
@@ -71,6 +81,20 @@ class MeshRequest(_Envelope):
     smooth: Int | None = Field(
         None, ge=0, description="iterations of Taubin smoothing (volume-preserving; done before "
         "decimating); at most the server's SDF_MAX_SMOOTH_ITERATIONS (413 past it)", examples=[10])
+    compression: Literal[COMPRESSIONS] = Field(  # type: ignore[valid-type]
+        "none", description="glb and gltf only (SPEC §6.5): 'none' (default); 'quantize' "
+        "(KHR_mesh_quantization: 14-bit positions, 8-bit normals); 'meshopt' (EXT_meshopt_compression "
+        "over quantized attributes: about 8x smaller than 'none', decoded by three.js's MeshoptDecoder); "
+        "'draco' (KHR_draco_mesh_compression: smallest, slowest to decode). Positions stay within "
+        "1/16,384 of the bounding box's size; extensionsRequired names the extension")
+
+    @field_validator("compression")
+    @classmethod
+    def _gltf_only(cls, compression: str, info: ValidationInfo) -> str:
+        fmt = info.data.get("format")
+        if compression != "none" and fmt not in ("glb", "gltf"):
+            raise ValueError(f"compression {compression!r} is for glb and gltf, not {fmt}")
+        return compression
 
 
 class EvaluateRequest(_Envelope):

@@ -52,6 +52,7 @@ class MeshPlan:
     settings: MeshSettings  # resolution, bounds (None: the scene's own), booleans, decimate, smooth
     format: str
     key: str  # content address of the request: the ETag and the cache key
+    compression: str = "none"  # glb/gltf geometry compression (sdf.io.gltf_compress)
 
 
 @lru_cache(maxsize=1)
@@ -252,12 +253,14 @@ async def plan_mesh(request: MeshRequest, settings: Settings, assets: AssetStore
     key = content_key("mesh", scene=scene.canonical, resolution=resolution,
                       bounds=None if bounds is None else [list(bounds[0]), list(bounds[1])],
                       format=request.format, booleans=request.booleans,
-                      decimate=request.decimate or 1.0, smooth=request.smooth or 0)
+                      decimate=request.decimate or 1.0, smooth=request.smooth or 0,
+                      **({"compression": request.compression} if request.compression != "none" else {}))
     if scheduler_for(settings, resolution) is None:  # meshed in a worker of ours, under its ceiling
         await _check_memory_once(key, scene.node, resolution, bounds, settings)
     meshing = MeshSettings(resolution=resolution, bounds=bounds, booleans=request.booleans,
                            decimate=request.decimate, smooth=request.smooth)
-    return MeshPlan(scene=scene, settings=meshing, format=request.format, key=key)
+    return MeshPlan(scene=scene, settings=meshing, format=request.format, key=key,
+                    compression=request.compression)
 
 
 @dataclass(frozen=True)

@@ -41,14 +41,14 @@ class _Progress:
 
 
 def mesh_task(node, settings: MeshSettings, fmt: str, scheduler: str | None = None,
-              progress=None) -> dict:
-    """Mesh (with ``settings``' post-processing, timed as stage "post"), then export; returns the
-    file and what the response headers need. With a Dask ``scheduler`` address the blocks run on
-    that cluster (``service.cluster``)."""
+              compression: str = "none", progress=None) -> dict:
+    """Mesh (with ``settings``' post-processing, timed as stage "post"), then export (glb and gltf
+    with ``compression``); returns the file and what the response headers need. With a Dask
+    ``scheduler`` address the blocks run on that cluster (``service.cluster``)."""
     start = time.perf_counter()
     mesh, meshed = mesh_field(node, settings, progress, scheduler)
     post = time.perf_counter()
-    body = mesh.export(fmt)
+    body = mesh.export(fmt, compression)
     exported = time.perf_counter()
     return {"body": body, "vertices": len(mesh.vertices), "triangles": len(mesh.faces),
             "volume": mesh.volume, "area": mesh.area,

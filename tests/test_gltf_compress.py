@@ -187,3 +187,45 @@ def test_bad_compression_is_a_value_error(meshes):
     with pytest.raises(ValueError, match="compression 'meshopt' is for glb and gltf, not stl"):
         export(meshes["sphere"], "stl", "meshopt")
     assert export(meshes["sphere"], "stl", "none") == export(meshes["sphere"], "stl")
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_vertex_colours_survive_every_mode(tmp_path, mode):
+    """COLOR_0 (linear floats in the plain file) comes back as normalized bytes within one step."""
+    from sdf.eval.color import srgb_to_linear
+
+    scene = sdf.load({"type": "union", "children": [
+        {"type": "sphere", "radius": 1, "color": "#ff8000"},
+        {"type": "sphere", "radius": 0.8, "center": [1.2, 0, 0], "color": "#2060c0"}]})
+    mesh = sdf.mesh(scene, resolution=32)
+    data = export(mesh, "glb", mode)
+    if mode == "draco":
+        doc, binary = _parse(data)
+        ext = doc["meshes"][0]["primitives"][0]["extensions"]["KHR_draco_mesh_compression"]
+        decoded = DracoPy.decode(binary[:doc["bufferViews"][ext["bufferView"]]["byteLength"]])
+        by_id = {a["unique_id"]: a["data"] for a in decoded.attributes}
+        positions, colours = by_id[ext["attributes"]["POSITION"]], by_id[ext["attributes"]["COLOR_0"]]
+    else:
+        if mode == "meshopt":
+            data = _meshopt_decoded(tmp_path, data, "glb")
+        scene_read = trimesh.load(trimesh.util.wrap_as_stream(data), file_type="glb", process=False)
+        placed = scene_read.to_geometry()
+        positions, colours = placed.vertices, placed.visual.vertex_colors[:, :3]
+    _, match = cKDTree(_y_up(mesh.vertices)).query(positions)
+    expected = np.rint(srgb_to_linear(mesh.colors[match]) * 255)
+    assert np.abs(colours.astype(float) - expected).max() <= 1
+    assert len(np.unique(colours, axis=0)) >= 2  # both spheres keep their own colour
+
+
+def test_command_line_compresses(tmp_path, capsys):
+    from sdf.__main__ import main
+
+    request = tmp_path / "ring.json"
+    request.write_text(json.dumps({"scene": {"type": "torus", "major_radius": 1, "minor_radius": 0.3},
+                                   "resolution": 32, "compression": "draco"}))
+    assert main(["mesh", str(request), "-o", str(tmp_path / "a.glb"), "-q"]) == 0
+    assert _parse((tmp_path / "a.glb").read_bytes())[0]["extensionsRequired"] == REQUIRED["draco"]
+    assert main(["mesh", str(request), "-c", "meshopt", "-o", str(tmp_path / "b.gltf"), "-q"]) == 0
+    assert _parse((tmp_path / "b.gltf").read_bytes())[0]["extensionsRequired"] == REQUIRED["meshopt"]
+    assert main(["mesh", str(request), "-o", str(tmp_path / "c.obj"), "-q"]) == 2
+    assert "compression 'draco' is for glb and gltf, not obj" in capsys.readouterr().err

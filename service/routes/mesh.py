@@ -88,7 +88,7 @@ async def produce(svc: Services, plan: MeshPlan, timings: Timings) -> tuple[Entr
         return cached, "hit"
     result = await run(svc.pool, svc.metrics, "mesh",
                        (plan.scene.node, plan.settings, plan.format,
-                        scheduler_for(svc.settings, plan.settings.resolution)),
+                        scheduler_for(svc.settings, plan.settings.resolution), plan.compression),
                        svc.settings.request_timeout_s, on_start=lambda: timings.lap("queue"))
     for stage in ("mesh", "post", "export"):
         timings.add(stage, result["timings"][stage])
