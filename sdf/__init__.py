@@ -8,6 +8,7 @@
 
 from sdf.errors import SceneError
 from sdf.eval import bounds, evaluate, gradient
+from sdf.eval.color import colors
 from sdf.io import EXPORTERS, MEDIA_TYPES, export
 from sdf.mesh import mesh
 from sdf.mesh.indexed import Mesh
@@ -15,6 +16,6 @@ from sdf.nodes import Node
 from sdf.scene import NODE_TYPES, load, validate
 
 __all__ = [
-    "EXPORTERS", "MEDIA_TYPES", "Mesh", "NODE_TYPES", "Node", "SceneError", "bounds", "evaluate",
-    "export", "gradient", "load", "mesh", "validate",
+    "EXPORTERS", "MEDIA_TYPES", "Mesh", "NODE_TYPES", "Node", "SceneError", "bounds", "colors",
+    "evaluate", "export", "gradient", "load", "mesh", "validate",
 ]

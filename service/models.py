@@ -68,7 +68,8 @@ class MeshRequest(_Envelope):
     bounds: Bounds | None = Field(
         None, description="the box to mesh; by default the scene's own bounds plus a margin of a few "
         "cells. An unbounded scene (plane, lattice, infinite repeat…) needs it")
-    format: Format = Field("glb", description="glb, gltf, obj, stl (binary), ply (binary) or off")
+    format: Format = Field("glb", description="glb, gltf, obj, stl (binary), ply (binary), off or 3mf (3D "
+                           "printing, millimetres); all but stl carry vertex colours when a node has a color")
     booleans: Literal["field", "exact"] = Field(
         "field", description="'field' (default): booleans are min/max of the children's fields, so "
         "marching cubes rounds their sharp edges; 'exact': sharp booleans (smooth 0) are built by "
@@ -106,6 +107,8 @@ class EvaluateRequest(_Envelope):
                                     "minItems": 3, "maxItems": 3},
          "description": "[[x, y, z], …]; at most the server's SDF_MAX_POINTS (413 past it)"})]
     gradient: Bool = Field(False, description="also return the field gradient at each point")
+    color: Bool = Field(False, description="also return the surface colour at each point (SPEC §6.3): "
+                        "[r, g, b] in 0..1, sRGB; #d9a441 where no node has a colour")
 
 
 class ValidateRequest(_Envelope):
@@ -129,7 +132,6 @@ class VerifyRequest(_Envelope):
         "bounded booleans are checked over their own bounds")
 
 
-DEFAULT_RENDER_COLOR = "#d9a441"
 HexColor = Annotated[str, Field(pattern=r"^#[0-9a-fA-F]{6}$")]
 Unit = Annotated[Number, Field(ge=0, le=1)]
 Color = HexColor | tuple[Unit, Unit, Unit]
@@ -150,16 +152,15 @@ class RenderRequest(_Envelope):
                            "looks from -y (the front), 90 from +x")
     elevation: Number = Field(20, ge=-90, le=90, description="camera angle above the xy-plane, degrees")
     zoom: Number = Field(1, gt=0, le=100, description="1 fits the mesh's bounding sphere; 2 is twice as close")
-    color: Color | None = Field(None, description="surface colour, '#rrggbb' or [r, g, b] in 0..1; by default "
-                                "the scene root's own `color`, else #d9a441")
+    color: Color | None = Field(None, description="one surface colour for the whole mesh, '#rrggbb' or "
+                                "[r, g, b] in 0..1; by default the scene's own colours (SPEC §6.3)")
     background: Color = Field("#ffffff", description="background colour, '#rrggbb' or [r, g, b] in 0..1")
     edges: Bool = Field(False, description="draw the triangle edges too")
 
-    def view(self, scene_color=None) -> dict:
-        """The camera and look, as ``sdf.render.render`` takes them (``scene_color``: the root's)."""
+    def view(self) -> dict:
+        """The camera and look, as ``sdf.render.render`` takes them (colour None: the mesh's own)."""
         return {"width": self.width, "height": self.height, "azimuth": self.azimuth,
-                "elevation": self.elevation, "zoom": self.zoom,
-                "color": self.color or scene_color or DEFAULT_RENDER_COLOR,
+                "elevation": self.elevation, "zoom": self.zoom, "color": self.color,
                 "background": self.background, "edges": self.edges}
 
 
@@ -203,6 +204,7 @@ class ValidateResponse(BaseModel):
 class EvaluateResponse(BaseModel):
     values: list[float | None] = Field(description="f at each point (< 0 inside); null if not finite")
     gradients: list[Vec3] | None = Field(None, description="∇f at each point, when asked")
+    colors: list[Vec3] | None = Field(None, description="sRGB [r, g, b] in 0..1 at each point, when asked")
 
 
 class VerifyDistance(BaseModel):

@@ -30,7 +30,7 @@ log = logging.getLogger("service.openapi")
 SPEC_PATH = Path(__file__).resolve().parent.parent / "openapi" / "openapi.json"
 REF = "#/components/schemas/{model}"
 DESCRIPTION = """Implicit modeling over HTTP: send a scene of signed distance fields, get a closed,
-manifold mesh back (glb, gltf, obj, stl, ply, off), sample the field, validate scenes, or run long
+manifold mesh back (glb, gltf, obj, stl, ply, off, 3mf), sample the field, validate scenes, or run long
 meshing as jobs. Errors are `application/problem+json` (RFC 9457); validation errors carry JSON
 Pointers into the request. Limits are the server's `SDF_*` settings: past one, a 413 names it."""
 DEFAULT_EXAMPLES = {

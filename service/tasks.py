@@ -17,6 +17,7 @@ import traceback
 import numpy as np
 
 import sdf
+from sdf.eval.color import DEFAULT as DEFAULT_COLOR
 from sdf.mesh import MeshSettings
 from service.cluster import mesh_field
 
@@ -79,13 +80,17 @@ def _json_numbers(array: np.ndarray) -> list:
     return out
 
 
-def evaluate_task(node, points: np.ndarray, gradient: bool, progress=None) -> dict:
-    """Field values (and gradients) at ``points``, already serialised as the JSON response."""
+def evaluate_task(node, points: np.ndarray, gradient: bool, color: bool = False, progress=None) -> dict:
+    """Field values (and gradients, colours) at ``points``, already serialised as the JSON response."""
     start = time.perf_counter()
     values = np.asarray(sdf.evaluate(node, points), dtype=np.float64)
     out = {"values": _json_numbers(values)}
     if gradient:
         out["gradients"] = _json_numbers(np.asarray(sdf.gradient(node, points), dtype=np.float64))
+    if color:
+        colors = sdf.colors(node, points)  # None: no node has a colour, so all are the default
+        out["colors"] = _json_numbers(np.broadcast_to(DEFAULT_COLOR, points.shape) if colors is None
+                                      else colors)
     evaluated = time.perf_counter()
     body = json.dumps(out, separators=(",", ":"), allow_nan=False).encode()
     return {"body": body, "timings": {"evaluate": evaluated - start,

@@ -64,7 +64,7 @@ def _png(image: np.ndarray) -> bytes:
 
 
 def render(mesh: Mesh, *, width: int = 640, height: int = 480, azimuth: float = 30.0,
-           elevation: float = 20.0, zoom: float = 1.0, color=DEFAULT_COLOR,
+           elevation: float = 20.0, zoom: float = 1.0, color=None,
            background=DEFAULT_BACKGROUND, edges: bool = False) -> bytes:
     """A PNG picture of ``mesh``, shaded with its own (field-gradient) normals.
 
@@ -77,7 +77,8 @@ def render(mesh: Mesh, *, width: int = 640, height: int = 480, azimuth: float = 
     zoom : float
         > 1 moves the camera closer.
     color, background : str or sequence
-        Surface and background colours (``"#rrggbb"`` or ``[r, g, b]`` in 0..1).
+        Surface and background colours (``"#rrggbb"`` or ``[r, g, b]`` in 0..1). The surface is
+        by default the mesh's own vertex colours (``mesh.colors``), else ``DEFAULT_COLOR``.
     edges : bool
         Draw the triangle edges too.
     """
@@ -94,7 +95,12 @@ def render(mesh: Mesh, *, width: int = 640, height: int = 480, azimuth: float = 
             poly = pv.PolyData(mesh.vertices, cells)
             poly.point_data["Normals"] = mesh.normals
             poly.point_data.active_normals_name = "Normals"
-            plotter.add_mesh(poly, color=color, smooth_shading=True, show_edges=edges,
+            if color is None and mesh.colors is not None:  # vertex colours, interpolated
+                poly.point_data["RGB"] = np.rint(np.clip(mesh.colors, 0, 1) * 255).astype(np.uint8)
+                paint = {"scalars": "RGB", "rgb": True}
+            else:
+                paint = {"color": DEFAULT_COLOR if color is None else color}
+            plotter.add_mesh(poly, **paint, smooth_shading=True, show_edges=edges,
                              edge_color="#303030", specular=0.3, specular_power=20)
             lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
         else:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -61,7 +62,8 @@ def to_points(raw: list, limit: int) -> np.ndarray:
              response_model=None, responses={200: {"model": EvaluateResponse}, **errors(
                  400, 401, 413, 415, 422, 503, 504)}, openapi_extra=request_body(EvaluateRequest))
 async def evaluate(request: Request, svc: ServicesDep):
-    """Field values at each point (f < 0 inside), and gradients when `gradient` is true."""
+    """Field values at each point (f < 0 inside), gradients when `gradient` is true, and the
+    surface colours (sRGB, 0..1; SPEC §6.3) when `color` is true."""
     timings = Timings()
     body = await read_model(request, EvaluateRequest, svc.settings.max_body_bytes)
     points = to_points(body.points, svc.settings.max_points)
@@ -69,9 +71,10 @@ async def evaluate(request: Request, svc: ServicesDep):
     scene = await check_scene(body.scene, svc.settings, svc.assets)
     timings.lap("validate")
     if len(points) == 0:
-        data = b'{"values":[],"gradients":[]}' if body.gradient else b'{"values":[]}'
+        data = json.dumps({"values": [], **({"gradients": []} if body.gradient else {}),
+                           **({"colors": []} if body.color else {})}, separators=(",", ":")).encode()
     else:
-        result = await run(svc.pool, svc.metrics, "evaluate", (scene.node, points, body.gradient),
+        result = await run(svc.pool, svc.metrics, "evaluate", (scene.node, points, body.gradient, body.color),
                            svc.settings.request_timeout_s, on_start=lambda: timings.lap("queue"))
         for stage, seconds in result["timings"].items():
             timings.add(stage, seconds)

@@ -54,7 +54,7 @@ async def render(request: Request, svc: ServicesDep, if_none_match: str | None =
     mesh_body = MeshRequest(scene=body.scene, resolution=body.resolution, bounds=body.bounds,
                             booleans=body.booleans)
     plan = await plan_mesh(mesh_body, svc.settings, svc.assets)
-    view = body.view(plan.scene.canonical.get("color"))
+    view = body.view()
     key = content_key("render", mesh=plan.key, view=view)
     timings.lap("validate")
     etag = etag_of(key)
