@@ -11,13 +11,13 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI
-from fastapi.staticfiles import StaticFiles
 from starlette.middleware.cors import CORSMiddleware
 
 from service import openapi, problems
 from service.assets import MemoryAssetStore, RedisAssetStore
 from service.cache import MemoryCache, NoCache, RedisCache, redis_client
 from service.deps import EXPOSED, Services
+from service.encoding import GzipStaticFiles
 from service.headers import HeadersMiddleware
 from service.jobs import Jobs, MemoryJobStore, RedisJobStore
 from service.observe import Metrics, ObserveMiddleware
@@ -82,7 +82,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.services = Services(settings=settings, metrics=Metrics())
     for router in ROUTERS:
         app.include_router(router)
-    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    app.mount("/static", GzipStaticFiles(directory=STATIC), name="static")  # text files gzip-encoded
     problems.install(app)
     openapi.install(app)
     if settings.cors_origins:

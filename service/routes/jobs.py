@@ -11,6 +11,7 @@ from fastapi.responses import JSONResponse, Response
 
 import sdf
 from service.deps import Services, ServicesDep, errors, negotiate, problem, request_body, require_api_key
+from service.encoding import gzipped
 from service.models import JobCreated, JobStatus, MeshRequest
 from service.problems import Problem
 from service.routes.mesh import MESH_RESPONSES, file_response, read_plan
@@ -98,7 +99,8 @@ async def get_job_result(request: Request, svc: ServicesDep, job_id: str):
     timings = Timings()
     for stage, seconds in job.get("timings", {}).items():
         timings.add(stage, seconds)
-    return negotiate(request, file_response(entry, job["key"], timings, "job"))
+    return gzipped(request.headers.get("accept-encoding"),
+                   negotiate(request, file_response(entry, job["key"], timings, "job")))
 
 
 @router.delete("/{job_id}", operation_id="delete_job", summary="Cancel a job, or remove an ended one",

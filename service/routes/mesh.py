@@ -19,6 +19,7 @@ from service.deps import (
     request_body,
     require_api_key,
 )
+from service.encoding import gzipped, representation_etag, will_gzip
 from service.models import MeshRequest
 from service.scenes import MeshPlan, plan_mesh
 from service.settings import Settings
@@ -121,8 +122,10 @@ async def mesh(request: Request, svc: ServicesDep, if_none_match: str | None = H
     (key order and default values do not change it)."""
     timings = Timings()
     plan = await read_plan(request, svc.settings, timings, svc.assets)
-    etag = etag_of(plan.key)
+    accept_encoding = request.headers.get("accept-encoding")
+    gzip_encoded = will_gzip(accept_encoding, sdf.MEDIA_TYPES[plan.format])  # obj, off, gltf
+    etag = representation_etag(etag_of(plan.key), gzip_encoded)
     if matches(if_none_match, etag, await stored(svc, if_none_match, plan.key)):
         return not_modified(etag)
     entry, cache = await produce(svc, plan, timings)
-    return negotiate(request, file_response(entry, plan.key, timings, cache))
+    return gzipped(accept_encoding, negotiate(request, file_response(entry, plan.key, timings, cache)))
