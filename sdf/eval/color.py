@@ -93,24 +93,34 @@ def _pruned(node: n.Node, pts: np.ndarray):
 
     everything = [(node, np.arange(len(pts)))]
     root = flatten(node)
-    if len(pts) < TILE_MIN_POINTS or not isinstance(root, (n.Union, n.Intersection, n.Difference, n.Blend)):
+    if (len(pts) < TILE_MIN_POINTS or not isinstance(root, (n.Union, n.Intersection, n.Difference, n.Blend))
+            or not np.isfinite(pts).all()):
         return everything
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     size = max(float((hi - lo).max()), 1e-12) / TILES
-    cell = np.minimum(((pts - lo) / size).astype(np.int64), TILES - 1)
-    tiles, tile_of = np.unique(cell, axis=0, return_inverse=True)
-    tile_of = tile_of.reshape(-1)
+    cell = np.minimum(((pts - lo) / size).astype(np.int16), TILES - 1)  # TILES³ < 2¹⁵
+    tile_id = (cell[:, 0] * TILES + cell[:, 1]) * TILES + cell[:, 2]
+    order = np.argsort(tile_id, kind="stable")  # a radix sort for 16-bit integers
+    counts = np.bincount(tile_id, minlength=TILES**3)
+    tiles = np.flatnonzero(counts)
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    ijk = np.stack([tiles // (TILES * TILES), tiles // TILES % TILES, tiles % TILES], axis=1)
     half = np.full((len(tiles), 3), size * 0.5 * (1 + 1e-9))
-    center = lo + (tiles + 0.5) * size
-    mask = assess(root, center, half)[2]
-    order = np.argsort(tile_of, kind="stable")
-    starts = np.searchsorted(tile_of[order], np.arange(len(tiles) + 1))
-    return [(tree, np.concatenate([order[starts[t] : starts[t + 1]] for t in boxes]))
+    mask = assess(root, lo + (ijk + 0.5) * size, half)[2]
+    return [(tree, np.concatenate([order[starts[t] : starts[t + 1]] for t in tiles[boxes]]))
             for tree, boxes in prune(root, mask)]
 
 
+@lru_cache(maxsize=4096)
+def _linear_color(color: tuple[float, float, float]) -> np.ndarray:
+    """One node's colour in linear light (computed once per colour)."""
+    out = srgb_to_linear(color)
+    out.flags.writeable = False
+    return out
+
+
 def _constant(color, count: int) -> np.ndarray:
-    return np.broadcast_to(srgb_to_linear(color), (count, 3))
+    return np.broadcast_to(_linear_color(tuple(color)), (count, 3))
 
 
 def linear(node: n.Node, p: np.ndarray) -> np.ndarray:
@@ -128,53 +138,67 @@ def _rule(node: n.Node, p: np.ndarray) -> np.ndarray:
     return _constant(DEFAULT, len(p))  # a leaf: has_color is its own colour, handled by linear()
 
 
-def _gather(children, p: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Σᵢ weightsᵢ · colourᵢ, each child's colour taken only where its weight is non-zero."""
-    out = np.zeros((len(p), 3))
-    for child, w in zip(children, weights):
-        where = np.flatnonzero(w)
-        if len(where):
-            out[where] += w[where, None] * linear(child, p[where])
-    return out
+def _palette(children) -> tuple[np.ndarray, list[bool]]:
+    """(C, 3) linear colours of the children that are one colour throughout (zeros for the rest),
+    and which those are."""
+    flat = [c.color is not None or not has_color(c) for c in children]
+    palette = np.array([_linear_color(DEFAULT if c.color is None else c.color) if one else (0.0, 0.0, 0.0)
+                        for c, one in zip(children, flat)])
+    return palette, flat
 
 
-def min_weights(rows: np.ndarray, k: float) -> np.ndarray:
-    """(C, N) weights of each row in the (smooth) minimum over the rows of ``rows``.
+def min_pair(rows: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rows a (smooth) minimum over ``rows`` (C, N) takes at each point: the smallest, the
+    second smallest and the second's weight (0 for a sharp minimum).
 
-    Sharp: 1 for the smallest row. Smooth (``point.reduce_min``'s m − k/4·h² of the two smallest
-    values m ≤ m₂, h = max(k − (m₂ − m), 0)/k): the same value is mix(m₂, m, 1 − h/2) − k·(h/2)(1 − h/2),
-    so the second smallest takes h/2 and the smallest 1 − h/2 (equal values: half each).
+    ``point.reduce_min``'s smooth minimum m − k/4·h² of the two smallest values m ≤ m₂,
+    h = max(k − (m₂ − m), 0)/k, is the same value as mix(m₂, m, 1 − h/2) − k·(h/2)(1 − h/2): the
+    second smallest takes h/2, the smallest 1 − h/2 (equal values: half each).
     """
-    count = len(rows)
     first = np.argmin(rows, axis=0)
-    weights = np.zeros(rows.shape)
+    if k <= 0 or len(rows) == 1:
+        return first, first, np.zeros(rows.shape[1])
     columns = np.arange(rows.shape[1])
-    if k <= 0 or count == 1:
-        weights[first, columns] = 1.0
-        return weights
     masked = rows.copy()
     masked[first, columns] = np.inf
     second = np.argmin(masked, axis=0)
-    m, m2 = rows[first, columns], masked[second, columns]
-    h = np.maximum(k - (m2 - m), 0.0) / k
-    weights[first, columns] = 1.0 - 0.5 * h
-    weights[second, columns] += 0.5 * h
-    return weights
+    h = np.maximum(k - (masked[second, columns] - rows[first, columns]), 0.0) / k
+    return first, second, 0.5 * h
 
 
 @_rule.register
 def _boolean(node: n.Union | n.Intersection | n.Difference, p):
-    rows = boolean_rows(node, child_values(node, p))
-    return _gather(node.children, p, min_weights(rows, node.smooth))
+    first, second, w = min_pair(boolean_rows(node, child_values(node, p)), node.smooth)
+    palette, flat = _palette(node.children)
+    # Only the two children taken, whatever the others: a pruned child list gives the same colours.
+    out = (1.0 - w)[:, None] * palette[first] + w[:, None] * palette[second]
+    for i, child in enumerate(node.children):
+        if flat[i]:
+            continue
+        taken = ((np.flatnonzero(first == i), 1.0 - w), (np.flatnonzero((second == i) & (w > 0)), w))
+        for where, weight in taken:
+            if where.size:
+                out[where] += weight[where, None] * linear(child, p[where])
+    return out
 
 
 @_rule.register
 def _blend(node: n.Blend, p):
-    potentials = np.array([potential(c, p, node) for c in node.children], dtype=np.float64)
-    total = potentials.sum(axis=0)
+    potentials = [potential(c, p, node) for c in node.children]
+    total = np.zeros(len(p))
+    for value in potentials:  # summed in order, as the field sums them: pruning adds only zeros
+        total += value
     far = ~(total > 0)  # no potential reaches here (away from the surface): an equal mix
-    potentials[:, far] = 1.0
-    return _gather(node.children, p, potentials / potentials.sum(axis=0))
+    total[far] = len(potentials)
+    palette, flat = _palette(node.children)
+    out = np.zeros((len(p), 3))
+    for child, value, colour, one in zip(node.children, potentials, palette, flat):
+        weight = np.where(far, 1.0, value) / total
+        if one:
+            out += weight[:, None] * colour
+        elif (where := np.flatnonzero(weight)).size:
+            out[where] += weight[where, None] * linear(child, p[where])
+    return out
 
 
 @_rule.register
