@@ -21,6 +21,7 @@ from service.encoding import GzipStaticFiles
 from service.headers import HeadersMiddleware
 from service.jobs import Jobs, MemoryJobStore, RedisJobStore
 from service.observe import Metrics, ObserveMiddleware
+from service.plans import PlanMemo
 from service.routes import ROUTERS
 from service.settings import Settings, get_settings, worker_memory
 from service.workers import Pool
@@ -57,7 +58,8 @@ async def lifespan(app: FastAPI):
     svc.pool = Pool(settings.workers, settings.queue,
                     on_restart=lambda reason: svc.metrics.restarts.labels(reason).inc(),
                     client_share=settings.client_share, job_share=settings.job_share,
-                    wait_s=settings.queue_wait_s, memory_bytes=worker_memory(settings))
+                    wait_s=settings.queue_wait_s, memory_bytes=worker_memory(settings),
+                    lend_idle=settings.lend_idle)
     await svc.pool.start()
     svc.jobs = Jobs(store, svc.pool, svc.cache, settings, svc.metrics)
     await svc.jobs.start()
@@ -79,7 +81,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     app = FastAPI(title="sdf service", version=VERSION, lifespan=lifespan, docs_url=None, redoc_url=None,
                   openapi_tags=TAGS)
-    app.state.services = Services(settings=settings, metrics=Metrics())
+    app.state.services = Services(settings=settings, metrics=Metrics(),
+                                  plans=PlanMemo(settings.plan_memo_bytes) if settings.plan_memo_bytes else None)
     for router in ROUTERS:
         app.include_router(router)
     app.mount("/static", GzipStaticFiles(directory=STATIC), name="static")  # text files gzip-encoded

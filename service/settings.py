@@ -68,6 +68,9 @@ class Settings(BaseSettings):
                                 "SDF_MAX_JOBS that one client (an API key, else an address) holds; past it 503")
     job_share: float = Field(0.5, gt=0, le=1, description="most of the workers that jobs together hold "
                              "(at least one), so that requests are served during a flood of jobs")
+    lend_idle: bool = Field(True, description="let a client past its share use workers nobody waits for; a "
+                            "client within its share takes such a lent worker back at once (the lent task "
+                            "is restarted). false: shares are hard limits even for a lone client")
     queue_wait_s: float = Field(10.0, gt=0, description="longest wait of a request for a worker; past it "
                                 "503 with Retry-After (never a 504 for work that did not start)")
     redis_timeout_s: float = Field(1.0, gt=0, le=60, description="socket timeout of each Redis call; after "
@@ -75,6 +78,8 @@ class Settings(BaseSettings):
 
     # results
     cache_bytes: int = Field(256 * 1024 * 1024, ge=0, description="in-process cache budget; 0 = off")
+    plan_memo_bytes: int = Field(32 * 1024 * 1024, ge=0, description="budget of the checked mesh plans kept by "
+                                 "the bytes of their bodies (a repeated body skips parsing and validation); 0 = off")
     cache_ttl_s: int = Field(24 * 3600, ge=1, description="lifetime of a cached result in Redis")
     job_ttl_s: int = Field(3600, ge=1, description="how long finished jobs and results are kept")
     asset_ttl_s: int = Field(7 * 24 * 3600, ge=1, description="how long an uploaded asset is kept (uploading "

@@ -14,6 +14,13 @@ with ``counted=False`` are jobs: they do not count against the queue but togethe
 ``job_share`` of the workers, so a flood of long jobs leaves workers to requests. Waiters are
 served first come, first served among those under their shares.
 
+Shares bind only when someone else wants the workers (``lend_idle``, on by default): a request of a
+client past its share may take a worker that nobody is waiting for, so that a lone client uses the
+whole pool. Such a lent worker is taken back when a client within its share waits: its task is
+stopped (the worker replaced, as for a cancellation) and queued again, so the waiting client is
+served within about POLL_S plus a worker's start, however long the lent task would have run. Jobs
+never borrow (they are long; their share is a hard limit).
+
 Workers die with the API process: each one watches it (``service.tasks.serve_under``).
 
 Talking to a worker is a blocking pipe exchange, done on a small thread pool (one thread per
@@ -83,10 +90,19 @@ class TaskFailed(Exception):
 
 
 class _Waiter:
-    __slots__ = ("future", "counted", "client")
+    __slots__ = ("future", "counted", "client", "lent")
 
     def __init__(self, future: asyncio.Future, counted: bool, client: str | None):
         self.future, self.counted, self.client = future, counted, client
+        self.lent = False  # the worker it got is lent past its client's share (see Pool's notes)
+
+
+class _Lent:
+    """A running task on a lent worker: ``reclaim`` tells its exchange thread to stop it."""
+    __slots__ = ("reclaim",)
+
+    def __init__(self):
+        self.reclaim = threading.Event()
 
 
 class _Worker:
@@ -128,8 +144,10 @@ class Pool:
 
     def __init__(self, size: int, queue_limit: int, on_restart: Callable[[str], None] | None = None, *,
                  client_share: float = 1.0, job_share: float = 1.0, wait_s: float | None = None,
-                 memory_bytes: int | None = None):
+                 memory_bytes: int | None = None, lend_idle: bool = True):
         self.size, self.queue_limit, self.wait_s = size, queue_limit, wait_s
+        self.lend_idle = lend_idle
+        self._lent: list[_Lent] = []  # tasks running on lent workers, oldest first
         self.memory_bytes = memory_bytes  # each worker's ceiling (RLIMIT_DATA), None: none
         self.client_workers = share_of(client_share, size)
         self.client_queue = share_of(client_share, queue_limit) if queue_limit else 0
@@ -211,12 +229,27 @@ class Pool:
         self._held[client] += 1
         self.jobs_busy += job
 
+    def _lendable(self, client: str | None, job: bool) -> bool:
+        """Whether a request past its client's share may borrow an idle worker (see the notes)."""
+        return self.lend_idle and not job and client is not None
+
+    def _reclaim_one(self) -> None:
+        """Asks the most recently lent task to stop, for a waiter within its share."""
+        for lent in reversed(self._lent):
+            if not lent.reclaim.is_set():
+                lent.reclaim.set()
+                return
+
     async def _acquire(self, counted: bool, deadline: float, client: str | None = None,
-                       wait_s: float | None = None) -> _Worker:
+                       wait_s: float | None = None) -> tuple[_Worker, bool]:
+        """An idle worker for the task, and whether it is lent past the client's share."""
         job = not counted
         if self._idle and self._eligible(client, job):
             self._take(client, job)
-            return self._idle.pop()
+            return self._idle.pop(), False
+        if self._idle and self._lendable(client, job) and not self.queued:
+            self._take(client, job)
+            return self._idle.pop(), True
         if counted:
             waiting = [w for w in self._waiters if w.counted and not w.future.done()]
             if len(waiting) >= self.queue_limit:
@@ -226,11 +259,14 @@ class Pool:
         loop = asyncio.get_running_loop()
         entry = _Waiter(loop.create_future(), counted, client)
         self._waiters.append(entry)
+        if self._lent and self._eligible(client, job):
+            self._reclaim_one()  # a worker lent to a client past its share comes back for this one
         limit = max(deadline - loop.time(), 0)
         waited_out = wait_s is not None and wait_s < limit
         try:
-            return await asyncio.wait_for(asyncio.shield(entry.future), min(limit, wait_s) if waited_out
-                                          else limit)
+            worker = await asyncio.wait_for(asyncio.shield(entry.future), min(limit, wait_s) if waited_out
+                                            else limit)
+            return worker, entry.lent
         except (asyncio.TimeoutError, asyncio.CancelledError) as exc:
             if entry.future.done() and not entry.future.cancelled():
                 self._release(entry.future.result(), client, job)  # it arrived as we gave up: pass it on
@@ -268,6 +304,14 @@ class Pool:
                 self._waiters.remove(waiter)
                 self._take(waiter.client, not waiter.counted)
                 waiter.future.set_result(self._idle.pop())
+        for waiter in list(self._waiters):  # what is left idle is lent, first come first served
+            if not self._idle:
+                return
+            if not waiter.future.done() and self._lendable(waiter.client, not waiter.counted):
+                self._waiters.remove(waiter)
+                self._take(waiter.client, False)
+                waiter.lent = True
+                waiter.future.set_result(self._idle.pop())
 
     def _replace(self, worker: _Worker, reason: str) -> _Worker | None:
         worker.stop(kill=True)
@@ -286,7 +330,7 @@ class Pool:
 
     # --- running a task -----------------------------------------------------------------------
 
-    def _exchange(self, worker, kind, args, deadline, cancel, on_progress):
+    def _exchange(self, worker, kind, args, deadline, cancel, on_progress, reclaim=None):
         """On a pool thread: send the task, forward progress, return (worker, (tag, value))."""
         try:
             try:
@@ -299,6 +343,8 @@ class Pool:
             while True:
                 if cancel.is_set() or self._closing.is_set():
                     return self._replace(worker, "cancelled"), ("cancelled", None)
+                if reclaim is not None and reclaim.is_set():
+                    return self._replace(worker, "reclaimed"), ("reclaimed", None)
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     return self._replace(worker, "timeout"), ("timeout", None)
@@ -339,23 +385,17 @@ class Pool:
         deadline = time.monotonic() + timeout
         if wait_s is None and counted:
             wait_s = self.wait_s
-        worker = await self._acquire(counted, deadline_loop, client, wait_s)
-        if on_start is not None:
-            on_start()
-        cancel = threading.Event()
         forward = None
         if on_progress is not None:
             def forward(value):
                 loop.call_soon_threadsafe(on_progress, value)
-        future = loop.run_in_executor(self._threads, self._exchange, worker, kind, args, deadline,
-                                      cancel, forward)
-        future.add_done_callback(lambda f: self._release(None if f.cancelled() else f.result()[0], client,
-                                                         not counted))
-        try:
-            _, (tag, value) = await asyncio.shield(future)
-        except asyncio.CancelledError:
-            cancel.set()
-            raise
+        while True:
+            worker, lent = await self._acquire(counted, deadline_loop, client, wait_s)
+            if on_start is not None:
+                on_start()
+            tag, value = await self._run_on(worker, lent, kind, args, deadline, forward, client, counted)
+            if tag != "reclaimed":
+                break
         if tag == "ok":
             return value
         if tag == "timeout":
@@ -363,3 +403,27 @@ class Pool:
         if tag in ("lost", "cancelled"):
             raise WorkerLost(value)
         raise TaskFailed(tag, value)
+
+    async def _run_on(self, worker, lent, kind, args, deadline, forward, client, counted):
+        """The task on ``worker``, through its exchange thread: its (tag, value). A lent worker's task
+        is registered so that a waiter within its share can reclaim it ("reclaimed")."""
+        loop = asyncio.get_running_loop()
+        cancel = threading.Event()
+        lending = _Lent() if lent else None
+        if lending is not None:
+            self._lent.append(lending)
+
+        def done(f):
+            if lending is not None:
+                self._lent.remove(lending)
+            self._release(None if f.cancelled() else f.result()[0], client, not counted)
+
+        future = loop.run_in_executor(self._threads, self._exchange, worker, kind, args, deadline,
+                                      cancel, forward, lending and lending.reclaim)
+        future.add_done_callback(done)
+        try:
+            _, outcome = await asyncio.shield(future)
+        except asyncio.CancelledError:
+            cancel.set()
+            raise
+        return outcome

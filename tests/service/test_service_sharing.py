@@ -107,7 +107,7 @@ def all_idle(server_pid: int) -> bool:
 
 def test_pool_shares_between_clients_and_between_jobs_and_requests():
     async def scenario():
-        pool = Pool(2, 4, client_share=0.5, job_share=0.5)
+        pool = Pool(2, 4, client_share=0.5, job_share=0.5, lend_idle=False)
         await pool.start()
         try:
             assert (pool.client_workers, pool.client_queue, pool.job_workers) == (1, 2, 1)
@@ -135,6 +135,36 @@ def test_pool_shares_between_clients_and_between_jobs_and_requests():
             assert time.monotonic() - start < 0.3
             await asyncio.gather(job, other_job)
             assert pool.busy == 0 and pool.jobs_busy == 0 and not pool._held
+        finally:
+            await pool.close()
+
+    asyncio.run(scenario())
+
+
+def test_a_lone_client_borrows_idle_workers_and_gives_them_back_when_another_waits():
+    """Shares bind only under contention: a's second task runs on the idle worker, and b, within its
+    share, takes it back at once (a's task is stopped and runs again later), not after its 2 s."""
+    async def scenario():
+        pool = Pool(2, 4, client_share=0.5, job_share=0.5)
+        await pool.start()
+        try:
+            a1 = asyncio.create_task(pool.run("spin", (0.6,), 10, client="a"))
+            await asyncio.sleep(0.05)
+            a2 = asyncio.create_task(pool.run("spin", (2.0,), 10, client="a"))
+            await asyncio.sleep(0.1)
+            assert pool.held("a") == 2 and not pool._idle and pool.queued == 0  # lent, not queued
+            start = time.monotonic()
+            await pool.run("spin", (0.01,), 5, client="b")
+            took = time.monotonic() - start
+            print(f"\nlent worker taken back: b served in {took:.2f} s")
+            assert took < 1.0 and pool.restarts == 1
+            await asyncio.gather(a1, a2)  # a2 ran again, to its end
+            job = asyncio.create_task(pool.run("spin", (0.3,), 5, counted=False, client="c"))
+            other_job = asyncio.create_task(pool.run("spin", (0.01,), 5, counted=False, client="d"))
+            await asyncio.sleep(0.1)
+            assert pool.jobs_busy == 1 and pool.queued == 1 and len(pool._idle) == 1  # jobs never borrow
+            await asyncio.gather(job, other_job)
+            assert pool.busy == 0 and not pool._held and not pool._lent
         finally:
             await pool.close()
 
