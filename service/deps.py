@@ -5,14 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Annotated
 
-from fastapi import Depends, Request, Response, Security
-from fastapi.security import APIKeyHeader
+from fastapi import Depends, Request, Response
 
 from service.assets import AssetStore
 from service.cache import Cache
 from service.clients import gate
 from service.jobs import Jobs
 from service.observe import Metrics
+from service.plans import PlanMemo
 from service.problems import MEDIA_TYPE
 from service.settings import Settings
 from service.workers import Pool
@@ -20,8 +20,12 @@ from service.workers import Pool
 if TYPE_CHECKING:
     from redis.asyncio import Redis
 
-API_KEY_HEADER = APIKeyHeader(name="X-API-Key", auto_error=False,
-                              description="needed on every /v1 call when the server sets SDF_API_KEY")
+# The key's security scheme, declared in the OpenAPI document by ``service.openapi`` (not through a
+# ``Security`` dependency: FastAPI works out each dependency's cache key anew on every request)
+API_KEY_HEADER = "X-API-Key"
+API_KEY_SCHEME = {"APIKeyHeader": {"type": "apiKey",
+                                   "description": "needed on every /v1 call when the server sets SDF_API_KEY",
+                                   "in": "header", "name": API_KEY_HEADER}}
 # The response headers a browser page may read across origins (CORS ``expose_headers``).
 EXPOSED = ("ETag", "X-Mesh-Vertices", "X-Mesh-Triangles", "X-Mesh-Volume", "X-Mesh-Area", "Server-Timing",
            "X-Cache", "X-Request-ID", "Location", "Retry-After", "Content-Disposition")
@@ -42,10 +46,13 @@ class Services:
     jobs: Jobs | None = None
     assets: AssetStore | None = None
     redis: Redis | None = None
+    plans: PlanMemo | None = None  # mesh plans by the bytes of their bodies (service.plans)
     examples: dict = field(default_factory=dict)
 
 
-def get_services(request: Request) -> Services:
+async def get_services(request: Request) -> Services:
+    """The app's services. ``async`` on purpose: FastAPI runs a plain ``def`` dependency on a thread,
+    a hop to the thread pool and back on every request that costs more than the lookup."""
     return request.app.state.services
 
 
@@ -53,12 +60,12 @@ ServicesDep = Annotated[Services, Depends(get_services)]
 """A route parameter ``svc: ServicesDep`` is the app's services (adds nothing to the OpenAPI)."""
 
 
-async def require_api_key(request: Request, svc: ServicesDep,
-                          key: str | None = Security(API_KEY_HEADER)) -> None:
+async def require_api_key(request: Request) -> None:
     """Checks the key (when the server has any: 401, or 429 after repeated wrong ones) and records
     the caller (its key, else its address) for fair sharing and disconnect watching
-    (``service.clients``)."""
-    gate(request, svc.settings).admit(request, key)
+    (``service.clients``). The services are read from the app and the key from the headers, not
+    through sub-dependencies: FastAPI works out each dependency's cache key anew on every request."""
+    gate(request, request.app.state.services.settings).admit(request, request.headers.get(API_KEY_HEADER))
 
 
 def problem(description: str) -> dict:

@@ -17,6 +17,7 @@ from pydantic import TypeAdapter
 
 from sdf.scene import SceneNode
 from service.catalogue import EXAMPLES_DIR, example_files
+from service.deps import API_KEY_SCHEME
 from service.models import (
     SCENE_MARK,
     EvaluateRequest,
@@ -151,9 +152,8 @@ def _optional_key(spec: dict) -> None:
     """The API key as an optional scheme: the server checks it only when ``SDF_API_KEY`` is set. The
     document's ``security`` says "none, or the key" (``[{}, {key}]``) and the operations inherit it;
     an operation-level requirement would make generators demand the key on every call."""
-    schemes = spec.get("components", {}).get("securitySchemes", {})
-    if not schemes:
-        return
+    schemes = spec.setdefault("components", {}).setdefault("securitySchemes", {})
+    schemes.update(API_KEY_SCHEME)
     spec["security"] = [{}, *({name: []} for name in schemes)]
     for operations in spec["paths"].values():
         for operation in operations.values():
