@@ -157,9 +157,19 @@ def to_model(data, model: type[M]) -> M:
 
 async def read_model(request: Request, model: type[M], limit: int) -> M:
     """Reads, parses and validates the body of ``request`` as ``model``."""
+    return await parse_model(await read_body(request, limit), model)
+
+
+async def read_body(request: Request, limit: int) -> bytes:
+    """The raw JSON body of ``request`` (its media type and size checked)."""
     _check_content_type(request)
     data = await read_bytes(request, limit)
     BODY_BYTES.set(len(data))
+    return data
+
+
+async def parse_model(data: bytes, model: type[M]) -> M:
+    """``data`` parsed and validated as ``model`` (a large body on a thread, see ``_parse_large``)."""
     if len(data) <= INLINE_BYTES:
         return to_model(parse_json(data), model)
     return await run_in_threadpool(_parse_large, data, model)

@@ -55,7 +55,7 @@ def _status(job: dict) -> dict:
                         **errors(400, 401, 413, 415, 422, 503)})
 async def create_job(request: Request, svc: ServicesDep):
     """Accepts the body of `POST /v1/mesh` and answers at once; poll the `Location`."""
-    plan = await read_plan(request, svc.settings, Timings(), svc.assets)
+    plan = await read_plan(request, svc.settings, Timings(), svc.assets, svc.plans)
     try:
         job = await svc.jobs.submit(plan, sdf.MEDIA_TYPES[plan.format])
     except Problem:

@@ -7,7 +7,7 @@ from fastapi.responses import Response
 
 import sdf
 from service.assets import AssetStore
-from service.body import read_model
+from service.body import parse_model, read_body
 from service.cache import Entry
 from service.cluster import scheduler_for
 from service.deps import (
@@ -21,6 +21,7 @@ from service.deps import (
 )
 from service.encoding import gzipped, representation_etag, will_gzip
 from service.models import MeshRequest
+from service.plans import PlanMemo
 from service.scenes import MeshPlan, plan_mesh
 from service.settings import Settings
 from service.work import Timings, run
@@ -104,12 +105,20 @@ async def produce(svc: Services, plan: MeshPlan, timings: Timings) -> tuple[Entr
 
 
 async def read_plan(request: Request, settings: Settings, timings: Timings,
-                    assets: AssetStore | None = None) -> MeshPlan:
-    """Body → checked plan (the assets it names from ``assets``), parse and validate timed."""
-    body = await read_model(request, MeshRequest, settings.max_body_bytes)
+                    assets: AssetStore | None = None, plans: PlanMemo | None = None) -> MeshPlan:
+    """Body → checked plan (the assets it names from ``assets``), parse and validate timed; the same
+    bytes again take their plan from ``plans`` (see ``service.plans``)."""
+    data = await read_body(request, settings.max_body_bytes)
+    plan = plans.get(data) if plans is not None else None
+    if plan is not None:
+        timings.lap("plan", "remembered")
+        return plan
+    body = await parse_model(data, MeshRequest)
     timings.lap("parse")
     plan = await plan_mesh(body, settings, assets)
     timings.lap("validate")
+    if plans is not None and b'"asset"' not in data:  # an asset may expire: such plans are made anew
+        plans.put(data, plan)
     return plan
 
 
@@ -121,7 +130,7 @@ async def mesh(request: Request, svc: ServicesDep, if_none_match: str | None = H
     `X-Mesh-Triangles`, `Server-Timing` and an `ETag` that depends only on the canonical request
     (key order and default values do not change it)."""
     timings = Timings()
-    plan = await read_plan(request, svc.settings, timings, svc.assets)
+    plan = await read_plan(request, svc.settings, timings, svc.assets, svc.plans)
     accept_encoding = request.headers.get("accept-encoding")
     gzip_encoded = will_gzip(accept_encoding, sdf.MEDIA_TYPES[plan.format])  # obj, off, gltf
     etag = representation_etag(etag_of(plan.key), gzip_encoded)

@@ -80,8 +80,11 @@ def test_headers_timing_and_disposition(client):
     again = post(client, body)
     assert again.headers["x-cache"] == "hit" and again.content == r.content
     assert again.headers["etag"] == r.headers["etag"]
-    assert [(name, desc) for name, desc, _ in server_timing(again)] == [
-        ("parse", None), ("validate", None), ("cache", "hit")]
+    # the same bytes again: the checked plan is remembered (service.plans), then the cache answers
+    assert [(name, desc) for name, desc, _ in server_timing(again)] == [("plan", "remembered"), ("cache", "hit")]
+    spaced = client.post("/v1/mesh", content=json.dumps(body, indent=1), headers={"content-type": "application/json"})
+    assert [(name, desc) for name, desc, _ in server_timing(spaced)] == [
+        ("parse", None), ("validate", None), ("cache", "hit")]  # other bytes, the same mesh: parsed anew
 
 
 def test_etag_ignores_key_order_and_defaults_and_304(client):
