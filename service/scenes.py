@@ -18,7 +18,7 @@ import numpy as np
 
 import sdf
 from sdf.mesh import MeshSettings
-from sdf.mesh.budget import sparse_peak_bytes
+from sdf.mesh.budget import sparse_peak_bound, sparse_peak_bytes
 from sdf.mesh.grid import UNBOUNDED
 from sdf.scene import Sources, asset_ids, check_size, validate
 from sdf.scene.build import build_node
@@ -218,6 +218,8 @@ def check_memory(node: sdf.Node, resolution: int, bounds, settings: Settings) ->
     """413 naming SDF_WORKER_MEMORY_BYTES when the mesher's estimated peak would pass a worker's
     ceiling (``sdf.mesh.budget``); the ceiling itself (RLIMIT_DATA) catches what this misses."""
     limit = worker_memory(settings)
+    if sparse_peak_bound(node, resolution) <= limit:  # far below the ceiling: no grid needed to know
+        return
     need = sparse_peak_bytes(node, resolution, bounds)
     if need > limit:
         raise over_limit("worker_memory_bytes", limit,

@@ -21,7 +21,7 @@ from sdf.eval.point import widest
 from sdf.eval.prune import flatten
 from sdf.mesh.grid import make_grid, mesh_bounds
 from sdf.mesh.leaves import LEAF_CELLS
-from sdf.mesh.sparse import top_blocks, worker_count
+from sdf.mesh.sparse import top_block_size, worker_count
 
 ARRAYS = 2  # (C × boxes) float64 arrays alive at once per task: the children's lower and upper bounds
 BASE_BYTES = 256 * 1024 * 1024  # the worker itself (numpy, scipy, VTK) and a mesh's own arrays
@@ -39,8 +39,23 @@ def sparse_peak_bytes(node: n.Node, resolution: int, bounds=None, threads: int |
     """
     lo, hi = mesh_bounds(node, resolution, bounds)
     grid = make_grid(np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64), resolution)
-    _, size = top_blocks(grid)
-    boxes = (size // LEAF_CELLS) ** 3  # leaf boxes of one top block, all of them crossing at worst
+    return _peak(node, top_block_size(max(grid.padded_shape) - 1), threads)
+
+
+def sparse_peak_bound(node: n.Node, resolution: int, threads: int | None = None) -> int:
+    """An upper bound of ``sparse_peak_bytes`` for any bounds, without building the grid: a check
+    that passes with it needs no closer estimate (a grid has at most ``resolution`` + 1 samples a
+    side, + 2 of pad; the slack of 2 more keeps it an upper bound).
+
+    >>> sphere = n.Sphere(center=(0.0, 0.0, 0.0), radius=1.0)
+    >>> sparse_peak_bound(sphere, 200, threads=2) >= sparse_peak_bytes(sphere, 200, threads=2)
+    True
+    """
+    return _peak(node, top_block_size(resolution + 4), threads)
+
+
+def _peak(node: n.Node, block: int, threads: int | None) -> int:
+    boxes = (block // LEAF_CELLS) ** 3  # leaf boxes of one top block, all of them crossing at worst
     width = max(1, widest(flatten(node)))
     threads = threads or worker_count()
     return BASE_BYTES + threads * ARRAYS * width * boxes * 8

@@ -112,12 +112,18 @@ NARY = (n.Union, n.Intersection, n.Difference, n.Blend)
 TOP_MIN_CELLS = 64  # top blocks (tasks) span at least this many cells a side
 
 
+def top_block_size(longest: int) -> int:
+    """The side of the top blocks, in cells, for a grid whose longest axis has ``longest`` + 1
+    padded samples; it grows with ``longest``."""
+    levels = max(0, math.ceil(math.log2(max(longest / LEAF_CELLS, 1))) - 2)
+    return max(LEAF_CELLS << levels, TOP_MIN_CELLS)
+
+
 def top_blocks(grid: Grid) -> tuple[np.ndarray, int]:
     """Starts and size of the coarsest blocks: two to four per axis, a power-of-two multiple
     of LEAF_CELLS and at least TOP_MIN_CELLS."""
     limit = np.asarray(grid.padded_shape) - 1  # a block must start before the last sample
-    levels = max(0, math.ceil(math.log2(max(limit.max() / LEAF_CELLS, 1))) - 2)
-    size = max(LEAF_CELLS << levels, TOP_MIN_CELLS)
+    size = top_block_size(int(limit.max()))
     ranges = [np.arange(0, limit[i], size) for i in range(3)]
     return np.stack(np.meshgrid(*ranges, indexing="ij"), axis=-1).reshape(-1, 3), size
 
