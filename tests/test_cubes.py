@@ -84,10 +84,63 @@ def test_vendored_tables_equal_scikit_images():
 @pytest.mark.parametrize("kind", ["noise", "smooth"])
 @pytest.mark.parametrize("seed", range(4))
 def test_triangles_equal_scikit_images(kind, seed):
+    """Every cell as scikit-image triangulates it, except the saddle cells where its interior
+    test falls off the end of its function (patterns 5 and 10, see cubes.VERDICT): there ours
+    has the trilinear interpolant's number of surface pieces and scikit-image's has not."""
     volume = _volume(np.random.default_rng(seed), (18, 17, 16), kind)
     ours, theirs = _our_faces(volume), _skimage_faces(volume)
     assert len(theirs) > 100
-    assert ours == theirs
+    _assert_same_but_saddles(volume, ours, theirs)
+
+
+def _assert_same_but_saddles(volume: np.ndarray, ours: set, theirs: set) -> int:
+    """The two sets of triangles differ only in a few cells, and in each of those ours has the
+    trilinear interpolant's number of pieces and scikit-image's has not. Returns that count."""
+    by_cell = {}
+    for name, triangles in (("ours", ours - theirs), ("theirs", theirs - ours), ("both", ours & theirs)):
+        for tri in triangles:
+            by_cell.setdefault(_cell_of(tri), {}).setdefault(name, []).append(tri)
+    disputed = [cell for cell, parts in by_cell.items() if set(parts) != {"both"}]
+    assert len(disputed) <= 0.01 * np.prod(np.subtract(volume.shape, 1))
+    for cell in disputed:
+        corners = volume[tuple((np.array(cell)[None] + cubes.CORNERS).T)]
+        parts = by_cell[cell]
+        mine = parts.get("ours", []) + parts.get("both", [])
+        skimage = parts.get("theirs", []) + parts.get("both", [])
+        assert _pieces(mine) == _trilinear_pieces(corners) != _pieces(skimage), cell
+    return len(disputed)
+
+
+def _cell_of(tri: tuple) -> tuple:
+    """The cell of a triangle given by edge keys (its centroid of edge midpoints lies inside)."""
+    mid = [np.add(low, 0.5) if axis == 3 else np.add(low, np.eye(3)[axis] * 0.5) for axis, low in tri]
+    return tuple(np.floor(np.mean(mid, axis=0)).astype(int).tolist())
+
+
+def _pieces(triangles: list) -> int:
+    """Connected pieces of triangles given by vertex keys (joined through shared vertices)."""
+    parent = {}
+
+    def find(x):
+        while parent.setdefault(x, x) != x:
+            x = parent[x]
+        return x
+
+    for tri in triangles:
+        for other in tri[1:]:
+            parent[find(other)] = find(tri[0])
+    return len({find(tri[0]) for tri in triangles})
+
+
+def _trilinear_pieces(corners: np.ndarray, samples: int = 40) -> int:
+    """Surface pieces of the cell's trilinear interpolant, from scikit-image's marching cubes of
+    it sampled finely (an independent count of what the cell's triangles should have)."""
+    t = np.linspace(0.0, 1.0, samples)
+    axes = np.meshgrid(t, t, t, indexing="ij")
+    field = sum(value * np.prod([ax if bit else 1 - ax for ax, bit in zip(axes, corner)], axis=0)
+                for value, corner in zip(corners.astype(np.float32).astype(np.float64), cubes.CORNERS))
+    verts, faces, _, _ = marching_cubes(field, 0.0)
+    return _pieces([tuple(face) for face in faces.tolist()])
 
 
 def test_noise_reaches_every_case_and_ambiguous_subcase():
@@ -99,6 +152,8 @@ def test_noise_reaches_every_case_and_ambiguous_subcase():
     assert set(case.tolist()) >= set(range(1, 15))
     _, edges = cubes.triangulate(corners)
     assert np.any(edges == cubes.CENTRE)  # the subcases with a centre vertex were taken too
+    # and scikit-image's saddle fall-through, where we differ from it on purpose
+    assert _assert_same_but_saddles(volume, _our_faces(volume), _skimage_faces(volume)) > 0
 
 
 def test_centre_vertex_matches_scikit_image_position():
@@ -115,7 +170,8 @@ def test_centre_vertex_matches_scikit_image_position():
 @pytest.mark.parametrize("name, resolution", [("THIN_CHAIN", 48), ("FINE_GYROID", 24)])
 def test_dense_grid_extracts_as_scikit_image_does(name, resolution):
     """End to end on real fields: one extraction of a whole sampled grid against scikit-image's
-    marching cubes of the same array (faces by edge, vertices within float32 rounding)."""
+    marching cubes of the same array (faces by edge but in scikit-image's wrong saddle cells,
+    vertices within float32 rounding)."""
     import test_examples
 
     import sdf
@@ -134,9 +190,11 @@ def test_dense_grid_extracts_as_scikit_image_does(name, resolution):
     keys = list(zip(axis.tolist(), map(tuple, low.tolist())))
     ours = {_rotated(tuple(keys[i] for i in face)) for face in surface.faces}
     theirs = {}
-    assert ours == _skimage_faces(values, theirs)
+    _assert_same_but_saddles(values, ours, _skimage_faces(values, theirs))
     index = (surface.positions - [axis[0] for axis in grid.axes()]) / grid.step  # in sample units
-    np.testing.assert_allclose(index, [theirs[key] for key in keys], atol=2e-4)
+    shared = [i for i, key in enumerate(keys) if key in theirs]
+    assert len(shared) > 0.99 * len(keys)
+    np.testing.assert_allclose(index[shared], [theirs[keys[i]] for i in shared], atol=2e-4)
 
 
 @pytest.mark.parametrize("shape", [(40, 5, 5, 5), (3, 6, 5, 7), (2, 3, 4, 2), (2, 9, 9, 8), (1, 4, 5, 12)])

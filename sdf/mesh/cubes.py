@@ -54,8 +54,10 @@ INTERNAL_EDGE = np.array([
     (1, 5, 0, 4, 3, 7, 2, 6), (2, 6, 1, 5, 0, 4, 3, 7), (3, 7, 2, 6, 1, 5, 0, 4)])
 # The interior test's verdict for each sign pattern of At, Bt, Ct, Dt: +1 "s > 0", −1 "s < 0".
 # Patterns 5 and 10 (a saddle) give "s > 0" when At·Ct − Bt·Dt is below (5) or above (10) the
-# epsilon, and otherwise False: scikit-image's Cython port falls off the end of its function
-# there (Lewiner's C++ returns s < 0); the tests pin scikit-image's behaviour.
+# epsilon, and otherwise "s < 0", as Lewiner's C++ does (its function ends in ``return s<0``).
+# scikit-image's Cython port falls off the end there and returns False; tests/test_cubes.py
+# shows that this picks the wrong subcase (against the trilinear interpolant's own components),
+# so these cells (about 1 in 300 of uniform noise cells) are the one place we differ from it.
 VERDICT = np.array([1, 1, 1, 1, 1, 0, 1, -1, 1, 1, 0, -1, 1, -1, -1, -1])
 
 
@@ -148,8 +150,8 @@ def _internal_test(v: np.ndarray, case: int, s: np.ndarray, edge: np.ndarray | N
     pattern = (at >= 0) * 1 + (bt >= 0) * 2 + (ct >= 0) * 4 + (dt >= 0) * 8
     verdict = VERDICT[pattern]
     saddle = at * ct - bt * dt
-    verdict = np.where(pattern == 5, np.where(saddle < EPS, 1, 0), verdict)
-    verdict = np.where(pattern == 10, np.where(saddle >= EPS, 1, 0), verdict)
+    verdict = np.where(pattern == 5, np.where(saddle < EPS, 1, -1), verdict)
+    verdict = np.where(pattern == 10, np.where(saddle >= EPS, 1, -1), verdict)
     verdict = np.where(outside, 1, verdict)
     return np.where(verdict > 0, s > 0, (verdict < 0) & (s < 0))
 
