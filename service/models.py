@@ -155,7 +155,12 @@ class RenderRequest(_Envelope):
     color: Color | None = Field(None, description="one surface colour for the whole mesh, '#rrggbb' or "
                                 "[r, g, b] in 0..1; by default the scene's own colours (SPEC §6.3)")
     background: Color = Field("#ffffff", description="background colour, '#rrggbb' or [r, g, b] in 0..1")
-    edges: Bool = Field(False, description="draw the triangle edges too")
+    edges: Bool = Field(False, description="draw the triangle edges too (method 'mesh' only)")
+    method: Literal["mesh", "trace"] = Field(
+        "mesh", description="'mesh' (default): mesh the scene at `resolution`, then draw the mesh; 'trace': "
+        "sphere-trace the field itself, no mesh (SPEC §6.5): steps bounded by the field's slope bound so "
+        "thin parts are not stepped over, screen tiles the interval evaluator proves empty skipped; same "
+        "camera and colours. `resolution`, `booleans` and `edges` do not apply to it")
 
     def view(self) -> dict:
         """The camera and look, as ``sdf.render.render`` takes them (colour None: the mesh's own)."""

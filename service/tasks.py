@@ -68,6 +68,16 @@ def render_task(node, settings: MeshSettings, view: dict, progress=None) -> dict
             "timings": {"mesh": meshed - start, "render": time.perf_counter() - meshed}}
 
 
+def trace_task(node, bounds, view: dict, progress=None) -> dict:
+    """Sphere-trace the field from the camera (``sdf.io.trace``): a picture with no mesh."""
+    from sdf.io.trace import trace
+
+    start = time.perf_counter()
+    view = {k: v for k, v in view.items() if k != "edges"}  # there are no triangles to outline
+    body = trace(node, bounds, **view)
+    return {"body": body, "timings": {"trace": time.perf_counter() - start}}
+
+
 def _json_numbers(array: np.ndarray) -> list:
     """A numpy array as nested lists, non-finite entries as None (JSON has no NaN)."""
     out = array.tolist()
@@ -173,7 +183,7 @@ def spin_task(seconds: float, progress=None) -> dict:
 
 
 TASKS = {"mesh": mesh_task, "render": render_task, "evaluate": evaluate_task, "verify": verify_task,
-         "asset": asset_task, "spin": spin_task}
+         "asset": asset_task, "spin": spin_task, "trace": trace_task}
 
 
 def _die_with_parent() -> None:

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import math
+
 from fastapi import APIRouter, Depends, Header, Request
 from fastapi.responses import Response
 
+from sdf.eval.slope import lipschitz
 from service.body import read_model
 from service.cache import Entry
 from service.deps import ServicesDep, binary_content, errors, negotiate, request_body, require_api_key
 from service.models import MeshRequest, RenderRequest
-from service.problems import over_limit
+from service.problems import invalid, over_limit
 from service.routes.mesh import etag_of, matches, not_modified, stored
 from service.scenes import content_key, plan_mesh
 from service.work import Timings, run
@@ -55,7 +58,12 @@ async def render(request: Request, svc: ServicesDep, if_none_match: str | None =
                             booleans=body.booleans)
     plan = await plan_mesh(mesh_body, svc.settings, svc.assets)
     view = body.view()
-    key = content_key("render", mesh=plan.key, view=view)
+    tracing = body.method == "trace"
+    if tracing and not math.isfinite(lipschitz(plan.scene.node)):
+        raise invalid([{"pointer": "/method", "kind": "no_slope_bound", "message": "the scene has no slope "
+                        "bound (a superellipsoid with an exponent over 2), so sphere tracing cannot bound its "
+                        "steps: use method 'mesh'"}])
+    key = content_key("render", mesh=plan.key, view=view, **({"method": "trace"} if tracing else {}))
     timings.lap("validate")
     etag = etag_of(key)
     if matches(if_none_match, etag, await stored(svc, if_none_match, key)):
@@ -65,16 +73,18 @@ async def render(request: Request, svc: ServicesDep, if_none_match: str | None =
     svc.metrics.cache.labels("hit" if entry else "miss").inc()
     hit = "hit" if entry is not None else "miss"
     if entry is None:
-        result = await run(svc.pool, svc.metrics, "render",
+        result = await run(svc.pool, svc.metrics, "trace" if tracing else "render",
+                           (plan.scene.node, plan.settings.bounds, view) if tracing else
                            (plan.scene.node, plan.settings, view),
                            svc.settings.request_timeout_s, on_start=lambda: timings.lap("queue"))
         for stage, seconds in result["timings"].items():
             timings.add(stage, seconds)
             svc.metrics.stage.labels(stage).observe(seconds)
-        entry = Entry(result["body"], {"vertices": result["vertices"], "triangles": result["triangles"],
+        entry = Entry(result["body"], {"vertices": result.get("vertices"), "triangles": result.get("triangles"),
                                        "media_type": MEDIA_TYPE, "format": "png"})
         await svc.cache.put(key, entry)
-    headers = {"ETag": etag, "X-Mesh-Vertices": str(entry.meta["vertices"]), "X-Cache": hit,
-               "X-Mesh-Triangles": str(entry.meta["triangles"]), "Server-Timing": timings.header(),
-               "Content-Disposition": 'inline; filename="render.png"'}
+    headers = {"ETag": etag, "X-Cache": hit, "Server-Timing": timings.header(),
+               "Content-Disposition": 'inline; filename="render.png"',
+               **({} if entry.meta.get("vertices") is None else {  # a traced picture has no mesh
+                   "X-Mesh-Vertices": str(entry.meta["vertices"]), "X-Mesh-Triangles": str(entry.meta["triangles"])})}
     return negotiate(request, Response(entry.body, media_type=MEDIA_TYPE, headers=headers))

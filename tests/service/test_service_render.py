@@ -77,3 +77,28 @@ def test_limits_and_bad_input_name_the_value(client):
         assert r.json()["errors"][0]["pointer"].startswith(f"/{key}")
     r = client.post("/v1/render", json={"scene": {"type": "plane", "normal": [0, 0, 1]}})
     assert r.status_code == 422 and r.json()["errors"][0]["pointer"] == "/bounds"
+
+
+def test_trace_draws_the_field_with_no_mesh(client):
+    """method "trace" (SPEC §6.5): the mesh picture's silhouette, no mesh headers, its own ETag."""
+    body = {**BODY, "azimuth": 41, "elevation": 30}
+    meshed = client.post("/v1/render", json=body)
+    traced = client.post("/v1/render", json={**body, "method": "trace"})
+    a, b = picture(meshed), picture(traced)
+    assert a.shape == b.shape == (120, 160, 3)
+    sa, sb = np.abs(a - 255).sum(axis=2) > 30, np.abs(b - 255).sum(axis=2) > 30
+    assert (sa & sb).sum() / (sa | sb).sum() >= 0.95  # a 32-cell mesh against the exact field
+    assert "x-mesh-triangles" not in traced.headers and "x-mesh-vertices" not in traced.headers
+    assert "trace" in traced.headers["server-timing"] and "mesh" not in traced.headers["server-timing"]
+    assert traced.headers["etag"] != meshed.headers["etag"]
+    again = client.post("/v1/render", json={**body, "method": "trace"})
+    assert again.headers["x-cache"] == "hit" and again.content == traced.content
+
+
+def test_trace_needs_a_slope_bound_and_a_known_method(client):
+    scene = {"type": "superellipsoid", "radii": [1, 1, 1], "exponents": [3, 3]}
+    r = client.post("/v1/render", json={**BODY, "scene": scene, "method": "trace"})
+    assert r.status_code == 422, r.text
+    assert r.json()["errors"][0]["pointer"] == "/method" and "slope bound" in r.json()["errors"][0]["message"]
+    r = client.post("/v1/render", json={**BODY, "method": "raytrace"})
+    assert r.status_code == 422 and r.json()["errors"][0]["pointer"] == "/method"
