@@ -5,12 +5,15 @@ percentiles with wrk (Debian ``wrk``) for:
 
 - ``healthz``: the floor of the HTTP stack;
 - ``mesh-hit``: the same small mesh again and again (served from the cache);
-- ``mesh-miss``: a different small mesh every request (every one meshed by a worker).
+- ``mesh-miss``: a different small mesh every request (every one meshed by a worker);
+- ``edit-128``: the playground's loop, a small smooth union edited and meshed again at 128³.
+
+It ends with the service's speed targets (issue 17: 2 workers, 4 clients) met or missed.
 
 Without wrk it falls back to a bounded asyncio+httpx loader. Every run is bounded in time and
 stops the server by its PID.
 
-    python tests/service/bench_load.py --duration 10 --connections 8 --resolution 32
+    python tests/service/bench_load.py --duration 10 --connections 4 --resolution 32
 """
 
 from __future__ import annotations
@@ -43,6 +46,17 @@ request = function()
   counter = counter + 1
   local body = string.format('{"scene": {"type": "sphere", "radius": %%.9f}, "resolution": %(resolution)d}',
                              1 + counter * 1e-7)
+  return wrk.format("POST", "/v1/mesh", {["Content-Type"] = "application/json"}, body)
+end
+"""
+# The playground's loop: a small scene edited (a radius each time) and meshed again at 128³
+LUA_EDIT = """
+counter = 0
+request = function()
+  counter = counter + 1
+  local body = string.format('{"scene": {"type": "union", "smooth": 0.1, "children": [{"type": "sphere", '
+    .. '"radius": %.9f}, {"type": "box", "size": [1.2, 0.4, 0.4], "center": [0.5, 0, 0]}]}, '
+    .. '"resolution": 128}', 0.8 + counter * 1e-7)
   return wrk.format("POST", "/v1/mesh", {["Content-Type"] = "application/json"}, body)
 end
 """
@@ -116,7 +130,11 @@ def main() -> int:
                 ("mesh-hit", "/v1/mesh", LUA_HIT % vars(args),
                  lambda i: {"scene": {"type": "sphere", "radius": 1}, "resolution": args.resolution}),
                 ("mesh-miss", "/v1/mesh", LUA_MISS % vars(args),
-                 lambda i: {"scene": {"type": "sphere", "radius": 1 + i * 1e-7}, "resolution": args.resolution})):
+                 lambda i: {"scene": {"type": "sphere", "radius": 1 + i * 1e-7}, "resolution": args.resolution}),
+                ("edit-128", "/v1/mesh", LUA_EDIT, lambda i: {"scene": {
+                    "type": "union", "smooth": 0.1, "children": [
+                        {"type": "sphere", "radius": 0.8 + i * 1e-7},
+                        {"type": "box", "size": [1.2, 0.4, 0.4], "center": [0.5, 0, 0]}]}, "resolution": 128})):
             if use_wrk:
                 results[name] = run_wrk(base + path, lua, args.duration, args.connections, args.threads)
             else:
@@ -131,7 +149,18 @@ def main() -> int:
             print(f"{name:10s} {r['requests_per_s']:9.1f} req/s  p50 {r['p50_ms']:8.2f} ms  "
                   f"p90 {r['p90_ms']:8.2f} ms  p99 {r['p99_ms']:8.2f} ms  non-2xx {r['non_2xx']}  "
                   f"{r['socket_errors']}")
+        print(targets(results))
     return 0
+
+
+def targets(results: dict) -> str:
+    """The service's speed targets (issue 17), against these results."""
+    health, hit = results["healthz"]["p99_ms"], results["mesh-hit"]["p99_ms"]
+    rows = [("cache hit p99 within 2 x /healthz p99 + 2 ms", hit, 2 * health + 2),
+            ("small uncached mesh p99 <= 50 ms", results["mesh-miss"]["p99_ms"], 50.0),
+            ("edit of a small scene at 128^3 p50 <= 80 ms", results["edit-128"]["p50_ms"], 80.0)]
+    return "\n".join(f"{'met ' if value <= bound else 'MISS'} {name}: {value:.2f} ms (bound {bound:.2f} ms)"
+                     for name, value, bound in rows)
 
 
 if __name__ == "__main__":
