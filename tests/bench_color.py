@@ -2,8 +2,11 @@
 colour on every sphere, side by side in one run (alternating, so machine load hits both alike).
 
 Run from the repository root: ``python tests/bench_color.py [--resolution 256] [--repeat 5]
-[--format glb]``. Prints the median and min of each and their ratio, and the time of the colour
-evaluation itself (``sdf.eval.color.colors`` at the final vertices). Not a test.
+[--format glb]``. Prints the median and min wall time of each (the mesher's default executor) and
+their ratio; the CPU time of each (``time.process_time`` with the blocks on one thread of this
+process, so that every cycle is counted: on a shared machine wall times swing with the load, CPU
+times much less); and the time of the colour evaluation itself (``sdf.eval.color.colors`` at the
+final vertices). Not a test.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import json
 import statistics
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +45,7 @@ def main() -> None:
     request = json.loads(S3.read_text())
     nodes = {"plain": sdf.load(request["scene"]), "coloured": sdf.load(painted(request["scene"]))}
     times: dict[str, list[float]] = {name: [] for name in nodes}
+    cpu: dict[str, list[float]] = {name: [] for name in nodes}
     sizes = {}
     for _ in range(args.repeat):
         for name, node in nodes.items():
@@ -49,6 +54,10 @@ def main() -> None:
             data = mesh.export(args.format)
             times[name].append(time.perf_counter() - start)
             sizes[name] = (len(mesh.vertices), len(data))
+            with ThreadPoolExecutor(1) as one:
+                start = time.process_time()
+                sdf.mesh(node, args.resolution, request["bounds"], executor=one).export(args.format)
+                cpu[name].append(time.process_time() - start)
     mesh = sdf.mesh(nodes["coloured"], args.resolution, request["bounds"])
     evaluation = []
     for _ in range(args.repeat):
@@ -56,10 +65,14 @@ def main() -> None:
         colors(nodes["coloured"], mesh.vertices)
         evaluation.append(time.perf_counter() - start)
     print(f"S3 at {args.resolution}³, mesh + {args.format} export, {args.repeat} runs alternating\n")
-    print("| scene | median (s) | min (s) | vertices | bytes |\n| --- | --- | --- | --- | --- |")
+    print("| scene | wall median (s) | wall min (s) | CPU median (s) | CPU min (s) | vertices | bytes |\n"
+          "| --- | --- | --- | --- | --- | --- | --- |")
     for name in nodes:
         print(f"| {name} | {statistics.median(times[name]):.3f} | {min(times[name]):.3f} | "
-              f"{sizes[name][0]} | {sizes[name][1]} |")
+              f"{statistics.median(cpu[name]):.3f} | {min(cpu[name]):.3f} | {sizes[name][0]} | "
+              f"{sizes[name][1]} |")
+    cpu_ratio = statistics.median(cpu["coloured"]) / statistics.median(cpu["plain"])
+    print(f"\nCPU coloured / plain (medians): {cpu_ratio:.3f}")
     ratio = statistics.median(times["coloured"]) / statistics.median(times["plain"])
     print(f"\ncoloured / plain (medians): {ratio:.3f}; min / min: "
           f"{min(times['coloured']) / min(times['plain']):.3f}")

@@ -92,7 +92,7 @@ def test_example_has_its_expected_genus_components_and_volume(example):
 
 def _read_back(data: bytes, fmt: str) -> trimesh.Trimesh:
     loaded = trimesh.load(io.BytesIO(data), file_type=fmt, process=False)
-    if fmt in ("glb", "gltf"):  # a Scene holding our one mesh, untransformed
+    if fmt in ("glb", "gltf", "3mf"):  # a Scene holding our one mesh, untransformed
         assert isinstance(loaded, trimesh.Scene) and len(loaded.geometry) == 1
         (node,) = loaded.graph.nodes_geometry
         np.testing.assert_array_equal(loaded.graph[node][0], np.eye(4))

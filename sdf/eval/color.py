@@ -33,7 +33,7 @@ from sdf.eval.point import (
 
 DEFAULT_HEX = "#d9a441"
 DEFAULT = tuple(int(DEFAULT_HEX[i : i + 2], 16) / 255.0 for i in (1, 3, 5))  # sRGB, 0..1
-TILES = 16  # tiles along the longest side of the points' box, for pruning
+TILES = 10  # tiles along the longest side of the points' box, for pruning
 TILE_MIN_POINTS = 4096  # fewer points than this are coloured by the whole tree
 
 
@@ -93,10 +93,13 @@ def _pruned(node: n.Node, pts: np.ndarray):
 
     everything = [(node, np.arange(len(pts)))]
     root = flatten(node)
-    if (len(pts) < TILE_MIN_POINTS or not isinstance(root, (n.Union, n.Intersection, n.Difference, n.Blend))
-            or not np.isfinite(pts).all()):
+    if len(pts) < TILE_MIN_POINTS or not isinstance(root, (n.Union, n.Intersection, n.Difference, n.Blend)):
         return everything
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    # per column: a strided reduction along axis 0 of (N, 3) is ~8x slower
+    lo = np.array([pts[:, k].min() for k in range(3)])
+    hi = np.array([pts[:, k].max() for k in range(3)])
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+        return everything
     size = max(float((hi - lo).max()), 1e-12) / TILES
     cell = np.minimum(((pts - lo) / size).astype(np.int16), TILES - 1)  # TILES³ < 2¹⁵
     tile_id = (cell[:, 0] * TILES + cell[:, 1]) * TILES + cell[:, 2]
@@ -141,10 +144,17 @@ def _rule(node: n.Node, p: np.ndarray) -> np.ndarray:
 def _palette(children) -> tuple[np.ndarray, list[bool]]:
     """(C, 3) linear colours of the children that are one colour throughout (zeros for the rest),
     and which those are."""
-    flat = [c.color is not None or not has_color(c) for c in children]
-    palette = np.array([_linear_color(DEFAULT if c.color is None else c.color) if one else (0.0, 0.0, 0.0)
-                        for c, one in zip(children, flat)])
-    return palette, flat
+    rows = [_flat_colour(c) for c in children]
+    return np.array([(0.0, 0.0, 0.0) if r is None else r for r in rows]), [r is not None for r in rows]
+
+
+@lru_cache(maxsize=65536)
+def _flat_colour(node: n.Node) -> tuple[float, float, float] | None:
+    """The node's linear colour if it is one colour throughout (its own, or the default over a
+    subtree without any), else None."""
+    if node.color is None and has_color(node):
+        return None
+    return tuple(_linear_color(DEFAULT if node.color is None else node.color).tolist())
 
 
 def min_pair(rows: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
