@@ -78,11 +78,9 @@ def test_example_has_its_expected_genus_components_and_volume(example):
     if resolution != body["resolution"]:  # thin parts: the case states a finer one
         mesh = sdf.mesh(node, resolution=resolution, bounds=body.get("bounds"), method="dense")
     expected = case["volume"]
-    if case.get("capped"):  # closed half a cell beyond the bounds: the same fraction of that box
+    if case.get("capped"):  # closed on the bounds' planes (sdf.mesh.caps): nothing past them
         lo, hi = np.array(body["bounds"]["min"], float), np.array(body["bounds"]["max"], float)
-        size = hi - lo
-        step = size.max() / resolution
-        expected *= np.prod(np.ceil(size / step - 1e-9) * step + step) / np.prod(size)
+        assert np.all(mesh.vertices >= lo) and np.all(mesh.vertices <= hi)
     error = mesh.volume / expected - 1
     summary = (f"{case['name']} at {resolution}: genus {mesh.genus}, {mesh.components} components, "
                f"volume {mesh.volume:.6f} against {expected:.6f} (error {error:+.3%})")

@@ -19,6 +19,7 @@ from sdf import nodes as n
 from sdf.eval.color import colors as field_colors
 from sdf.eval.gradient import normals as field_normals
 from sdf.mesh import redistance as _redistance  # noqa: F401 - registers its rules
+from sdf.mesh.caps import capped, on_bounds
 from sdf.mesh.dense import mesh_dense
 from sdf.mesh.exact import mesh_exact
 from sdf.mesh.grid import Grid, make_grid, mesh_bounds
@@ -110,18 +111,21 @@ def mesh_with(node: n.Node, settings: MeshSettings, *, progress=None, executor: 
     (0.5, True, 1.0)
     """
     grid = grid_for(node, settings)
+    lo, hi = mesh_bounds(node, settings.resolution, settings.bounds)
+    surface = capped(node, lo, hi)  # capped exactly at the bounds (SPEC 3)
 
     if settings.booleans == "exact":  # many parts: no single progress to report
-        out = mesh_exact(node, grid, lambda part: _extract(part, grid, settings, None, executor, stats))
+        out = mesh_exact(surface, grid, lambda part: _extract(part, grid, settings, None, executor, stats))
     else:
-        out = _extract(node, grid, settings, progress, executor, stats)
+        out = _extract(surface, grid, settings, progress, executor, stats)
+    out = on_bounds(out, lo, hi, grid.step)
     if on_extracted is not None:
         on_extracted()
     if settings.post_processed and len(out.faces):
         from sdf.post import postprocess  # post-processing sits on top of the mesher
 
         # An exact-boolean mesh is not the field's zero set at its crisp edges: normals from the mesh.
-        field = None if settings.booleans == "exact" else node
+        field = None if settings.booleans == "exact" else surface
         out = postprocess(out, settings.decimate, settings.smooth, node=field, eps=grid.normal_eps)
     return with_colors(out, node)
 
