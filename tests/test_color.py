@@ -4,6 +4,7 @@ pruning and sparse meshing change no colour, and every format carries them to an
 
 from __future__ import annotations
 
+import importlib
 import io
 import json
 import struct
@@ -328,3 +329,26 @@ def test_khronos_validator_accepts_coloured_gltf(painted, tmp_path):
 def test_mesh_rejects_colours_of_the_wrong_shape(painted):
     with pytest.raises(ValueError, match="colors must match vertices"):
         sdf.Mesh(painted.vertices, painted.faces, painted.normals, colors=np.zeros((3, 3)))
+
+
+def test_the_command_line_writes_3mf_from_the_output_name(tmp_path):
+    from sdf.__main__ import main
+
+    scene = tmp_path / "pair.json"
+    pair = {"type": "union", "children": [sphere(1, (-1, 0, 0), RED), sphere(1, (1, 0, 0))]}
+    scene.write_text(json.dumps(pair))
+    out = tmp_path / "pair.3mf"
+    assert main(["mesh", str(scene), "-o", str(out), "--resolution", "16"]) == 0
+    model = zipfile.ZipFile(out).read("3D/3dmodel.model").decode()
+    assert '<m:color color="#FF0000"/>' in model and '<m:color color="#D9A441"/>' in model  # and the default
+
+
+def test_redistance_meshes_its_child_without_colours(monkeypatch):
+    meshing = importlib.import_module("sdf.mesh")  # the package (sdf.mesh is also the function)
+    seen = []
+    record = lambda node, points: seen.append(node) or colors(node, points)  # noqa: E731
+    monkeypatch.setattr(meshing, "field_colors", record)
+    node = sdf.load({"type": "redistance", "resolution": 26, "child": sphere(1.1, color=RED)})
+    mesh = sdf.mesh(node, 16)
+    assert seen == [node]  # the outer mesh only, not the child's mesh inside redistance
+    np.testing.assert_allclose(mesh.colors, np.broadcast_to(rgb(RED), mesh.colors.shape))

@@ -98,11 +98,13 @@ def grid_for(node: n.Node, settings: MeshSettings) -> Grid:
 
 
 def mesh_with(node: n.Node, settings: MeshSettings, *, progress=None, executor: Executor | None = None,
-              stats: SparseStats | None = None, on_extracted: Callable[[], None] | None = None) -> Mesh:
+              stats: SparseStats | None = None, on_extracted: Callable[[], None] | None = None,
+              colors: bool = True) -> Mesh:
     """Polygonize ``node`` as ``settings`` say, then decimate and smooth (see :func:`mesh`).
 
     ``on_extracted`` is called between the extraction and the post-processing (the service
-    times the two stages apart with it).
+    times the two stages apart with it). ``colors=False`` leaves out the vertex colours (a mesh
+    made only for its geometry: redistance's).
 
     >>> from sdf.nodes import Box
     >>> full = mesh_with(Box(size=(1.0, 1.0, 1.0)), MeshSettings(resolution=24))
@@ -127,7 +129,7 @@ def mesh_with(node: n.Node, settings: MeshSettings, *, progress=None, executor: 
         # An exact-boolean mesh is not the field's zero set at its crisp edges: normals from the mesh.
         field = None if settings.booleans == "exact" else surface
         out = postprocess(out, settings.decimate, settings.smooth, node=field, eps=grid.normal_eps)
-    return with_colors(out, node)
+    return with_colors(out, node) if colors else out
 
 
 def with_colors(mesh: Mesh, node: n.Node) -> Mesh:

@@ -48,7 +48,7 @@ def surface(node: n.Redistance) -> n.TriangleMesh:
             return found
     from sdf.mesh import MeshSettings, mesh_with  # the package imports this module
 
-    mesh = mesh_with(node.child, MeshSettings(resolution=node.resolution))  # on _grid(node)
+    mesh = mesh_with(node.child, MeshSettings(resolution=node.resolution), colors=False)  # on _grid(node)
     if len(mesh.faces) == 0:
         raise ValueError("redistance: the child has no surface inside its bounds at resolution "
                          f"{node.resolution}")

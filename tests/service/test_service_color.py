@@ -76,3 +76,11 @@ def test_render_draws_the_scenes_colours(client):
     green = client.post("/v1/render", json={**body, "color": "#00ff00"})
     one = np.asarray(Image.open(io.BytesIO(green.content)).convert("RGB")).astype(int)
     assert reddish(one) == 0 and bluish(one) == 0  # an explicit colour paints the whole mesh
+
+
+def test_the_schema_accepts_hex_colours(client):
+    spec = client.get("/openapi.json").json()
+    sphere = spec["components"]["schemas"]["Sphere"]["properties"]["color"]
+    forms = sphere.get("anyOf", [])
+    assert {"pattern": "^#[0-9a-fA-F]{6}$", "type": "string"} in forms, forms
+    assert any(f.get("type") == "array" for f in forms)
