@@ -11,6 +11,7 @@ from __future__ import annotations
 import base64
 import hashlib
 import re
+import typing
 from functools import lru_cache
 from pathlib import Path
 
@@ -21,6 +22,7 @@ import sdf
 from service.assets import media_formats
 from service.catalogue import example_files
 from service.deps import ServicesDep
+from service.models import MeshRequest
 
 router = APIRouter(include_in_schema=False)
 PAGE = Path(__file__).resolve().parent.parent / "static" / "playground" / "index.html"
@@ -36,7 +38,8 @@ def page() -> tuple[str, str]:
     hashes = " ".join(f"'sha256-{base64.b64encode(hashlib.sha256(m.encode()).digest()).decode()}'"
                       for m in _INLINE.findall(html))
     policy = ("default-src 'self'; "
-              f"script-src 'self' {hashes}; style-src 'self'; img-src 'self' data: blob:; connect-src 'self'; "
+              f"script-src 'self' 'wasm-unsafe-eval' {hashes}; style-src 'self'; img-src 'self' data: blob:; "
+              "connect-src 'self'; "  # wasm: three.js's MeshoptDecoder compiles its WebAssembly decoder
               "worker-src 'self' blob:; object-src 'none'; base-uri 'self'; form-action 'self'; "
               "frame-ancestors 'self'")
     return html, policy
@@ -47,6 +50,21 @@ async def playground():
     html, policy = page()
     return HTMLResponse(html, headers={"Content-Security-Policy": policy, "Cache-Control": "no-cache",
                                        "X-Content-Type-Options": "nosniff", "Referrer-Policy": "no-referrer"})
+
+
+@lru_cache(maxsize=1)
+def mesh_choices() -> dict:
+    """Every /v1/mesh option with a fixed set of values (but the format): its values and default.
+
+    >>> mesh_choices()["compression"]
+    {'choices': ['none', 'quantize', 'meshopt', 'draco'], 'default': 'none'}
+    """
+    out = {}
+    for name, field in MeshRequest.model_fields.items():
+        choices = typing.get_args(field.annotation)
+        if name != "format" and choices and all(isinstance(c, str) for c in choices):
+            out[name] = {"choices": list(choices), "default": field.default}
+    return out
 
 
 @router.get("/playground/config.json")
@@ -64,6 +82,7 @@ async def config(svc: ServicesDep):
         "job_resolution": settings.playground_job_resolution,
         "api_key_required": settings.api_key is not None,
         "formats": list(sdf.EXPORTERS),
+        "mesh_options": mesh_choices(),  # the page's selects: booleans, compression (extractor, …)
         "asset_media_types": media_formats(),  # what a mesh file may be uploaded as (POST /v1/assets)
         "max_asset_bytes": settings.max_asset_bytes,
         "default_example": DEFAULT_EXAMPLE if DEFAULT_EXAMPLE in files else next(iter(files), None),

@@ -17,7 +17,9 @@ def test_page_csp_allows_only_its_own_import_map(client):
     r = client.get("/")
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
     policy = r.headers["content-security-policy"]
-    assert "default-src 'self'" in policy and "connect-src 'self'" in policy and "unsafe" not in policy
+    assert "default-src 'self'" in policy and "connect-src 'self'" in policy
+    # no inline code or eval; only WebAssembly compiling (three.js's MeshoptDecoder: 'wasm-unsafe-eval')
+    assert "unsafe" not in policy.replace("'wasm-unsafe-eval'", "")
     inline = re.findall(r'<script type="importmap">(.*?)</script>', r.text, re.S)
     assert len(inline) == 1
     digest = base64.b64encode(hashlib.sha256(inline[0].encode()).digest()).decode()

@@ -65,6 +65,11 @@ async function asFile(response) {
   };
 }
 
+// GET /v1/nodes with the API key: the catalogue's JSON text.
+export async function catalogue() {
+  return (await call("/v1/nodes", { headers: headers(false) })).text();
+}
+
 export async function config() {
   return (await call("/playground/config.json", { headers: headers(false) })).json();
 }

@@ -32,7 +32,10 @@ export class Editor {
     source.addEventListener("keydown", (e) => {
       if (e.key === "Tab") {
         e.preventDefault();
-        source.setRangeText("  ", source.selectionStart, source.selectionEnd, "end");
+        // through the browser's editing commands, so that Ctrl+Z takes it back like typing
+        if (!document.execCommand("insertText", false, "  ")) {
+          source.setRangeText("  ", source.selectionStart, source.selectionEnd, "end");
+        }
         this.refresh();
       }
     });
@@ -43,6 +46,18 @@ export class Editor {
   set text(value) {
     this.source.value = value;
     this.source.scrollTop = 0;
+    this.refresh();
+  }
+
+  // Replaces the whole text as one edit that the browser's undo (Ctrl+Z) takes back: a gallery
+  // click or an uploaded mesh never throws the user's edits away for good.
+  replace(value) {
+    const s = this.source;
+    s.focus({ preventScroll: true });
+    s.select();
+    if (!document.execCommand("insertText", false, value) || s.value !== value) s.value = value;
+    s.setSelectionRange(0, 0);
+    s.scrollTop = 0;
     this.refresh();
   }
 

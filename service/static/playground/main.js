@@ -1,10 +1,16 @@
 // The playground's wiring: gallery -> editor -> /v1/mesh (or /v1/jobs past a resolution) ->
 // viewer and stats; download buttons; the API key field; mesh files (button or drop) -> /v1/assets. The page's state is mirrored on
 // <body data-state="busy|done|error" data-results="n"> so that people and tests can tell.
+// The view asks for meshopt-compressed GLB; the mesh options are controls; the text, resolution
+// and options live in the URL fragment (link.js), so a reload or a copied link reopens them.
 
 import * as api from "./api.js";
 import { Editor, pretty } from "./editor.js";
+import * as link from "./link.js";
 import { Viewer } from "./viewer.js";
+
+const VIEW_COMPRESSION = "meshopt"; // what the view downloads: about 8x smaller than plain GLB
+const GLTF = new Set(["glb", "gltf"]);
 
 const $ = (id) => document.getElementById(id);
 const AUTO_DELAY_MS = 500;
@@ -15,7 +21,6 @@ const viewer = new Viewer($("canvas"));
 let cfg = null;
 let running = null; // AbortController of the request in flight
 let results = 0;
-let example = "scene";
 let frameNext = true;
 let timer = null;
 
@@ -39,15 +44,61 @@ function setResolution(value) {
   $("path-note").title = `at resolution ${cfg.job_resolution} or more the mesh is made by POST /v1/jobs`;
 }
 
-function body(format) {
+// The option controls that differ from their defaults, as request keys (they override the text's).
+function options() {
+  const out = {};
+  if ($("opt-booleans").value !== "field") out.booleans = $("opt-booleans").value;
+  const decimate = $("opt-decimate").value.trim();
+  if (decimate !== "") out.decimate = Number(decimate);
+  const smooth = $("opt-smooth").value.trim();
+  if (smooth !== "") out.smooth = Math.round(Number(smooth));
+  const extractor = cfg.mesh_options?.extractor;
+  if (extractor && $("opt-extractor").value !== extractor.default) out.extractor = $("opt-extractor").value;
+  return out;
+}
+
+function body(format, compression = "none") {
   const request = editor.request();
   if (!request) return null;
-  return { ...request, resolution: resolution(), format };
+  const out = { ...request, ...options(), resolution: resolution(), format };
+  if (GLTF.has(format) && compression !== "none") out.compression = compression;
+  return out;
+}
+
+// What a link to this page keeps: the text as typed, the resolution, every control.
+function linkState() {
+  const controls = {};
+  for (const id of ["opt-booleans", "opt-decimate", "opt-smooth", "opt-extractor", "opt-compression", "shading"]) {
+    controls[id] = $(id).value;
+  }
+  return { text: editor.text, resolution: resolution(), controls };
+}
+
+function applyLinkState(state) {
+  editor.text = state.text;
+  setResolution(Number(state.resolution) || cfg.start_resolution);
+  for (const [id, value] of Object.entries(state.controls || {})) {
+    const control = $(id);
+    if (control && (control.tagName !== "SELECT" || [...control.options].some((o) => o.value === value))) {
+      control.value = value;
+    }
+  }
+  viewer.setShading($("shading").value);
+}
+
+function saveLink() {
+  link.save(linkState()).catch(() => {}); // a browser without CompressionStream keeps no link
+}
+
+// The file's name: the scene root's "name", else "scene" (never a gallery entry edited away).
+function fileName(format) {
+  const name = String(editor.request()?.scene?.name || "scene").replace(/[^\w.-]+/g, "_").slice(0, 80) || "scene";
+  return `${name}.${format}`;
 }
 
 // The file for `format`, through /v1/mesh or (long work) /v1/jobs with the progress bar.
-async function fetchMesh(format, signal) {
-  const request = body(format);
+async function fetchMesh(format, signal, compression = "none") {
+  const request = body(format, compression);
   if (request.resolution < cfg.job_resolution) return api.mesh(request, { signal });
   $("job").hidden = false;
   $("progress").value = 0;
@@ -78,6 +129,10 @@ function showProblem(err) {
   setState("error", `${err.status} ${problem.title || ""}: ${problem.detail || ""}`);
 }
 
+function markStale() {
+  viewer.stale = document.body.dataset.results > 0; // nothing shown yet: nothing to call stale
+}
+
 function showStats(file, started) {
   $("vertices").textContent = file.vertices.toLocaleString("en");
   $("triangles").textContent = file.triangles.toLocaleString("en");
@@ -93,14 +148,17 @@ function showStats(file, started) {
 
 async function run() {
   clearTimeout(timer);
+  saveLink();
   if (!editor.refresh()) {
     if (document.activeElement !== $("source")) editor.reveal(); // never jump while the user types
     setState("error", "the JSON does not parse: see the marked line");
+    markStale();
     return;
   }
   if (!editor.request()?.scene) {
     editor.show([{ pointer: "/scene", message: "the request needs a \"scene\" (or write a bare node with a \"type\")" }]);
     setState("error", "no scene");
+    markStale();
     return;
   }
   running?.abort(); // a superseded mesh request is dropped (the server frees its worker), a job deleted
@@ -109,9 +167,11 @@ async function run() {
   const started = performance.now();
   setState("busy", "meshing…");
   try {
-    const file = await fetchMesh("glb", controller.signal);
+    const file = await fetchMesh("glb", controller.signal, VIEW_COMPRESSION);
     if (controller.signal.aborted) return;
     await viewer.show(file.bytes, { frame: frameNext });
+    viewer.stale = false;
+    $("shading").disabled = !viewer.hasColors;
     frameNext = false;
     editor.show([]);
     showStats(file, started);
@@ -121,6 +181,7 @@ async function run() {
   } catch (err) {
     if (controller.signal.aborted) return;
     showProblem(err);
+    markStale();
   } finally {
     if (running === controller) running = null;
   }
@@ -130,11 +191,11 @@ async function download(format, button) {
   if (!editor.refresh() || !editor.request()?.scene) return;
   button.disabled = true;
   try {
-    const file = await fetchMesh(format, undefined);
+    const file = await fetchMesh(format, undefined, $("opt-compression").value);
     const url = URL.createObjectURL(new Blob([file.bytes], { type: file.type }));
     const a = document.createElement("a");
     a.href = url;
-    a.download = `${example}.${format}`;
+    a.download = fileName(format);
     document.body.append(a);
     a.click();
     a.remove();
@@ -147,11 +208,10 @@ async function download(format, button) {
 }
 
 function load(entry) {
-  example = entry.name;
   const { resolution: res, ...request } = entry.request;
   const keys = Object.keys(request);
   const doc = keys.length === 1 && keys[0] === "scene" ? request.scene : request;
-  editor.text = pretty(doc);
+  editor.replace(pretty(doc)); // undoable: Ctrl+Z in the editor brings the edits back
   setResolution(res ?? cfg.start_resolution);
   for (const b of $("gallery").children) b.classList.toggle("current", b.dataset.name === entry.name);
   frameNext = true;
@@ -193,11 +253,10 @@ async function uploadMesh(file) {
     const scene = { type: "union", children: [current.scene, node] };
     doc = editor.parsed.prefix ? scene : { ...current, scene };
   }
-  editor.text = pretty(doc);
+  editor.replace(pretty(doc));
   $("asset-note").textContent = `${file.name}: ${asset.triangles.toLocaleString("en")} triangles, ` +
     (asset.closed ? `closed, volume ${asset.volume.toPrecision(4)}`
       : "open (its inside: where the winding number is above ½)");
-  example = file.name.replace(/\.[^.]*$/, "") || "mesh";
   for (const b of $("gallery").children) b.classList.remove("current");
   frameNext = true;
   run();
@@ -237,8 +296,39 @@ function acceptDrops() {
   });
 }
 
+// The selects' choices from the server (config.json's mesh_options): booleans, compression and,
+// where the server has it, extractor.
+function fillOptions() {
+  const choices = cfg.mesh_options || {};
+  for (const [name, id] of [["booleans", "opt-booleans"], ["compression", "opt-compression"], ["extractor", "opt-extractor"]]) {
+    const option = choices[name];
+    if (!option) continue;
+    $(id).replaceChildren(...option.choices.map((value) => new Option(value, value, false, value === option.default)));
+  }
+  $("opt-extractor-box").hidden = !choices.extractor;
+}
+
+// The catalogue with the API key: fetched with the key's header and shown as a JSON document
+// (a plain link cannot send the header, and the server answers it 401).
+async function openCatalogue(e) {
+  if (!api.apiKey.get()) return; // no key: the plain link works
+  e.preventDefault();
+  const tab = window.open("", "_blank");
+  try {
+    const text = await api.catalogue();
+    const url = URL.createObjectURL(new Blob([text], { type: "application/json" }));
+    if (tab) tab.location.href = url;
+    else location.href = url;
+    setTimeout(() => URL.revokeObjectURL(url), 60_000);
+  } catch (err) {
+    tab?.close();
+    showProblem(err);
+  }
+}
+
 function schedule() {
   clearTimeout(timer);
+  saveLink(); // every keystroke is in the link: a reload keeps it even before it is meshed
   if ($("auto").checked) timer = setTimeout(run, AUTO_DELAY_MS);
 }
 
@@ -277,8 +367,19 @@ async function start() {
   $("resolution-range").addEventListener("change", run);
   $("resolution").addEventListener("change", () => { setResolution(resolution()); run(); });
   $("wireframe").addEventListener("change", () => { viewer.wireframe = $("wireframe").checked; });
+  $("shading").addEventListener("change", () => { viewer.setShading($("shading").value); saveLink(); });
+  fillOptions();
+  for (const id of ["opt-booleans", "opt-decimate", "opt-smooth", "opt-extractor"]) $(id).addEventListener("change", run);
+  $("opt-compression").addEventListener("change", saveLink);
+  $("nodes-link").addEventListener("click", openCatalogue);
   $("reset-view").addEventListener("click", () => viewer.frame());
   acceptDrops();
+  const saved = await link.decode(location.hash);
+  if (saved) {
+    applyLinkState(saved);
+    run();
+    return;
+  }
   const first = cfg.examples.find((e) => e.name === cfg.default_example) || cfg.examples[0];
   if (first) load(first);
   else {
