@@ -157,6 +157,36 @@ def bounded_trees(max_leaves: int = 5, leaves=bounded_primitives, warps: bool = 
     return st.recursive(leaves, lambda c: _extend(c, warps, any_repeat), max_leaves=max_leaves)
 
 
+@st.composite
+def long_skeleton(draw, kernels=kernel):
+    """A skeleton of many segments (curves sampled into tens to hundreds), so that its segment
+    index (sdf.eval.segments) is what evaluates it; radius constant or varying."""
+    shape = draw(st.sampled_from(["polyline", "bezier", "catmull_rom"]))
+    count = draw(st.integers(3, 7)) if shape == "bezier" else draw(st.integers(9, 24))
+    points = draw(st.lists(vec, min_size=count, max_size=count))
+    radius = draw(st.one_of(st.floats(0.05, 0.3).map(lambda r: round(r, 4)),
+                            st.lists(st.floats(0.05, 0.3).map(lambda r: round(r, 4)),
+                                     min_size=count, max_size=count)))
+    return {"type": "skeleton", "shape": shape, "points": points, "radius": radius,
+            "kernel": draw(kernels), "falloff": draw(st.floats(1.5, 3.0)),
+            "weight": draw(st.sampled_from([1.0, 1.0, 0.7, -0.5]))}
+
+
+# Skeletons and blends of every kind: short and long skeletons of every shape and kernel, blends
+# of them (with other primitives), under booleans and warps.
+skeletal_leaves = st.one_of(long_skeleton(), long_skeleton(), skeleton())
+skeletal_blends = st.builds(
+    lambda c, iso, k, reach: {"type": "blend", "children": c, "iso": iso, "kernel": k, "reach": reach},
+    st.lists(st.one_of(long_skeleton(), skeleton(), skeleton(), exact_primitives), min_size=1, max_size=6),
+    st.floats(0.2, 0.8), kernel, st.floats(0.1, 0.5))
+
+
+def skeletal_trees(max_leaves: int = 3):
+    """Random bounded scenes whose leaves are skeletons and blends of skeletons."""
+    return st.recursive(st.one_of(skeletal_leaves, skeletal_blends), lambda c: _extend(c, warps=False),
+                        max_leaves=max_leaves)
+
+
 # Pydantic-free garbage: the JSON-ish values a client could send.
 json_values = st.recursive(
     st.one_of(st.none(), st.booleans(), st.integers(), st.floats(), st.text(max_size=12)),

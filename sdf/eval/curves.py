@@ -1,13 +1,33 @@
-"""Skeleton curves sampled into the dense polylines that the evaluators use.
+"""Skeleton curves sampled into the polylines that the evaluators use.
 
 Bézier curves use every control point (degree n − 1); Catmull-Rom curves pass through every point
 (uniform parametrisation, ends extended by reflection). Radii follow the same parameter: Bézier
 blending for Bézier curves (so they stay within the given radii), linear per span otherwise.
+
+Sampling is uniform in the parameter, as few samples as keep the chord error within
+``CURVE_TOLERANCE`` × the thinnest radius: a chord of a C² curve over a parameter step Δt strays
+at most Δt²/8 · max|c''| from the curve, and max|c''| is bounded by the second differences of the
+control points (a Bézier curve's second derivative lies in the hull of n(n − 1)·Δ²Pᵢ; a
+Catmull-Rom span's is linear in t, so largest at an end). The same bound on the radius's second
+derivative is added, so the sampled polyline lies within that tolerance of the curve (Hausdorff)
+and its field within it of the exact curve's (plus the radius slope times it). The count is
+capped at ``SAMPLES_PER_SPAN`` per span (what every curve used before); only then may the error
+exceed the tolerance.
 """
+
+import math
 
 import numpy as np
 
-SAMPLES_PER_SPAN = 48
+SAMPLES_PER_SPAN = 48  # the most samples per control span
+CURVE_TOLERANCE = 8e-4  # chord error allowed, as a fraction of the thinnest radius
+
+
+def _steps(second_derivative: float, tolerance: float, cap: int) -> int:
+    """Uniform steps over a unit parameter range so that Δt²/8 · |c''| ≤ tolerance (at most cap)."""
+    if second_derivative <= 0:
+        return 1
+    return max(1, min(cap, math.ceil(math.sqrt(second_derivative / (8.0 * tolerance)))))
 
 
 def _bezier(control: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -19,13 +39,23 @@ def _bezier(control: np.ndarray, t: np.ndarray) -> np.ndarray:
     return pts[:, 0]
 
 
-def _catmull_rom(points: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _bezier_steps(points: np.ndarray, radii: np.ndarray, tolerance: float) -> int:
+    degree = len(points) - 1
+    second = np.diff(points, 2, axis=0)
+    bound = degree * (degree - 1) * (float(np.linalg.norm(second, axis=1).max())
+                                     + float(np.abs(np.diff(radii, 2)).max()))
+    return _steps(bound, tolerance, SAMPLES_PER_SPAN * degree)
+
+
+def _catmull_rom(points: np.ndarray, radii: np.ndarray, tolerance: float):
     ext = np.vstack([2 * points[0] - points[1], points, 2 * points[-1] - points[-2]])
-    t = np.linspace(0.0, 1.0, SAMPLES_PER_SPAN, endpoint=False)[:, None]
-    t2, t3 = t * t, t * t * t
     out, out_r = [], []
     for i in range(len(points) - 1):
         p0, p1, p2, p3 = ext[i : i + 4]
+        a, b = 2 * p0 - 5 * p1 + 4 * p2 - p3, -p0 + 3 * p1 - 3 * p2 + p3  # c''(t) = a + 3b·t
+        bound = max(float(np.linalg.norm(a)), float(np.linalg.norm(a + 3 * b)))
+        t = np.linspace(0.0, 1.0, _steps(bound, tolerance, SAMPLES_PER_SPAN), endpoint=False)[:, None]
+        t2, t3 = t * t, t * t * t
         out.append(
             0.5 * ((2 * p1) + (-p0 + p2) * t + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t2
                    + (-p0 + 3 * p1 - 3 * p2 + p3) * t3)
@@ -40,13 +70,14 @@ def sample_skeleton(shape: str, points, radius) -> tuple[np.ndarray, np.ndarray]
     """The evaluated polyline (P, 3) and the radius at each of its points (P,)."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     radii = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(pts),)).copy()
+    tolerance = CURVE_TOLERANCE * float(radii.min())
     if shape == "bezier" and len(pts) > 2:
-        t = np.linspace(0.0, 1.0, SAMPLES_PER_SPAN * (len(pts) - 1) + 1)
+        t = np.linspace(0.0, 1.0, _bezier_steps(pts, radii, tolerance) + 1)
         line = _bezier(pts, t)
         line_r = _bezier(radii[:, None], t)[:, 0]
         return line, line_r
     if shape == "catmull_rom" and len(pts) > 2:
-        return _catmull_rom(pts, radii)
+        return _catmull_rom(pts, radii, tolerance)
     return pts, radii
 
 
@@ -59,61 +90,3 @@ def radius_slope(polyline: np.ndarray, radii: np.ndarray) -> float:
     with np.errstate(divide="ignore", invalid="ignore"):
         slope = np.where(lengths > 0, dr / np.maximum(lengths, 1e-300), 0.0)
     return float(slope.max())
-
-
-def _segment_measures(polyline: np.ndarray, radii: np.ndarray, points: np.ndarray):
-    """Yields, per segment, the distance from each point (N, 3) and the radius at its closest point."""
-    dtype = points.dtype
-    line = polyline.astype(dtype, copy=False)
-    rad = radii.astype(dtype, copy=False)
-    if len(line) == 1:
-        yield np.sqrt(np.sum((points - line[0]) ** 2, axis=1)), rad[0]
-        return
-    for a, b, ra, rb in zip(line[:-1], line[1:], rad[:-1], rad[1:]):
-        ba = b - a
-        length2 = float(ba @ ba)
-        pa = points - a
-        if length2 > 0:
-            h = np.clip((pa @ ba) / dtype.type(length2), 0.0, 1.0)
-        else:
-            h = np.zeros(len(points), dtype)
-        d = pa - h[:, None] * ba
-        yield np.sqrt(np.einsum("ij,ij->i", d, d)), ra + (rb - ra) * h
-
-
-def skeleton_distance(polyline: np.ndarray, radii: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """min over segments of (distance − radius at the closest point): the thick skeleton's field.
-
-    The minimum is over the whole polyline, so a thick polyline has no bulge at its joints; with
-    varying radii every segment keeps its own thickness (a thin segment never eats a thick one)
-    and the field stays continuous, with slope at most 1 + the radius slope.
-    """
-    best = np.full(len(points), np.inf, points.dtype)
-    for distance, radius in _segment_measures(polyline, radii, points):
-        best = np.minimum(best, distance - radius)
-    return best
-
-
-def skeleton_ratio(polyline: np.ndarray, radii: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """min over segments of distance / radius: 1 exactly on the thick skeleton's surface.
-
-    {ratio ≤ 1} is the same solid as {skeleton_distance ≤ 0}; kernels of a blend take this ratio.
-    """
-    best = np.full(len(points), np.inf, points.dtype)
-    for distance, radius in _segment_measures(polyline, radii, points):
-        best = np.minimum(best, distance / radius)
-    return best
-
-
-def closest_distance(polyline: np.ndarray, radii: np.ndarray, points: np.ndarray):
-    """Distance from each point (N, 3) to the whole polyline, and the radius at the closest point.
-
-    For bounds over boxes: min over segments of (d − r) lies in [d − max r, d − min r].
-    """
-    best_d = np.full(len(points), np.inf, points.dtype)
-    best_r = np.empty(len(points), points.dtype)
-    for distance, radius in _segment_measures(polyline, radii, points):
-        closer = distance < best_d
-        best_d = np.where(closer, distance, best_d)
-        best_r = np.where(closer, radius, best_r)
-    return best_d, best_r

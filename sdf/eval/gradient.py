@@ -4,8 +4,9 @@ of the subtree otherwise.
 ``value_gradient(node, p, eps)`` returns the field and its gradient in one pass. Booleans pass
 the gradient of the child that wins at each point (for a smooth one, the blend of the two
 smallest), so a union of 200 capsules costs about one capsule's gradient per point instead of
-six evaluations of the whole union. Subtrees without an analytic rule (warps that bend space,
-skeletons, blends, …) fall back to central differences with step ``eps``.
+six evaluations of the whole union; a skeleton takes the gradient of its closest segment.
+Subtrees without an analytic rule (warps that bend space, blends, …) fall back to central
+differences with step ``eps``.
 
 Every rule is elementwise in the winning child, so a pruned tree (sdf.prune) gives the same
 gradient, bit for bit, as the whole tree: sparse normals equal dense normals.
@@ -31,6 +32,7 @@ from sdf.eval.point import (
     lattice_trig,
     reduce_min,
 )
+from sdf.eval.segments import skeleton_gradient
 from sdf.nodes.graded import is_graded
 from sdf.nodes.lattices import LATTICE_GRADIENT
 from sdf.nodes.warps import AXIS_INDEX
@@ -157,6 +159,11 @@ def _batched_gradient(children: tuple[n.Node, ...], rows: np.ndarray, p: np.ndar
 @_vg.register
 def _sphere_or_capsule(node: n.Sphere | n.Capsule, p, eps):
     return field(node, p), _batched_gradient((node,), np.zeros(len(p), dtype=np.int64), p)
+
+
+@_vg.register
+def _skeleton(node: n.Skeleton, p, eps):
+    return skeleton_gradient(node, p)
 
 
 @_vg.register

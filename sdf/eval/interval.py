@@ -16,7 +16,6 @@ import numpy as np
 
 from sdf import nodes as n
 from sdf.eval.batch import BATCH_EVALUATORS, batched_values
-from sdf.eval.curves import closest_distance
 from sdf.eval.kernels import kernel_value
 from sdf.eval.point import (
     LATTICE_G_ERROR,
@@ -26,6 +25,7 @@ from sdf.eval.point import (
     lattice_function,
     superellipsoid_gauge,
 )
+from sdf.eval.segments import skeleton_minimum
 from sdf.nodes.graded import is_graded
 from sdf.nodes.lattices import LATTICE_GRADIENT
 from sdf.nodes.warps import AXIS_INDEX, TAPER_MIN_SCALE, repeat_cell, repeat_range
@@ -144,15 +144,20 @@ def _superellipsoid(node: n.Superellipsoid, center, half):
 
 
 def _skeleton_distance(node: n.Skeleton, center, half) -> tuple[Interval, np.ndarray]:
-    distance, _ = closest_distance(node.polyline, node.radii, center)
+    distance = skeleton_minimum(node, center, "distance")
     reach = np.sqrt(np.einsum("ij,ij->i", half, half))  # distance to a set is 1-Lipschitz
     return (np.maximum(distance - reach, 0.0), distance + reach), reach
 
 
 @_interval.register
 def _skeleton(node: n.Skeleton, center, half):
-    (d_lo, d_hi), _ = _skeleton_distance(node, center, half)
-    return d_lo - float(node.radii.max()), d_hi - float(node.radii.min())
+    if float(node.radii.min()) == float(node.radii.max()):
+        (d_lo, d_hi), _ = _skeleton_distance(node, center, half)
+        return d_lo - float(node.radii.max()), d_hi - float(node.radii.min())
+    # a varying radius: the field at the centre ± its slope bound (1 + radius slope) × reach
+    reach = np.sqrt(np.einsum("ij,ij->i", half, half))
+    value, slope = skeleton_minimum(node, center, "field"), 1.0 + node.radius_slope
+    return value - slope * reach, value + slope * reach
 
 
 def potential_interval(child: n.Node, center, half, blend: n.Blend) -> Interval:

@@ -16,8 +16,8 @@ import numpy as np
 
 from sdf import nodes as n
 from sdf.eval.batch import batched_values, capsules, spheres
-from sdf.eval.curves import skeleton_distance, skeleton_ratio
 from sdf.eval.kernels import kernel_value
+from sdf.eval.segments import skeleton_minimum
 from sdf.nodes.graded import is_graded
 from sdf.nodes.lattices import LATTICE_GRADIENT
 from sdf.nodes.warps import AXIS_INDEX, repeat_cell, repeat_range, taper_scale
@@ -272,13 +272,13 @@ def graded_lattice(node: n.Lattice, p, period, thickness, offset):
 
 @field.register
 def _skeleton(node: n.Skeleton, p):
-    return skeleton_distance(node.polyline, node.radii, p)
+    return skeleton_minimum(node, p, "field")
 
 
 def potential(child: n.Node, p: np.ndarray, blend: n.Blend) -> np.ndarray:
     """The child's potential in ``blend``: its kernel, scaled so that it alone keeps its surface."""
     if isinstance(child, n.Skeleton):
-        u = skeleton_ratio(child.polyline, child.radii, p) / child.falloff
+        u = skeleton_minimum(child, p, "ratio") / child.falloff
         level = blend.iso / float(kernel_value(child.kernel, np.float64(1.0 / child.falloff)))
         return (child.weight * level) * kernel_value(child.kernel, u)
     u = (field(child, p) + blend.reach) / (2.0 * blend.reach)
