@@ -61,6 +61,7 @@ def test_config_lists_the_examples_and_the_limits(client):
     stems = sorted(p.stem for p in (ROOT / "openapi" / "examples").glob("*.json"))
     assert [e["name"] for e in config["examples"]] == stems
     assert all("scene" in e["request"] and "format" not in e["request"] for e in config["examples"])
-    assert config["max_resolution"] == 64 and config["formats"] == ["glb", "gltf", "obj", "stl", "ply", "off"]
+    assert config["max_resolution"] == 64
+    assert config["formats"] == ["glb", "gltf", "obj", "stl", "ply", "off", "3mf"]
     assert config["default_example"] in stems and config["api_key_required"] is False
     assert config["start_resolution"] <= config["max_resolution"]
