@@ -24,7 +24,7 @@ ALLOWED = {
     "sdf.eval": {"sdf.nodes", "sdf.errors"},
     "sdf.scene": {"sdf.nodes", "sdf.errors", "sdf.eval"},
     "sdf.mesh": {"sdf.nodes", "sdf.errors", "sdf.eval"},
-    "sdf.io": {"sdf.mesh"},
+    "sdf.io": {"sdf.nodes", "sdf.errors", "sdf.eval", "sdf.mesh"},  # trace.py draws the field itself
     "sdf.verify": {"sdf.nodes", "sdf.errors", "sdf.eval", "sdf.mesh"},
     "sdf.post": {"sdf.eval", "sdf.mesh"},
 }
