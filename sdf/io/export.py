@@ -22,7 +22,6 @@ from collections.abc import Callable
 
 import numpy as np
 
-from sdf.eval.color import srgb_to_linear
 from sdf.io.gltf_compress import COMPRESSIONS, compress
 from sdf.io.threemf import MEDIA_TYPE as THREEMF_MEDIA_TYPE
 from sdf.io.threemf import export_3mf
@@ -82,7 +81,7 @@ def _gltf_parts(mesh: Mesh) -> tuple[dict, bytes]:
     blobs = [positions.tobytes(), normals.tobytes(), indices.tobytes()]
     targets = [_ARRAY_BUFFER, _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER]
     if mesh.colors is not None:  # COLOR_0 in linear light, as glTF requires: view and accessor 3
-        blobs.append(srgb_to_linear(mesh.colors).astype(np.float32).tobytes())
+        blobs.append(mesh.linear_colors.tobytes())
         targets.append(_ARRAY_BUFFER)
     views, offset = [], 0
     for blob, target in zip(blobs, targets):

@@ -23,6 +23,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from sdf.eval.color import srgb_to_linear
+
 __all__ = ["Mesh"]
 
 
@@ -122,6 +124,11 @@ class Mesh:
         from sdf.io.export import export
 
         return export(self, fmt, compression)
+
+    @cached_property
+    def linear_colors(self) -> np.ndarray | None:
+        """The vertex colours in linear light (glTF's ``COLOR_0``), float32, or None."""
+        return None if self.colors is None else srgb_to_linear(self.colors).astype(np.float32)
 
     # -- measures ---------------------------------------------------------
 
