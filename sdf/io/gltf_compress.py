@@ -53,7 +53,7 @@ def _geometry(doc: dict, binary: bytes) -> tuple[dict[str, np.ndarray], np.ndarr
     (primitive,) = doc["meshes"][0]["primitives"]
     attributes = {name: _read(doc, binary, i) for name, i in primitive["attributes"].items()}
     accessors = {name: doc["accessors"][i] for name, i in primitive["attributes"].items()}
-    indices = _read(doc, binary, primitive["indices"]).ravel().astype(np.uint32)
+    indices = _read(doc, binary, primitive["indices"]).ravel().astype(np.uint32, copy=False)
     return attributes, indices, accessors
 
 
@@ -68,9 +68,13 @@ def _reorder(attributes: dict[str, np.ndarray], indices: np.ndarray) -> tuple[di
     used = meshoptimizer.optimize_vertex_fetch_remap(remap, cached, len(cached), count)
     keep = remap != np.uint32(0xFFFFFFFF)  # vertices no triangle uses are dropped
     reordered = {}
+    every = bool(keep.all())  # a welded mesh uses every vertex: no mask to apply
     for name, values in attributes.items():
         out = np.empty((used,) + values.shape[1:], values.dtype)
-        out[remap[keep]] = values[keep]
+        if every:
+            out[remap] = values
+        else:
+            out[remap[keep]] = values[keep]
         reordered[name] = out
     return reordered, remap[cached]
 
@@ -120,13 +124,15 @@ def _quantized(attributes: dict[str, np.ndarray], accessors: dict[str, dict], fi
                "type": accessors[name]["type"]}
         if accessors[name].get("normalized"):
             acc["normalized"] = True
-        if name == "POSITION":
-            lo = values.min(axis=0).astype(np.float64)
-            extent = float((values.max(axis=0) - lo).max())
+        if name == "POSITION":  # the plain accessor's min and max are the values': no pass over them
+            lo = np.array(accessors[name]["min"], np.float64)
+            hi = np.array(accessors[name]["max"], np.float64)
+            extent = float((hi - lo).max())
             step = extent / (2 ** POSITION_BITS - 1) if extent > 0 else 1.0
-            q = np.rint((values - lo) / step).astype(np.uint16)
+            q = np.rint((values - lo.astype(np.float32)) * np.float32(1 / step)).astype(np.uint16)
             node = {"translation": lo.tolist(), "scale": [step] * 3}
-            acc.update(componentType=_UNSIGNED_SHORT, min=q.min(axis=0).tolist(), max=q.max(axis=0).tolist())
+            acc.update(componentType=_UNSIGNED_SHORT,  # per column: a strided axis-0 reduction is ~20x slower
+                       min=[int(q[:, k].min()) for k in range(3)], max=[int(q[:, k].max()) for k in range(3)])
         elif name == "NORMAL" and acc["componentType"] == _FLOAT and filtered:
             q = octahedral(values)
             acc.update(componentType=_BYTE, normalized=True)
