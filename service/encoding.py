@@ -8,6 +8,7 @@ gzip answer has its own ETag (``"<tag>-gzip"``, RFC 9110 §8.8.3: one per repres
 
 from __future__ import annotations
 
+import asyncio
 import gzip
 import os
 from functools import lru_cache
@@ -18,6 +19,7 @@ from starlette.staticfiles import StaticFiles
 
 LEVEL = 6  # zlib's default: for an OBJ about 4x smaller; level 9 gains ~2 % for twice the time
 MIN_BYTES = 1024  # below a packet or so, gzip's header and the client's inflating cost more than they save
+THREAD_BYTES = 64 * 1024  # past this (~2 ms of zlib) the compressing moves off the event loop
 TEXT_TYPES = frozenset({"model/obj", "model/x-off", "model/gltf+json", "application/json",
                         "application/problem+json", "application/javascript", "text/javascript",
                         "text/css", "text/html", "text/plain", "image/svg+xml"})
@@ -68,13 +70,16 @@ def _add_vary(headers) -> None:
         headers["vary"] = f"{vary}, Accept-Encoding" if vary else "Accept-Encoding"
 
 
-def gzipped(accept_encoding: str | None, response: Response, level: int = LEVEL) -> Response:
-    """``response`` (a complete body) gzip-encoded when it is text and the client accepts gzip.
+async def gzipped(accept_encoding: str | None, response: Response, level: int = LEVEL) -> Response:
+    """``response`` (a complete body) gzip-encoded when it is text and the client accepts gzip;
+    a big body is compressed on a thread (a 2 MB OBJ takes ~50 ms: the event loop never waits).
 
-    >>> r = gzipped("gzip", Response(b"v 0 0 0\\n" * 500, media_type="model/obj", headers={"ETag": '"k"'}))
+    >>> import asyncio
+    >>> obj = Response(b"v 0 0 0\\n" * 500, media_type="model/obj", headers={"ETag": '"k"'})
+    >>> r = asyncio.run(gzipped("gzip", obj))
     >>> r.headers["content-encoding"], r.headers["etag"], r.headers["vary"], len(r.body) < 100
     ('gzip', '"k-gzip"', 'Accept-Encoding', True)
-    >>> gzipped(None, Response(b"x" * 5000, media_type="model/obj")).headers["vary"]
+    >>> asyncio.run(gzipped(None, Response(b"x" * 5000, media_type="model/obj"))).headers["vary"]
     'Accept-Encoding'
     """
     if not compressible(response.media_type or response.headers.get("content-type")):
@@ -83,7 +88,10 @@ def gzipped(accept_encoding: str | None, response: Response, level: int = LEVEL)
     if (not accepts_gzip(accept_encoding) or len(response.body) < MIN_BYTES
             or "content-encoding" in response.headers):
         return response
-    response.body = gzip.compress(response.body, level, mtime=0)
+    if len(response.body) > THREAD_BYTES:
+        response.body = await asyncio.to_thread(gzip.compress, response.body, level, mtime=0)
+    else:
+        response.body = gzip.compress(response.body, level, mtime=0)
     response.headers["content-length"] = str(len(response.body))
     response.headers["content-encoding"] = "gzip"
     if "etag" in response.headers:
@@ -115,6 +123,6 @@ class GzipStaticFiles(StaticFiles):
         if etag and etag in {t.strip().removeprefix("W/") for t in
                              request_headers.get("if-none-match", "").split(",")}:
             return Response(status_code=304, headers={"etag": etag, "vary": headers["vary"]})
-        body = _gzip_file(response.path, stat.st_mtime_ns, stat.st_size)
+        body = await asyncio.to_thread(_gzip_file, response.path, stat.st_mtime_ns, stat.st_size)
         headers.update({"content-encoding": "gzip", "etag": etag})
         return Response(body, status_code=response.status_code, headers=headers, media_type=response.media_type)

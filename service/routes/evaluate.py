@@ -11,6 +11,7 @@ from fastapi.responses import Response
 
 from service.body import read_model
 from service.deps import ServicesDep, errors, request_body, require_api_key
+from service.encoding import gzipped
 from service.models import EvaluateRequest, EvaluateResponse
 from service.problems import invalid, over_limit
 from service.scenes import check_scene
@@ -79,4 +80,5 @@ async def evaluate(request: Request, svc: ServicesDep):
         for stage, seconds in result["timings"].items():
             timings.add(stage, seconds)
         data = result["body"]
-    return Response(data, media_type="application/json", headers={"Server-Timing": timings.header()})
+    return await gzipped(request.headers.get("accept-encoding"),  # big answers are gzip-encoded on request
+                         Response(data, media_type="application/json", headers={"Server-Timing": timings.header()}))

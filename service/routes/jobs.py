@@ -99,8 +99,8 @@ async def get_job_result(request: Request, svc: ServicesDep, job_id: str):
     timings = Timings()
     for stage, seconds in job.get("timings", {}).items():
         timings.add(stage, seconds)
-    return gzipped(request.headers.get("accept-encoding"),
-                   negotiate(request, file_response(entry, job["key"], timings, "job")))
+    return await gzipped(request.headers.get("accept-encoding"),
+                         negotiate(request, file_response(entry, job["key"], timings, "job")))
 
 
 @router.delete("/{job_id}", operation_id="delete_job", summary="Cancel a job, or remove an ended one",

@@ -137,4 +137,4 @@ async def mesh(request: Request, svc: ServicesDep, if_none_match: str | None = H
     if matches(if_none_match, etag, await stored(svc, if_none_match, plan.key)):
         return not_modified(etag)
     entry, cache = await produce(svc, plan, timings)
-    return gzipped(accept_encoding, negotiate(request, file_response(entry, plan.key, timings, cache)))
+    return await gzipped(accept_encoding, negotiate(request, file_response(entry, plan.key, timings, cache)))

@@ -99,3 +99,13 @@ def test_images_are_sent_as_they_are(client):
     pngs = sorted((STATIC / "swagger-ui").glob("*.png"))
     r = raw(client, "GET", f"/static/swagger-ui/{pngs[0].name}", headers=GZIP)
     assert r.status_code == 200 and "content-encoding" not in r.headers
+
+
+def test_big_json_answers_are_gzipped(client):
+    points = [[x / 100, 0, 0] for x in range(2000)]
+    body = {"scene": TORUS, "points": points, "gradient": True}
+    packed = raw(client, "POST", "/v1/evaluate", json=body, headers=GZIP)
+    plain = raw(client, "POST", "/v1/evaluate", json=body, headers=IDENTITY)
+    assert packed.headers["content-encoding"] == "gzip" and "content-encoding" not in plain.headers
+    assert gzip.decompress(packed.raw_body) == plain.raw_body and len(packed.raw_body) < len(plain.raw_body) / 2
+    assert "accept-encoding" in packed.headers["vary"].lower()
