@@ -153,11 +153,13 @@ def test_draco_decoded_by_dracopy(meshes, name, fmt):
 def test_khronos_validator_on_every_mode(tmp_path, meshes):
     command = _validator_or_skip()
     paths = []
-    for name in ("sphere", "big"):
+    painted = sdf.mesh(sdf.load({"type": "sphere", "radius": 1, "color": "#ff8000"}), resolution=24)
+    cases = {"sphere": meshes["sphere"], "big": meshes["big"], "painted": painted}  # painted: COLOR_0
+    for name, mesh in cases.items():
         for mode in MODES:
             for fmt in ("glb", "gltf"):
                 path = tmp_path / f"{name}-{mode}.{fmt}"
-                path.write_bytes(export(meshes[name], fmt, mode))
+                path.write_bytes(export(mesh, fmt, mode))
                 paths.append(str(path))
     for mode in MODES:  # an empty scene: nothing to compress, still a valid file
         (tmp_path / f"empty-{mode}.glb").write_bytes(export(Mesh.empty(), "glb", mode))
