@@ -21,6 +21,7 @@ from sdf.eval.gradient import normals as field_normals
 from sdf.mesh import redistance as _redistance  # noqa: F401 - registers its rules
 from sdf.mesh.caps import capped, on_bounds
 from sdf.mesh.dense import mesh_dense
+from sdf.mesh.dual import dual_surface
 from sdf.mesh.exact import mesh_exact
 from sdf.mesh.grid import Grid, make_grid, mesh_bounds
 from sdf.mesh.indexed import Mesh
@@ -32,7 +33,7 @@ __all__ = ["BOOLEANS", "METHODS", "Mesh", "MeshSettings", "grid_for", "mesh", "m
 
 def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto", *,
          booleans: str = "field", decimate: float | None = None, smooth: int | None = None,
-         dtype=np.float64, progress=None, executor: Executor | None = None,
+         extractor: str = "marching_cubes", dtype=np.float64, progress=None, executor: Executor | None = None,
          stats: SparseStats | None = None) -> Mesh:
     """Polygonize ``node`` over ``bounds`` with ``resolution`` cells along the longest side.
 
@@ -56,6 +57,8 @@ def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto",
         Fraction of the triangles to keep, in (0, 1]; the mesh stays closed and of its volume.
     smooth : int, optional
         Taubin smoothing iterations before decimation.
+    extractor : {"marching_cubes", "dual"}
+        ``"dual"`` keeps sharp edges and corners (``sdf.mesh.dual``), never self-intersecting.
     dtype : numpy dtype
         Precision of the samples (float64 by default).
     progress : callable, optional
@@ -88,7 +91,7 @@ def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto",
     True
     """
     settings = MeshSettings(resolution=resolution, bounds=bounds, method=method, booleans=booleans,
-                            dtype=dtype, decimate=decimate, smooth=smooth)
+                            dtype=dtype, decimate=decimate, smooth=smooth, extractor=extractor)
     return mesh_with(node, settings, progress=progress, executor=executor, stats=stats)
 
 
@@ -141,7 +144,10 @@ def with_colors(mesh: Mesh, node: n.Node) -> Mesh:
 
 def _extract(node: n.Node, grid: Grid, settings: MeshSettings, progress, executor, stats) -> Mesh:
     """The field's zero set on ``grid``, by the settings' method, with normals from the field."""
-    if settings.method == "dense":
+    if settings.extractor == "dual":
+        vertices, faces = dual_surface(node, grid, settings, progress, executor)
+        normals = None
+    elif settings.method == "dense":
         vertices, faces, normals = mesh_dense(node, grid, settings.dtype, progress)
     else:
         vertices, faces, normals = mesh_sparse(node, grid, settings.dtype, progress, executor, stats)

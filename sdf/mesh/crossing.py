@@ -42,8 +42,9 @@ def _orient3d_exact(a, b, c, d) -> np.ndarray:
     return _sign(ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx))
 
 
-def orient3d(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Exact sign (−1, 0, 1) of det[a − d, b − d, c − d] for rows of points (N, 3)."""
+def orient3d(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, exact: bool = True) -> np.ndarray:
+    """Exact sign (−1, 0, 1) of det[a − d, b − d, c − d] for rows of points (N, 3); with
+    ``exact=False``, 0 wherever the floating-point filter cannot decide the sign."""
     ad, bd, cd = a - d, b - d, c - d
     m1 = bd[:, 1] * cd[:, 2] - bd[:, 2] * cd[:, 1]
     m2 = bd[:, 0] * cd[:, 2] - bd[:, 2] * cd[:, 0]
@@ -54,7 +55,9 @@ def orient3d(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.n
             + np.abs(ad[:, 2]) * (np.abs(bd[:, 0] * cd[:, 1]) + np.abs(bd[:, 1] * cd[:, 0])))
     sign = np.sign(det).astype(np.int8)
     unsure = np.flatnonzero(np.abs(det) <= _O3_BOUND * perm)
-    if len(unsure):
+    if not exact:
+        sign[unsure] = 0
+    elif len(unsure):
         sign[unsure] = _orient3d_exact(a[unsure], b[unsure], c[unsure], d[unsure])
     return sign
 
@@ -131,6 +134,16 @@ def pairs_intersect(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray) 
     shared = in2.sum(axis=1)
     out = shared == 3
     X = vertices
+    # Most pairs have one triangle strictly on one side of the other's plane (but for shared
+    # vertices, which lie on both planes): those cannot meet beyond what they share.
+    apart = np.zeros(len(pairs), dtype=bool)
+    for s, t, in_t in ((f1, f2, in2), (f2, f1, in1)):
+        side = np.stack([orient3d(X[t[:, 0]], X[t[:, 1]], X[t[:, 2]], X[s[:, k]], exact=False)
+                         for k in range(3)], axis=1)  # 0 where unsure: not apart, tested below
+        positive, negative = (side > 0) | in_t, (side < 0) | in_t  # a shared vertex is on the plane
+        apart |= (shared < 2) & (np.all(positive, axis=1) | np.all(negative, axis=1))
+    out &= ~apart
+    f1, f2, in1, in2, shared = f1.copy(), f2.copy(), in1, in2, np.where(apart, -1, shared)
     none = np.flatnonzero(shared == 0)
     if len(none):
         t1, t2 = f1[none], f2[none]
@@ -191,18 +204,87 @@ def candidate_pairs(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     left = np.repeat(np.arange(len(keys)), counts)
     step = np.arange(len(left)) - np.repeat(np.cumsum(counts) - counts, counts) + 1
     i, j = tris[left], tris[left + step]
-    key = np.unique(np.minimum(i, j) * len(faces) + np.maximum(i, j))
+    key = np.sort(np.minimum(i, j) * len(faces) + np.maximum(i, j))
+    key = key[np.r_[True, key[1:] != key[:-1]]]  # (a sort, not np.unique's hash: 5x faster here)
     i, j = key // len(faces), key % len(faces)
     overlap = np.all((lo[i] <= hi[j]) & (lo[j] <= hi[i]), axis=1)
     return np.stack([i[overlap], j[overlap]], axis=1)
 
 
+def embedded_stars(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Per vertex, whether its star (the faces around it) is proven not to intersect itself:
+    projected along the star's mean normal, every face turns counterclockwise around the vertex
+    by a clear margin, the faces' far edges close one cycle and their angles add up to one turn,
+    so the projection is one-to-one and no two faces that share the vertex meet beyond their
+    common edges. (Floating point with margins far above its rounding; a star that is not
+    proven is tested pair by pair, exactly.)"""
+    nv = len(vertices)
+    v, u, w = faces.T, np.roll(faces, -1, axis=1).T, np.roll(faces, -2, axis=1).T
+    v, u, w = v.ravel(), u.ravel(), w.ravel()
+    X = vertices
+    face_normal = np.cross(X[faces[:, 1]] - X[faces[:, 0]], X[faces[:, 2]] - X[faces[:, 0]])
+    normal = np.zeros((nv, 3))
+    np.add.at(normal, v, np.tile(face_normal, (3, 1)))
+    length = np.linalg.norm(normal, axis=1)
+    ok = length > 0
+    n = normal / np.where(ok, length, 1.0)[:, None]
+    helper = np.where(np.abs(n[:, :1]) < 0.6, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    e1 = np.cross(n, helper)
+    e1 /= np.maximum(np.linalg.norm(e1, axis=1, keepdims=True), 1e-300)
+    e2 = np.cross(n, e1)
+    du, dw = X[u] - X[v], X[w] - X[v]
+    U = np.stack([np.einsum("ij,ij->i", du, e1[v]), np.einsum("ij,ij->i", du, e2[v])], axis=1)
+    W = np.stack([np.einsum("ij,ij->i", dw, e1[v]), np.einsum("ij,ij->i", dw, e2[v])], axis=1)
+    cross = U[:, 0] * W[:, 1] - U[:, 1] * W[:, 0]
+    dot = np.einsum("ij,ij->i", U, W)
+    scale = np.linalg.norm(U, axis=1) * np.linalg.norm(W, axis=1)
+    turning = cross > STAR_MARGIN * scale
+    ok &= np.bincount(v, ~turning, nv) == 0
+    turn = np.bincount(v, np.arctan2(cross, dot), nv)
+    ok &= np.abs(turn - 2 * np.pi) < STAR_TURN_TOLERANCE
+    starts, ends = np.sort(v * nv + u), np.sort(v * nv + w)
+    bad = np.unique(np.concatenate([v[np.argsort(v * nv + u)][starts != ends],
+                                    (starts[1:] // nv)[starts[1:] == starts[:-1]]]))
+    ok[bad] = False
+    return ok
+
+
+STAR_MARGIN = 1e-9  # a face must turn by at least this (sine of its angle) around its vertex
+STAR_TURN_TOLERANCE = 1e-6  # radians: one turn, not two
+
+
+def _star_pairs(faces: np.ndarray, vertices_to_test: np.ndarray) -> np.ndarray:
+    """Every pair of faces around each of the given vertices."""
+    corner_face = np.repeat(np.arange(len(faces)), 3)
+    corner_vertex = faces.ravel()
+    keep = np.isin(corner_vertex, vertices_to_test)
+    cv, cf = corner_vertex[keep], corner_face[keep]
+    order = np.argsort(cv, kind="stable")
+    cv, cf = cv[order], cf[order]
+    pairs = []
+    bounds = np.flatnonzero(np.r_[True, cv[1:] != cv[:-1], True])
+    for lo, hi in zip(bounds[:-1], bounds[1:]):
+        star = cf[lo:hi]
+        i, j = np.triu_indices(len(star), 1)
+        pairs.append(np.stack([star[i], star[j]], axis=1))
+    return np.concatenate(pairs) if pairs else np.zeros((0, 2), dtype=np.int64)
+
+
 def self_intersections(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """The pairs (i, j) of faces of the mesh that intersect (see the module's docstring)."""
+    """The pairs (i, j) of faces of the mesh that intersect (see the module's docstring). Pairs
+    that share a vertex are settled by ``embedded_stars`` where it proves them, else exactly."""
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     pairs = candidate_pairs(vertices, faces)
+    f1, f2 = faces[pairs[:, 0]], faces[pairs[:, 1]]
+    touching = (f1[:, :, None] == f2[:, None, :]).any(axis=(1, 2))
+    if len(faces):
+        proven = embedded_stars(vertices, faces)
+        unproven = np.flatnonzero(~proven)
+        pairs = np.concatenate([pairs[~touching], _star_pairs(faces, unproven)])
     hits = np.zeros(len(pairs), dtype=bool)
     for lo in range(0, len(pairs), 1 << 18):  # bounded work arrays
         hits[lo : lo + (1 << 18)] = pairs_intersect(vertices, faces, pairs[lo : lo + (1 << 18)])
-    return pairs[hits]
+    found = pairs[hits]
+    found = np.sort(found, axis=1)
+    return np.unique(found, axis=0) if len(found) else found.reshape(0, 2)

@@ -18,6 +18,7 @@ from sdf.mesh.grid import parse_bounds
 
 METHODS = ("auto", "dense", "sparse")
 BOOLEANS = ("field", "exact")
+EXTRACTORS = ("marching_cubes", "dual")
 Box = tuple[tuple[float, float, float], tuple[float, float, float]]
 
 
@@ -76,6 +77,12 @@ class MeshSettings:
     # Taubin smoothing iterations (None or 0: none): softer facets, sharp edges rounded further;
     # the volume is restored afterwards.
     smooth: int | None = None
+    # "marching_cubes" (Lewiner's): fast, rounds every sharp edge and corner by up to half a cell.
+    # "dual" (sdf.mesh.dual): vertices from the crossings and the field's gradients, so edges and
+    # corners stay sharp and the volume is within a few hundredths of a percent, with the same
+    # guarantees and no self-intersection, at many times marching cubes' time (its check of
+    # every triangle pair) and about twice its triangles.
+    extractor: str = "marching_cubes"
 
     def __post_init__(self):
         if (isinstance(self.resolution, bool) or not isinstance(self.resolution, (int, np.integer))
@@ -85,6 +92,8 @@ class MeshSettings:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
         if self.booleans not in BOOLEANS:
             raise ValueError(f"booleans must be one of {', '.join(BOOLEANS)}, got {self.booleans!r}")
+        if self.extractor not in EXTRACTORS:
+            raise ValueError(f"extractor must be one of {', '.join(EXTRACTORS)}, got {self.extractor!r}")
         check_decimate(self.decimate)
         check_smooth(self.smooth)
         object.__setattr__(self, "resolution", int(self.resolution))

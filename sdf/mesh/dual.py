@@ -1,0 +1,438 @@
+"""The feature-preserving extractor (``extractor="dual"``): marching cubes' patches, each given a
+vertex from Hermite data, joined dually across the cells' faces.
+
+Marching cubes (sdf.mesh.cubes) cuts every crossing cell's surface into patches, polygons whose
+sides lie on the cell's faces. Here every patch that is a disk gets one vertex placed by the
+quadric error function of its edge crossings and the field's gradients there (the minimiser
+within the cell, small singular values truncated, Lindstrom 2000; clamped strictly inside the
+cell), and is fanned from it. Then every side a–b that two fanned patches p, q share (a segment on
+the face between their cells) is flipped to the edge p–q: the triangles (a, q, p) and (q, b, p).
+Around a crossing grid edge this gives the four triangles of dual contouring's quad split at the
+crossing, so a sharp edge of the field becomes a chain of mesh edges p–q on it and a corner gets a
+vertex on it (Kobbelt et al. 2001's feature flips, applied everywhere).
+
+Why this and not plain dual contouring (Ju et al. 2002): its guarantees follow from the patches.
+
+- Closed, oriented 2-manifold: the fans re-triangulate marching cubes' closed, oriented polygons;
+  a flip replaces two triangles by two with the same boundary and is only made when its new edge
+  p–q is not an edge already (two patches sharing two sides keep both unflipped). Patches that are
+  not disks (Lewiner's tunnels) keep marching cubes' own triangles.
+- No self-intersection: a fan from a point strictly inside its cell meets its cell's boundary
+  only along the patch's sides, so fans of different cells cannot cross and the fan of a cell's
+  only patch cannot cross itself. What remains (fans of a cell with several patches, flips, which
+  leave their cell) is checked exactly (sdf.mesh.crossing) and undone where it crosses or is
+  degenerate, down to marching cubes' own triangles for a cell, until nothing crosses.
+
+Everything is a function of the crossing cells (their padded index and corner values) in their
+canonical order, so the sparse mesher, which finds the same cells in its blocks, gives the same
+mesh as the dense one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from sdf import nodes as n
+from sdf.eval.gradient import value_gradient
+from sdf.eval.point import evaluate
+from sdf.mesh import cubes
+from sdf.mesh.crossing import self_intersections
+from sdf.mesh.grid import Grid
+
+SINGULAR_CUTOFF = 0.1  # QEF singular values below this share of the largest are dropped
+ZERO_STEPS = 4  # regula falsi steps refining each edge crossing on the field
+REGULARISE = 1e-3  # the box-constrained QEF's pull to the mass point, relative to its largest eigenvalue
+DESCENT_SWEEPS = 24  # coordinate-descent sweeps of the box-constrained QEF
+OPPOSED = -0.5  # a neighbour's crossing whose normal is below this cosine to a patch's is left out
+INSIDE = 1e-3  # patch vertices are kept this far (in cells) inside their cell's faces
+MAX_PATCHES = 4  # a cell holds at most four patches (Lewiner's tables)
+# The corner at the upper end of each cell edge (0–11), beside cubes.EDGE_LOW_OF's lower one.
+EDGE_HIGH_OF = np.array([int(np.flatnonzero((cubes.CORNERS == cubes.CORNERS[lo] + np.eye(3, dtype=int)[ax])
+                                            .all(axis=1))[0]) for lo, ax in zip(cubes.EDGE_LOW_OF[:12],
+                                                                                 cubes.EDGE_AXIS)])
+
+
+@dataclass(frozen=True)
+class Layout:
+    """One cell triangulation (a tuple of edge-id triangles) cut into patches."""
+    patches: int
+    tri_patch: np.ndarray  # (T,) patch of each triangle
+    disk: np.ndarray  # (P,) whether the patch is a disk (it may be fanned)
+    sides: np.ndarray  # (S, 3): patch, edge a, edge b: the patch's boundary a → b, as wound
+    members: np.ndarray  # (P, 12) bool: the cell edges whose crossing belongs to the patch
+
+
+@lru_cache(maxsize=4096)
+def layout(triangles: tuple) -> Layout:
+    """Patches of one cell's triangles (connected through shared vertices), their sides and
+    whether each is a disk (Euler characteristic 1, one boundary cycle)."""
+    tris = np.array(triangles, dtype=np.int64).reshape(-1, 3)
+    parent = list(range(13))
+
+    def find(x):
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for a, b, c in tris:
+        parent[find(b)] = find(a)
+        parent[find(c)] = find(a)
+    roots = sorted({find(int(t[0])) for t in tris})
+    tri_patch = np.array([roots.index(find(int(t[0]))) for t in tris], dtype=np.int64)
+    disk, sides, members = [], [], np.zeros((len(roots), 12), dtype=bool)
+    for k in range(len(roots)):
+        mine = tris[tri_patch == k]
+        directed = {(int(a), int(b)) for t in mine for a, b in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))}
+        boundary = [(a, b) for a, b in directed if (b, a) not in directed]
+        verts = set(mine.ravel().tolist())
+        edges = {(min(a, b), max(a, b)) for a, b in directed}
+        chi = len(verts) - len(edges) + len(mine)
+        nxt = dict(boundary)
+        one_cycle = len(nxt) == len(boundary) and _cycle_length(nxt) == len(boundary)
+        disk.append(chi == 1 and one_cycle and all(12 not in s for s in boundary))
+        sides += [(k, a, b) for a, b in sorted(boundary)]
+        members[k, [v for v in verts if v < 12]] = True
+    return Layout(len(roots), tri_patch, np.array(disk), np.array(sides, dtype=np.int64).reshape(-1, 3),
+                  members)
+
+
+def _cycle_length(nxt: dict) -> int:
+    if not nxt:
+        return 0
+    start = next(iter(nxt))
+    length, at = 1, nxt[start]
+    while at != start and at in nxt and length <= len(nxt):
+        at, length = nxt[at], length + 1
+    return length if at == start else -1
+
+
+def qef_points(points: np.ndarray, normals: np.ndarray, group: np.ndarray, groups: int,
+               low: float = INSIDE, high: float = 1 - INSIDE) -> np.ndarray:
+    """Minimisers of Σ (n·(x − p))² per group (rows of cell-local points, unit normals, group
+    ids) within the box [low, high]³: the truncated-SVD solution from the mass point where it
+    falls inside (Lindstrom 2000), else the quadric (slightly regularised towards the mass point)
+    minimised over the box by coordinate descent, so a sharp edge that crosses the cell gives a
+    point on it inside the cell."""
+    count = np.bincount(group, minlength=groups).astype(np.float64)
+    mass = np.stack([np.bincount(group, points[:, a], groups) for a in range(3)], axis=1) / count[:, None]
+    ata = np.zeros((groups, 3, 3))
+    np.add.at(ata, group, normals[:, :, None] * normals[:, None, :])
+    offset = np.einsum("ij,ij->i", normals, points - mass[group])
+    atb = np.zeros((groups, 3))
+    np.add.at(atb, group, normals * offset[:, None])
+    w, v = np.linalg.eigh(ata)  # ascending eigenvalues of AᵀA: squared singular values
+    keep = w > (SINGULAR_CUTOFF ** 2) * w[:, -1:]
+    inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
+    free = mass + np.einsum("gij,gj->gi", v, np.einsum("gji,gj->gi", v, atb) * inv)
+    out = np.clip(free, low, high)
+    outside = np.flatnonzero(np.any((free < low) | (free > high), axis=1))
+    if len(outside):
+        h = ata[outside] + REGULARISE * w[outside, -1:, None] * np.eye(3)
+        c, m = atb[outside], mass[outside]
+        y = out[outside] - m
+        for _ in range(DESCENT_SWEEPS):
+            for i in range(3):
+                rest = np.einsum("gj,gj->g", h[:, i], y) - h[:, i, i] * y[:, i]
+                y[:, i] = np.clip((c[:, i] - rest) / h[:, i, i], low - m[:, i], high - m[:, i])
+        out[outside] = m + y
+    return out
+
+
+def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray):
+    """Vertices and faces of the dual surface of the crossing cells ``cells`` (C, 3: padded index
+    of corner 0, in canonical order, as ``canonical_cells`` gives them) with corner values
+    ``corners`` (C, 8); ``node`` gives the Hermite data (the crossings' zeros and gradients)."""
+    shape = np.asarray(grid.padded_shape, dtype=np.int64)
+    total = int(np.prod(shape))
+    linear = (cells[:, 0] * shape[1] + cells[:, 1]) * shape[2] + cells[:, 2]
+    cell_of, edges = cubes.triangulate(corners)
+    order = np.argsort(cell_of, kind="stable")
+    cell_of, edges = cell_of[order], edges[order]
+    starts = np.searchsorted(cell_of, np.arange(len(cells) + 1))
+    rows = edges.tolist()
+    layouts = [layout(tuple(map(tuple, rows[starts[c] : starts[c + 1]]))) for c in range(len(cells))]
+    counts = np.array([lay.patches for lay in layouts], dtype=np.int64)
+    first_patch = np.concatenate([[0], np.cumsum(counts)])
+    patches = int(first_patch[-1])
+    tri_patch = first_patch[cell_of] + np.concatenate([lay.tri_patch for lay in layouts])
+    disk = np.concatenate([lay.disk for lay in layouts])
+    side_cell = np.repeat(np.arange(len(cells)), [len(lay.sides) for lay in layouts])
+    sides = np.concatenate([lay.sides for lay in layouts])
+    side_patch = first_patch[side_cell] + sides[:, 0]
+    members = np.concatenate([lay.members for lay in layouts])  # (P, 12)
+    patch_cell = np.repeat(np.arange(len(cells)), counts)
+
+    # Marching cubes' vertices, keyed and placed exactly as sdf.mesh.extract places them.
+    axes = grid.axes()
+    step = grid.step
+
+    def edge_key(cell_index, edge):
+        g = cells[cell_index] + cubes.EDGE_LOW[edge]
+        return ((cubes.EDGE_AXIS[edge] * shape[0] + g[:, 0]) * shape[1] + g[:, 1]) * shape[2] + g[:, 2]
+
+    def edge_position(cell_index, edge):
+        g = cells[cell_index] + cubes.EDGE_LOW[edge]
+        axis = cubes.EDGE_AXIS[edge]
+        low, high = cubes.EDGE_LOW_OF[edge], EDGE_HIGH_OF[edge]
+        v0 = corners[cell_index, low]
+        v1 = corners[cell_index, high]
+        pos = np.stack([axes[a][g[:, a]] for a in range(3)], axis=1)
+        if refined is None:  # the linear guess, as marching cubes places it
+            t = v0 / (v0 - v1)
+        else:
+            t = refined[np.searchsorted(edge_keys, edge_key(cell_index, edge))]
+        pos[np.arange(len(edge)), axis] += t * step
+        return pos
+
+    # Every crossing grid edge's zero, found on the field itself (Illinois' regula falsi from the
+    # linear guess): Hermite data on the surface, where the gradient is the surface's normal.
+    refined = None
+    all_keys = edge_key(cell_of.repeat(3), np.where(edges.ravel() == cubes.CENTRE, 0, edges.ravel()))
+    edge_keys, pick = np.unique(all_keys[edges.ravel() != cubes.CENTRE], return_index=True)
+    sel_cell = cell_of.repeat(3)[edges.ravel() != cubes.CENTRE][pick]
+    sel_edge = edges.ravel()[edges.ravel() != cubes.CENTRE][pick]
+    g = cells[sel_cell] + cubes.EDGE_LOW[sel_edge]
+    refined = _zeros_on_edges(node, sel_cell, sel_edge, corners,
+                              np.stack([axes[a][g[:, a]] for a in range(3)], axis=1), step)
+
+    # Vertex keys: grid edges as in extract (4 per sample), centres 3·N + cell, patches after.
+    patch_key = 4 * total + linear[patch_cell] * MAX_PATCHES + (np.arange(patches) - first_patch[patch_cell])
+    tri_cell = cell_of
+    mc_keys = np.empty(edges.shape, dtype=np.int64)
+    mc_pos = np.empty(edges.shape + (3,))
+    for k in range(3):
+        e = edges[:, k]
+        centre = e == cubes.CENTRE
+        ee = np.where(centre, 0, e)
+        mc_keys[:, k] = np.where(centre, 3 * total + linear[tri_cell], edge_key(tri_cell, ee))
+        mc_pos[:, k] = edge_position(tri_cell, ee)
+        if centre.any():
+            offs = cubes.centre_offsets(corners[tri_cell[centre]])
+            base = np.stack([axes[a][cells[tri_cell[centre], a]] for a in range(3)], axis=1)
+            mc_pos[centre, k] = base + offs * step
+
+    side_a = edge_key(side_cell, sides[:, 1])
+    side_b = edge_key(side_cell, sides[:, 2])
+    side_pos_a = edge_position(side_cell, sides[:, 1])
+    side_pos_b = edge_position(side_cell, sides[:, 2])
+
+    # Flips: a side shared by two fanned patches (its undirected key appears twice).
+    und = np.minimum(side_a, side_b) * (4 * total) + np.maximum(side_a, side_b)
+    s_order = np.argsort(und, kind="stable")
+    und_sorted = und[s_order]
+    pair_start = np.flatnonzero(np.r_[True, und_sorted[1:] != und_sorted[:-1]])
+    assert np.all(np.diff(np.r_[pair_start, len(und)]) == 2), "every side is shared by two patches"
+    s1, s2 = s_order[pair_start], s_order[pair_start + 1]
+    q1, q2 = side_patch[s1], side_patch[s2]
+    dual_key = np.minimum(q1, q2) * patches + np.maximum(q1, q2)
+    _, inverse, dual_count = np.unique(dual_key, return_inverse=True, return_counts=True)
+
+    # Patch vertices: the QEF of each disk patch's crossings and its neighbours' (the patches
+    # across its sides), so a corner near a cell face is seen from the cell that holds it.
+    p_rows, e_cols = np.nonzero(members)  # sorted by patch
+    crossing_key = edge_key(patch_cell[p_rows], e_cols)
+    crossing = edge_position(patch_cell[p_rows], e_cols)
+    _, normals = value_gradient(node, crossing, grid.normal_eps)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = np.where(length > 0, normals / np.where(length > 0, length, 1.0), 0.0)
+    row_start = np.searchsorted(p_rows, np.arange(patches + 1))
+    dst, src = np.concatenate([q1, q2, np.arange(patches)]), np.concatenate([q2, q1, np.arange(patches)])
+    size = row_start[src + 1] - row_start[src]
+    to = np.repeat(dst, size)
+    rows = np.repeat(row_start[src] - np.cumsum(size) + size, size) + np.arange(int(size.sum()))
+    _, unique_rows = np.unique(to * (4 * total + 4) + crossing_key[rows], return_index=True)
+    to, rows = to[unique_rows], rows[unique_rows]
+    # not the far side of a thin wall: a neighbour's normal must not face against the patch's own
+    mean = np.zeros((patches, 3))
+    np.add.at(mean, p_rows, normals)
+    mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-300)
+    facing = np.einsum("ij,ij->i", normals[rows], mean[to]) >= OPPOSED
+    to, rows = to[facing | (p_rows[rows] == to)], rows[facing | (p_rows[rows] == to)]
+    cell_origin = np.stack([axes[a][cells[patch_cell, a]] for a in range(3)], axis=1)
+    inside = qef_points((crossing[rows] - cell_origin[to]) / step, normals[rows], to, patches)
+    patch_position = cell_origin + inside * step
+
+    # Registry of all vertices: key → position.
+    keys = np.concatenate([mc_keys.ravel(), side_a, side_b, patch_key])
+    pos = np.concatenate([mc_pos.reshape(-1, 3), side_pos_a, side_pos_b, patch_position])
+    vkeys, first = np.unique(keys, return_index=True)
+    vertices = pos[first]
+
+    def vid(k):
+        return np.searchsorted(vkeys, k)
+
+    mc_faces = vid(mc_keys)
+    a_id, b_id, p_id = vid(side_a), vid(side_b), vid(patch_key)
+
+    use_fan = disk.copy()  # per patch
+    flip_ok = dual_count[inverse] == 1  # per side pair
+    for _ in range(32):
+        fan_side, faces, flip_of = _assemble(use_fan, flip_ok, tri_patch, mc_faces, side_patch,
+                                             a_id, b_id, p_id, s1, s2, q1, q2)
+        degenerate = _degenerate(vertices, faces)
+        crossing_pairs = self_intersections(vertices, faces)
+        bad_faces = np.unique(np.concatenate([np.flatnonzero(degenerate), crossing_pairs.ravel()]))
+        if not len(bad_faces):
+            break
+        flips = flip_of[bad_faces]
+        undone = np.unique(flips[flips >= 0])
+        if len(undone):
+            flip_ok[undone] = False
+            continue
+        # only fans (of cells with several patches) cross: those cells go back to marching cubes
+        sides_bad = fan_side[bad_faces]
+        culprit = np.unique(patch_cell[side_patch[sides_bad[sides_bad >= 0]]])
+        if not len(culprit):
+            raise RuntimeError("marching cubes' own triangles cross: no fallback left")
+        use_fan[np.isin(patch_cell, culprit)] = False
+    else:
+        raise RuntimeError("the dual extractor did not converge to a surface without crossings")
+    used = np.unique(faces)
+    remap = np.full(len(vertices), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return vertices[used], remap[faces]
+
+
+def _assemble(use_fan, flip_ok, tri_patch, mc_faces, side_patch, a_id, b_id, p_id, s1, s2, q1, q2):
+    """Faces from the current choices: marching cubes' triangles of unfanned patches, fans of the
+    others, flipped where both sides of a shared side are fanned and the flip is allowed.
+    Returns (fan side of each face or −1, faces, flip (side pair) of each face or −1)."""
+    mc = mc_faces[~use_fan[tri_patch]]
+    fanned_side = use_fan[side_patch]
+    flip = flip_ok & use_fan[q1] & use_fan[q2]
+    flipped_sides = np.zeros(len(side_patch), dtype=bool)
+    flipped_sides[s1[flip]] = True
+    flipped_sides[s2[flip]] = True
+    fan_sides = np.flatnonzero(fanned_side & ~flipped_sides)
+    fan = np.stack([a_id[fan_sides], b_id[fan_sides], p_id[side_patch[fan_sides]]], axis=1)
+    pairs = np.flatnonzero(flip)
+    a, b = a_id[s1[pairs]], b_id[s1[pairs]]  # side a → b in patch q1, b → a in q2
+    p, q = p_id[q1[pairs]], p_id[q2[pairs]]
+    flipped = np.concatenate([np.stack([a, q, p], axis=1), np.stack([q, b, p], axis=1)])
+    faces = np.concatenate([mc, fan, flipped])
+    fan_side = np.concatenate([np.full(len(mc), -1), fan_sides, np.full(len(flipped), -1)])
+    flip_of = np.concatenate([np.full(len(mc) + len(fan), -1), pairs, pairs])
+    return fan_side, faces, flip_of
+
+
+def _degenerate(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Faces with repeated vertices or (near) zero area."""
+    v = vertices[faces]
+    area2 = np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+    scale = np.max(np.abs(v[:, 1:] - v[:, :1]), axis=(1, 2)) ** 2
+    same = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+    return same | (area2 <= 1e-9 * scale)
+
+
+def crossing_cells(values: np.ndarray, origins: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The crossing cells of sample blocks (B, m0, m1, m2) whose first samples have the padded
+    indices ``origins`` (B, 3) (or of one padded grid (m0, m1, m2)): their corner-0 index (C, 3)
+    and their corner values (C, 8) in Lewiner's order, in no particular order."""
+    if values.ndim == 3:
+        values, origins = values[None], np.zeros((1, 3), dtype=np.int64)
+    index = cubes.cube_indices(values)
+    blk, i, j, k = np.nonzero((index != 0) & (index != 255))
+    local = np.stack([i, j, k], axis=1)
+    corners = values[(blk[:, None],) + tuple((local[:, None, :] + cubes.CORNERS[None]).transpose(2, 0, 1))]
+    return origins[blk] + local, corners
+
+
+def canonical_cells(grid: Grid, parts: list) -> tuple[np.ndarray, np.ndarray]:
+    """The crossing cells of ``parts`` [(cells, corners)] as one list in C order of the padded grid
+    (each cell once: blocks own disjoint cells)."""
+    parts = [p for p in parts if p is not None and len(p[0])]
+    if not parts:
+        return np.zeros((0, 3), dtype=np.int64), np.zeros((0, 8))
+    cells = np.concatenate([c for c, _ in parts])
+    corners = np.concatenate([v for _, v in parts]).astype(np.float64)
+    shape = np.asarray(grid.padded_shape, dtype=np.int64)
+    order = np.argsort((cells[:, 0] * shape[1] + cells[:, 1]) * shape[2] + cells[:, 2], kind="stable")
+    return cells[order], corners[order]
+
+
+def dense_cells(node: n.Node, grid: Grid, dtype=np.float64, progress=None):
+    """The crossing cells of the dense grid (every sample evaluated, as sdf.mesh.dense does)."""
+    from sdf.mesh.dense import sample_grid
+
+    return canonical_cells(grid, [crossing_cells(sample_grid(node, grid, dtype, progress))])
+
+
+def _block_cells(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
+    """One top block of the sparse mesher: its leaves' crossing cells and corner values."""
+    from sdf.mesh.leaves import sample_leaves
+    from sdf.mesh.sparse import SparseStats, find_leaves
+
+    stats = SparseStats()
+    groups = find_leaves(root, grid, stats, start[None, :], size)
+    if not groups:
+        return None
+    values, leaves, _ = sample_leaves(groups, grid, grid.axes(), dtype, stats, start, size)
+    cells, corners = crossing_cells(values, leaves.starts)
+    inside = np.all(cells < np.asarray(grid.padded_shape) - 1, axis=1)  # past the grid: no cell
+    return cells[inside], corners[inside]
+
+
+def sparse_cells(node: n.Node, grid: Grid, dtype=np.float64, progress=None, executor=None):
+    """The same crossing cells as ``dense_cells``, found on the sparse mesher's pruned leaves (its
+    top blocks as tasks on ``executor``, by default the sparse mesher's own choice)."""
+    from sdf.mesh.sparse import default_executor, flatten, top_blocks
+
+    root = flatten(node)
+    starts, size = top_blocks(grid)
+    pool, own = (executor, False) if executor is not None else (default_executor(grid, root), True)
+    try:
+        futures = [pool.submit(_block_cells, root, start, size, grid, dtype) for start in starts]
+        parts = []
+        for done, future in enumerate(futures, 1):
+            parts.append(future.result())
+            if progress:
+                progress(0.8 * done / len(futures))
+        return canonical_cells(grid, parts)
+    finally:
+        if own:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _zeros_on_edges(node, cell_index, edge, corners, start, step, iterations: int = ZERO_STEPS):
+    """t in (0, 1) of the field's zero on each crossing edge: Illinois' regula falsi from the
+    linear guess, from the edge's lower sample ``start`` (N, 3)."""
+    v0 = corners[cell_index, cubes.EDGE_LOW_OF[edge]].astype(np.float64)
+    v1 = corners[cell_index, EDGE_HIGH_OF[edge]].astype(np.float64)
+    direction = np.zeros((len(edge), 3))
+    direction[np.arange(len(edge)), cubes.EDGE_AXIS[edge]] = step
+    a, b, fa, fb = np.zeros(len(edge)), np.ones(len(edge)), v0, v1
+    last = np.zeros(len(edge), dtype=np.int8)
+    t = v0 / (v0 - v1)
+    for _ in range(iterations):
+        f = evaluate(node, start + t[:, None] * direction)
+        keep_b = np.sign(f) == np.sign(fa)  # the zero lies in (t, b): t replaces a
+        a, fa = np.where(keep_b, t, a), np.where(keep_b, f, fa)
+        b, fb = np.where(keep_b, b, t), np.where(keep_b, fb, f)
+        fb = np.where(keep_b & (last == 1), fb / 2, fb)  # Illinois: an end kept twice is halved
+        fa = np.where(~keep_b & (last == -1), fa / 2, fa)
+        last = np.where(keep_b, 1, -1).astype(np.int8)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (a * fb - b * fa) / (fb - fa)
+        t = np.clip(np.where(np.isfinite(t), t, (a + b) / 2), a, b)
+    return np.clip(t, 1e-6, 1 - 1e-6)
+
+
+def dual_surface(node: n.Node, grid: Grid, settings, progress=None, executor=None):
+    """Vertices and faces of ``node``'s zero set on ``grid`` by the dual extractor, its crossing
+    cells found by the settings' method (dense or sparse: the same cells, so the same mesh)."""
+    from sdf.eval.prune import flatten
+
+    if settings.method == "dense":
+        cells, corners = dense_cells(node, grid, settings.dtype, progress)
+    else:
+        cells, corners = sparse_cells(node, grid, settings.dtype, progress, executor)
+    if not len(cells):
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
+    vertices, faces = mesh_dual(flatten(node), grid, cells, corners)
+    if progress:
+        progress(1.0)
+    return vertices, faces
