@@ -7,9 +7,9 @@
 import * as api from "./api.js";
 import { Editor, pretty } from "./editor.js";
 import * as link from "./link.js";
-import { Viewer } from "./viewer.js";
+import { meshoptReady, Viewer } from "./viewer.js";
 
-const VIEW_COMPRESSION = "meshopt"; // what the view downloads: about 8x smaller than plain GLB
+let viewCompression = "meshopt"; // what the view downloads: about 8x smaller than plain GLB
 const GLTF = new Set(["glb", "gltf"]);
 
 const $ = (id) => document.getElementById(id);
@@ -167,7 +167,7 @@ async function run() {
   const started = performance.now();
   setState("busy", "meshing…");
   try {
-    const file = await fetchMesh("glb", controller.signal, VIEW_COMPRESSION);
+    const file = await fetchMesh("glb", controller.signal, viewCompression);
     if (controller.signal.aborted) return;
     await viewer.show(file.bytes, { frame: frameNext });
     viewer.stale = false;
@@ -374,6 +374,7 @@ async function start() {
   $("nodes-link").addEventListener("click", openCatalogue);
   $("reset-view").addEventListener("click", () => viewer.frame());
   acceptDrops();
+  if (!(await meshoptReady)) viewCompression = "none";
   const saved = await link.decode(location.hash);
   if (saved) {
     applyLinkState(saved);

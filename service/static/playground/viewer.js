@@ -9,6 +9,8 @@ import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
 import { MeshoptDecoder } from "three/addons/libs/meshopt_decoder.module.js";
 
 export const BACKGROUND = 0x1b1f27;
+// Whether the meshopt decoder's WebAssembly compiled (a page whose CSP forbids it asks for plain GLB).
+export const meshoptReady = MeshoptDecoder.ready.then(() => true, () => false);
 
 export class Viewer {
   constructor(canvas) {
