@@ -164,3 +164,17 @@ def test_the_skeleton_gradient_is_that_of_its_field(shape, radius):
     numeric = central_difference(node, p, 1e-6)
     close = np.linalg.norm(grads - numeric, axis=1) < 1e-4
     assert close.mean() > 0.97, f"{(~close).sum()} of {len(p)} points disagree"
+
+
+def test_a_scene_loaded_again_finds_its_index_built():
+    from sdf.eval import segments
+
+    scene = LARGE["polyline_300"]()
+    first, again = sdf.load(scene), sdf.load(scene)
+    p = np.random.default_rng(0).normal(size=(100, 3)) * 0.5
+    assert np.array_equal(first(p), again(p))
+    assert segments._index(first, "distance") is segments._index(again, "distance")
+    other = sdf.load(scene | {"radius": 0.06})
+    other(p)
+    assert segments._index(other, "distance") is not segments._index(first, "distance")
+    assert len(segments._INDEXES) <= segments.INDEX_CACHE

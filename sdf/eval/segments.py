@@ -20,8 +20,9 @@ the radius (a skeleton's field) and the distance over the radius (a blend child'
 
 from __future__ import annotations
 
+import hashlib
 import threading
-import weakref
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -228,19 +229,29 @@ def minimum_over_all(rows: np.ndarray, p: np.ndarray, measure: str, which: bool 
     return (best, argmin) if which else best
 
 
-_INDEXES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+INDEX_CACHE = 8  # indexes kept, most recently used first: by content, so a scene loaded again
+                 # (each service request loads its own nodes) finds its skeletons' indexes built
+_INDEXES: OrderedDict = OrderedDict()
 _LOCK = threading.Lock()
 
 
 def _index(node, measure: str) -> SegmentIndex:
-    """The node's index for one measure, built on first use."""
+    """The index of the node's polyline for one measure: built on first use, then cached by the
+    polyline's content (points, radii, falloff) and measure."""
+    digest = hashlib.blake2b(digest_size=16)
+    for part in (node.polyline, node.radii, np.float64(node.falloff)):
+        digest.update(np.ascontiguousarray(part, dtype=np.float64).tobytes())
+    key = (digest.digest(), measure)
     with _LOCK:
-        per_node = _INDEXES.setdefault(node, {})
-        index = per_node.get(measure)
-    if index is None:
-        index = SegmentIndex(node.polyline, node.radii, measure, node.falloff)
-        with _LOCK:
-            per_node[measure] = index
+        index = _INDEXES.get(key)
+        if index is not None:
+            _INDEXES.move_to_end(key)
+            return index
+    index = SegmentIndex(node.polyline, node.radii, measure, node.falloff)
+    with _LOCK:
+        _INDEXES[key] = index
+        while len(_INDEXES) > INDEX_CACHE:
+            _INDEXES.popitem(last=False)
     return index
 
 
@@ -250,7 +261,7 @@ def skeleton_minimum(node, p: np.ndarray, measure: str, which: bool = False):
 
     A constant radius takes the minimum of squared distances and then the square root, minus or
     over the radius: each of those roundings is monotone, so that equals the minimum of the
-    segments' own values. Long polylines go through the node's index (built once per node and
+    segments' own values. Long polylines go through their index (built once, cached by content and
     measure), short ones segment by segment."""
     radii = node.radii
     constant = float(radii.min()) == float(radii.max())
