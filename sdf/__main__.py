@@ -20,6 +20,7 @@ from sdf.allocator import keep_freed_memory
 from sdf.io.gltf_compress import COMPRESSIONS
 from sdf.mesh import METHODS, MeshSettings, mesh_with
 from sdf.mesh.cluster import dask_executor
+from sdf.mesh.settings import EXTRACTORS
 
 tqdm.monitor_interval = 0  # no monitor thread: a one-thread process may fork the mesher's workers
 
@@ -44,6 +45,7 @@ def _mesh(args) -> int:
     settings = MeshSettings(
         resolution=args.resolution or request.get("resolution", 128), bounds=request.get("bounds"),
         method=args.method, booleans=request.get("booleans", "field"),
+        extractor=args.extractor or request.get("extractor", "marching_cubes"),
         decimate=args.decimate if args.decimate is not None else request.get("decimate"),
         smooth=args.smooth if args.smooth is not None else request.get("smooth"))
     started = time.perf_counter()
@@ -93,6 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("-c", "--compression", choices=COMPRESSIONS,
                    help="glb/gltf geometry compression (default none): quantize, meshopt or draco")
     m.add_argument("-m", "--method", choices=METHODS, default="auto")
+    m.add_argument("--extractor", choices=EXTRACTORS, help="marching_cubes (default) or dual (sharp edges)")
     m.add_argument("--dask", metavar="ADDRESS",
                    help="run the sparse mesher's blocks on the Dask scheduler at ADDRESS (tcp://host:8786)")
     m.add_argument("--decimate", type=float, metavar="FRACTION",

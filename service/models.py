@@ -75,6 +75,12 @@ class MeshRequest(_Envelope):
         "marching cubes rounds their sharp edges; 'exact': sharp booleans (smooth 0) are built by "
         "manifold3d from their children's meshes, so intersection curves stay crisp (smooth booleans "
         "and everything else stay in the field); the mesh is still closed and manifold")
+    extractor: Literal["marching_cubes", "dual"] = Field(
+        "marching_cubes", description="'marching_cubes' (default, fastest) rounds sharp edges and "
+        "corners by up to half a cell; 'dual' places vertices from the edge crossings and the field's "
+        "normals there, so the edges and corners of boxes, cylinders and sharp booleans stay sharp "
+        "(SPEC §6.4): still closed, manifold and outward, and no two triangles intersect; it takes "
+        "many times longer and gives about twice the triangles")
     decimate: Number | None = Field(
         None, gt=0, le=1, description="fraction of triangles to keep, in (0, 1]; the decimated mesh "
         "is still closed and manifold, of the same genus and components, and its volume is restored to "

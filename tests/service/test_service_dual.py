@@ -1,0 +1,60 @@
+"""``extractor`` on /v1/mesh, jobs and the CLI (SPEC 6.4): dual meshes come back sharp and sound."""
+
+from __future__ import annotations
+
+import io
+import json
+import subprocess
+import sys
+import time
+
+import trimesh
+
+BOX = {"type": "box", "size": [1.0, 0.8, 0.6], "center": [0.013, -0.021, 0.037]}
+
+
+def _box_of(data: bytes) -> trimesh.Trimesh:
+    return trimesh.load(io.BytesIO(data), file_type="stl", force="mesh")
+
+
+def test_mesh_with_dual_is_a_sharp_closed_box(client):
+    r = client.post("/v1/mesh", json={"scene": BOX, "resolution": 24, "format": "stl", "extractor": "dual"})
+    assert r.status_code == 200, r.text
+    mesh = _box_of(r.content)
+    assert mesh.is_watertight and mesh.is_winding_consistent
+    assert abs(mesh.volume / 0.48 - 1) < 1e-4  # marching cubes at 24: about -1.4 %
+    marching = _box_of(client.post("/v1/mesh", json={"scene": BOX, "resolution": 24, "format": "stl"}).content)
+    assert abs(marching.volume / 0.48 - 1) > 5e-3
+    assert r.headers["etag"] != client.post("/v1/mesh", json={"scene": BOX, "resolution": 24,
+                                                              "format": "stl"}).headers["etag"]
+
+
+def test_an_unknown_extractor_is_a_422_at_its_pointer(client):
+    r = client.post("/v1/mesh", json={"scene": BOX, "extractor": "dc"})
+    assert r.status_code == 422
+    assert [e["pointer"] for e in r.json()["errors"]] == ["/extractor"]
+
+
+def test_jobs_take_the_extractor(client):
+    r = client.post("/v1/jobs", json={"scene": BOX, "resolution": 16, "format": "stl", "extractor": "dual"})
+    assert r.status_code == 202, r.text
+    job = r.json()["id"]
+    for _ in range(200):
+        status = client.get(f"/v1/jobs/{job}").json()["status"]
+        if status in ("done", "failed"):
+            break
+        time.sleep(0.05)
+    assert status == "done"
+    mesh = _box_of(client.get(f"/v1/jobs/{job}/result").content)
+    assert abs(mesh.volume / 0.48 - 1) < 1e-3  # marching cubes at 16: about -2 %
+
+
+def test_the_command_line_takes_the_extractor(tmp_path):
+    request = tmp_path / "box.json"
+    request.write_text(json.dumps({"scene": BOX, "resolution": 16, "extractor": "dual"}))
+    out = tmp_path / "box.stl"
+    subprocess.run([sys.executable, "-m", "sdf", "mesh", str(request), "-o", str(out), "-q"], check=True)
+    assert abs(_box_of(out.read_bytes()).volume / 0.48 - 1) < 1e-3
+    subprocess.run([sys.executable, "-m", "sdf", "mesh", str(request), "-o", str(out), "-q",
+                    "--extractor", "marching_cubes"], check=True)
+    assert abs(_box_of(out.read_bytes()).volume / 0.48 - 1) > 5e-3
