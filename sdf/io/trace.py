@@ -165,34 +165,42 @@ def _tiles(width: int, height: int, tile: int, live: np.ndarray) -> list[np.ndar
 
 
 def _sweep(node, eye, rays, near, far, pixel, slope, max_steps, tiles, depth):
-    """March every tile through ``depth`` slabs of its depth range, near to far. Per slab, the
-    interval evaluator bounds the field over the box that the tile's rays sweep in it: rays skip
-    a box that holds no surface, and march the tree pruned to it elsewhere."""
+    """March every tile through ``depth`` slabs of its depth range, near to far. The interval
+    evaluator bounds the field over the box that each tile's rays sweep in each slab (one call for
+    all of them): rays skip a box that holds no surface, and march the tree pruned to it elsewhere."""
     t, hit, steps = near.copy(), np.zeros(len(rays), bool), np.zeros(len(rays), np.int64)
+    count = len(tiles)
     starts = np.array([near[p].min() for p in tiles])
     spans = np.array([far[p].max() for p in tiles]) - starts
+    d_lo = np.array([rays[p].min(axis=0) for p in tiles])[None]  # each tile's ray directions' box
+    d_hi = np.array([rays[p].max(axis=0) for p in tiles])[None]
+    slab = np.arange(depth)[:, None]
+    t0 = (starts + spans * slab / depth)[..., None]  # (depth, tiles, 1)
+    t1 = (starts + spans * (slab + 1) / depth)[..., None]
+    # eye + d·t over d in [d_lo, d_hi], t in [t0, t1]: bilinear, so its extremes are at the corners
+    corners = np.stack(np.broadcast_arrays(d_lo * t0, d_lo * t1, d_hi * t0, d_hi * t1))
+    lows, highs = eye + corners.min(axis=0), eye + corners.max(axis=0)
+    low, _, mask = assess(node, ((lows + highs) / 2).reshape(-1, 3), ((highs - lows) / 2).reshape(-1, 3))
+    groups = [(node, np.arange(depth * count))] if mask is None else prune(node, mask)
+    per_slab = [[] for _ in range(depth)]  # box index = slab * tiles + tile; prune's are sorted
+    for tree, boxes in groups:
+        for k, part in enumerate(np.split(boxes, np.searchsorted(boxes, np.arange(1, depth) * count))):
+            if len(part):
+                per_slab[k].append((tree, part))
+    ends = t1[..., 0]
     for k in range(depth):
-        t0, t1 = starts + spans * k / depth, starts + spans * (k + 1) / depth
-        lows, highs = [], []
-        for i, pixels in enumerate(tiles):
-            ends = np.concatenate([eye + rays[pixels] * t0[i], eye + rays[pixels] * t1[i]])
-            lows.append(ends.min(axis=0))
-            highs.append(ends.max(axis=0))
-        lows, highs = np.array(lows), np.array(highs)
-        low, _, mask = assess(node, (lows + highs) / 2, (highs - lows) / 2)
-        groups = [(node, np.arange(len(tiles)))] if mask is None else prune(node, mask)
-        for tree, boxes in groups:
+        for tree, boxes in per_slab[k]:
             empty = low[boxes] > 0
-            for b in boxes[empty]:  # no surface in this slab: its rays jump to the slab's end
+            for b in boxes[empty] - k * count:  # no surface in this slab: its rays jump to its end
                 pixels = tiles[b]
-                t[pixels] = np.maximum(t[pixels], np.minimum(t1[b], far[pixels]))
-            boxes = boxes[~empty]
-            if len(boxes) == 0:
+                t[pixels] = np.maximum(t[pixels], np.minimum(ends[k, b], far[pixels]))
+            chosen = boxes[~empty] - k * count
+            if len(chosen) == 0:
                 continue
-            pixels = np.concatenate([tiles[b] for b in boxes])
-            pixels = pixels[~hit[pixels]]
-            stop = np.minimum(np.concatenate([np.full(len(tiles[b]), t1[b]) for b in boxes]), far[
-                np.concatenate([tiles[b] for b in boxes])])[~hit[np.concatenate([tiles[b] for b in boxes])]]
+            pixels = np.concatenate([tiles[b] for b in chosen])
+            stop = np.minimum(np.repeat(ends[k, chosen], [len(tiles[b]) for b in chosen]), far[pixels])
+            live = ~hit[pixels]
+            pixels, stop = pixels[live], stop[live]
             sub_steps = steps[pixels]
             t[pixels], got = _march(tree, eye, rays[pixels], t[pixels], stop, pixel, slope, max_steps, sub_steps)
             steps[pixels] = sub_steps
