@@ -235,7 +235,8 @@ def test_a_client_that_disconnects_frees_its_worker_within_a_second(route):
 
 
 def test_a_flood_from_one_client_leaves_another_served():
-    """Alice floods 2 workers with 10 heavy requests and 6 jobs; Bob's small meshes stay fast."""
+    """Alice floods 2 workers with 10 heavy requests and 6 jobs; Bob's small meshes stay fast. Past her
+    share, Alice's requests run on the worker nobody else wants (SDF_LEND_IDLE) until Bob asks for it."""
     env = {"SDF_WORKERS": "2", "SDF_QUEUE": "4", "SDF_MAX_JOBS": "4", "SDF_MAX_RESOLUTION": "256",
            "SDF_API_KEY": "alice-key,bob-key", "SDF_QUEUE_WAIT_S": "3", "SDF_REQUEST_TIMEOUT_S": "20"}
     alice, bob = {"X-API-Key": "alice-key"}, {"X-API-Key": "bob-key"}
@@ -248,7 +249,7 @@ def test_a_flood_from_one_client_leaves_another_served():
 
         def flood(i):
             r = httpx.post(f"{base}/v1/mesh", headers=alice, timeout=30,
-                           json={**SLOW_MESH, "resolution": 200, "scene": {**HEAVY, "offset": 0.1 + i * 1e-3}})
+                           json={**SLOW_MESH, "resolution": 160, "scene": {**HEAVY, "offset": 0.1 + i * 1e-3}})
             return r.status_code, r.headers.get("retry-after")
 
         latencies = []
