@@ -102,6 +102,7 @@ def test_undo_after_a_gallery_click_restores_the_edits(page):
     page.page.locator("#gallery button[data-name=pebble]").click()
     page.wait_result(before)
     assert page.page.locator("#source").input_value() != edited
+    assert "Ctrl+Z" in page.page.locator("#asset-note").inner_text()
     page.page.locator("#source").focus()
     page.page.keyboard.press("Control+Z")
     assert page.page.locator("#source").input_value() == edited

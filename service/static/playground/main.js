@@ -207,11 +207,16 @@ async function download(format, button) {
   }
 }
 
+let loaded = null; // the text a gallery click last put in the editor: anything else is the user's
+
 function load(entry) {
   const { resolution: res, ...request } = entry.request;
   const keys = Object.keys(request);
   const doc = keys.length === 1 && keys[0] === "scene" ? request.scene : request;
+  const edited = editor.text.trim() !== "" && editor.text !== loaded;
   editor.replace(pretty(doc)); // undoable: Ctrl+Z in the editor brings the edits back
+  loaded = editor.text;
+  $("asset-note").textContent = edited ? "your edits were replaced: Ctrl+Z in the editor brings them back" : "";
   setResolution(res ?? cfg.start_resolution);
   for (const b of $("gallery").children) b.classList.toggle("current", b.dataset.name === entry.name);
   frameNext = true;
