@@ -39,7 +39,6 @@ from sdf import nodes as n
 from sdf.eval.gradient import value_gradient
 from sdf.eval.point import evaluate
 from sdf.mesh import cubes
-from sdf.mesh.crossing import self_intersections
 from sdf.mesh.grid import Grid
 
 SINGULAR_CUTOFF = 0.1  # QEF singular values below this share of the largest are dropped
@@ -273,8 +272,10 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray):
     for _ in range(32):
         fan_side, faces, flip_of = _assemble(use_fan, flip_ok, tri_patch, mc_faces, side_patch,
                                              a_id, b_id, p_id, s1, s2, q1, q2)
+        face_cells = _face_cells(use_fan, flip_ok, tri_patch, side_patch, s1, s2, q1, q2, patch_cell)
         degenerate = _degenerate(vertices, faces)
-        crossing_pairs = self_intersections(vertices, faces)
+        proven = (counts == 1) & (np.bincount(patch_cell, ~use_fan, len(cells)) == 0)  # one fanned patch
+        crossing_pairs = _crossings(vertices, faces, face_cells, np.flatnonzero(~proven), len(cells))
         bad_faces = np.unique(np.concatenate([np.flatnonzero(degenerate), crossing_pairs.ravel()]))
         if not len(bad_faces):
             break
@@ -317,6 +318,53 @@ def _assemble(use_fan, flip_ok, tri_patch, mc_faces, side_patch, a_id, b_id, p_i
     fan_side = np.concatenate([np.full(len(mc), -1), fan_sides, np.full(len(flipped), -1)])
     flip_of = np.concatenate([np.full(len(mc) + len(fan), -1), pairs, pairs])
     return fan_side, faces, flip_of
+
+
+def _face_cells(use_fan, flip_ok, tri_patch, side_patch, s1, s2, q1, q2, patch_cell) -> np.ndarray:
+    """The cell(s) each face of ``_assemble`` lies in (F, 2; −1 for a face within one cell)."""
+    mc = patch_cell[tri_patch[~use_fan[tri_patch]]]
+    flip = flip_ok & use_fan[q1] & use_fan[q2]
+    flipped_sides = np.zeros(len(side_patch), dtype=bool)
+    flipped_sides[s1[flip]] = flipped_sides[s2[flip]] = True
+    fan = patch_cell[side_patch[np.flatnonzero(use_fan[side_patch] & ~flipped_sides)]]
+    pairs = np.flatnonzero(flip)
+    two = np.stack([patch_cell[q1[pairs]], patch_cell[q2[pairs]]], axis=1)
+    single = np.concatenate([mc, fan])
+    return np.concatenate([np.stack([single, np.full(len(single), -1)], axis=1), two, two])
+
+
+def _crossings(vertices, faces, face_cells, unproven, cell_count) -> np.ndarray:
+    """The pairs of faces that cross. Faces that share a vertex are settled by the vertex's star
+    (crossing.embedded_stars, exactly pair by pair where it is not proven). Faces that share none
+    can only meet inside a cell that both pass through (on a cell face they would share a crossing
+    or a patch vertex: a face meets a cell face only along a patch side, or from the crossing at
+    its end when it straddles the cell face), and every face through a cell with one fanned patch
+    holds that patch's vertex: so only in cells with several patches or with marching cubes' own
+    triangles (``unproven``, indices into the cells) are faces tested pair by pair, exactly."""
+    from sdf.mesh.crossing import _star_pairs, embedded_stars, pairs_intersect
+
+    stars = embedded_stars(vertices, faces)
+    pairs = [_star_pairs(faces, np.flatnonzero(~stars))]
+    if len(unproven):
+        cell = np.concatenate([face_cells[:, 0], face_cells[face_cells[:, 1] >= 0, 1]])
+        face = np.concatenate([np.arange(len(faces)), np.flatnonzero(face_cells[:, 1] >= 0)])
+        order = np.argsort(cell, kind="stable")
+        cell, face = cell[order], face[order]
+        start = np.searchsorted(cell, np.arange(cell_count + 1))
+        for u in unproven:
+            own = face[start[u] : start[u + 1]]
+            i, j = np.triu_indices(len(own), 1)
+            pairs.append(np.stack([own[i], own[j]], axis=1))
+    pairs = np.concatenate(pairs)
+    if not len(pairs):
+        return pairs.reshape(0, 2)
+    key = np.unique(pairs[:, 0] * len(faces) + pairs[:, 1])
+    pairs = np.stack([key // len(faces), key % len(faces)], axis=1)
+    f1, f2 = faces[pairs[:, 0]], faces[pairs[:, 1]]
+    shares = (f1[:, :, None] == f2[:, None, :]).any(axis=(1, 2))
+    star_pairs = np.isin(pairs[:, 0], np.flatnonzero(np.isin(faces, np.flatnonzero(~stars)).any(axis=1)))
+    pairs = pairs[~shares | star_pairs]
+    return pairs[pairs_intersect(vertices, faces, pairs)]
 
 
 def _degenerate(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
