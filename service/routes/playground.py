@@ -15,13 +15,14 @@ import typing
 from functools import lru_cache
 from pathlib import Path
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, JSONResponse
 
 import sdf
 from service.assets import media_formats
 from service.catalogue import example_files
 from service.deps import ServicesDep
+from service.encoding import gzipped
 from service.models import MeshRequest
 
 router = APIRouter(include_in_schema=False)
@@ -68,7 +69,7 @@ def mesh_choices() -> dict:
 
 
 @router.get("/playground/config.json")
-async def config(svc: ServicesDep):
+async def config(request: Request, svc: ServicesDep):
     """What the page needs to know about this server, and the gallery (openapi/examples/)."""
     settings = svc.settings
     files = example_files()
@@ -76,7 +77,7 @@ async def config(svc: ServicesDep):
                  "description": data.get("description", ""),
                  "request": {k: v for k, v in data.items() if k not in ("summary", "description", "format")}}
                 for stem, data in files.items()]
-    return JSONResponse({
+    return await gzipped(request.headers.get("accept-encoding"), JSONResponse({  # ~140 kB: gzip on request
         "max_resolution": settings.max_resolution,
         "start_resolution": min(START_RESOLUTION, settings.max_resolution),
         "job_resolution": settings.playground_job_resolution,
@@ -87,4 +88,4 @@ async def config(svc: ServicesDep):
         "max_asset_bytes": settings.max_asset_bytes,
         "default_example": DEFAULT_EXAMPLE if DEFAULT_EXAMPLE in files else next(iter(files), None),
         "examples": examples,
-    }, headers={"Cache-Control": "no-cache"})
+    }, headers={"Cache-Control": "no-cache"}))

@@ -109,3 +109,12 @@ def test_big_json_answers_are_gzipped(client):
     assert packed.headers["content-encoding"] == "gzip" and "content-encoding" not in plain.headers
     assert gzip.decompress(packed.raw_body) == plain.raw_body and len(packed.raw_body) < len(plain.raw_body) / 2
     assert "accept-encoding" in packed.headers["vary"].lower()
+
+
+@pytest.mark.parametrize("url", ["/v1/nodes", "/playground/config.json"])
+def test_the_big_json_documents_are_gzipped(client, url):
+    packed = raw(client, "GET", url, headers=GZIP)
+    plain = raw(client, "GET", url, headers=IDENTITY)
+    assert packed.headers["content-encoding"] == "gzip" and "content-encoding" not in plain.headers
+    assert gzip.decompress(packed.raw_body) == plain.raw_body  # (config.json holds base64 meshes: less)
+    assert len(packed.raw_body) < 0.7 * len(plain.raw_body)
