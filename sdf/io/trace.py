@@ -23,7 +23,7 @@ from sdf import nodes as n
 from sdf.eval.bounds import bounds as node_bounds
 from sdf.eval.gradient import gradient
 from sdf.eval.point import evaluate
-from sdf.eval.prune import assess, flatten, primitive_count, prune
+from sdf.eval.prune import assess, flatten, primitive_count, prune, prune_masks, restrict
 from sdf.eval.slope import lipschitz
 from sdf.io.render import DEFAULT_BACKGROUND, DEFAULT_COLOR, VIEW_ANGLE, _direction, _png, _up
 
@@ -33,6 +33,7 @@ MAX_STEPS = 512  # per ray; a ray that runs out (grazing the surface) counts as 
 TILE = 16  # pixels per side of a pruning tile
 DEPTH = 16  # slabs each tile's depth range is cut into, each pruned on its own ...
 FEW_PRIMITIVES = 8  # ... when the tree has more primitives than this (else one slab: fewer calls)
+MERGE_CHILDREN = 24  # a slab's pruned groups merge while their trees keep at most this many children
 HIT = 0.25  # of a pixel's footprint at the ray's distance: a ray this close has hit
 BOX_SAMPLES = 64  # samples per side of the grid that finds the surface's bounding box
 
@@ -164,6 +165,22 @@ def _tiles(width: int, height: int, tile: int, live: np.ndarray) -> list[np.ndar
     return out
 
 
+def _merged(groups: list, most: int = MERGE_CHILDREN) -> list:
+    """Groups of boxes merged while the union of their kept children stays within ``most``:
+    a tree with more children than a box needs gives the same values there (pruning only drops
+    children that cannot change them), and each group costs one evaluation call per step."""
+    groups = sorted(groups, key=lambda g: int(np.argmax(g[0])))  # neighbours in the tree together
+    out = []
+    for keep, boxes in groups:
+        if out:
+            union = out[-1][0] | keep
+            if union.sum() <= max(most, out[-1][0].sum(), keep.sum()):
+                out[-1] = (union, np.concatenate([out[-1][1], boxes]))
+                continue
+        out.append((keep.copy(), boxes))
+    return out
+
+
 def _sweep(node, eye, rays, near, far, pixel, slope, max_steps, tiles, depth):
     """March every tile through ``depth`` slabs of its depth range, near to far. The interval
     evaluator bounds the field over the box that each tile's rays sweep in each slab (one call for
@@ -181,12 +198,18 @@ def _sweep(node, eye, rays, near, far, pixel, slope, max_steps, tiles, depth):
     corners = np.stack(np.broadcast_arrays(d_lo * t0, d_lo * t1, d_hi * t0, d_hi * t1))
     lows, highs = eye + corners.min(axis=0), eye + corners.max(axis=0)
     low, _, mask = assess(node, ((lows + highs) / 2).reshape(-1, 3), ((highs - lows) / 2).reshape(-1, 3))
-    groups = [(node, np.arange(depth * count))] if mask is None else prune(node, mask)
     per_slab = [[] for _ in range(depth)]  # box index = slab * tiles + tile; prune's are sorted
-    for tree, boxes in groups:
-        for k, part in enumerate(np.split(boxes, np.searchsorted(boxes, np.arange(1, depth) * count))):
-            if len(part):
-                per_slab[k].append((tree, part))
+    if mask is None:
+        for k in range(depth):
+            per_slab[k].append((node, np.arange(k * count, (k + 1) * count)))
+    else:
+        slabs = [[] for _ in range(depth)]
+        for keep, boxes in prune_masks(node, mask):
+            for k, part in enumerate(np.split(boxes, np.searchsorted(boxes, np.arange(1, depth) * count))):
+                if len(part):
+                    slabs[k].append((keep, part))
+        for k, groups in enumerate(slabs):
+            per_slab[k] = [(restrict(node, keep), boxes) for keep, boxes in _merged(groups)]
     ends = t1[..., 0]
     for k in range(depth):
         for tree, boxes in per_slab[k]:
