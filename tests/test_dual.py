@@ -138,3 +138,16 @@ def test_exact_booleans_and_decimation_keep_working_with_dual():
 def test_an_unknown_extractor_is_named():
     with pytest.raises(ValueError, match="extractor must be one of marching_cubes, dual, got 'dc'"):
         MeshSettings(extractor="dc")
+
+
+def test_a_surface_that_fails_its_checks_comes_from_marching_cubes(monkeypatch):
+    """Never seen, but if undoing flips and fans could not remove a crossing, the mesh would be
+    marching cubes' (a warning is logged), not an error and not a crossing mesh."""
+    from sdf.mesh import dual
+
+    def fail(*args, **kwargs):
+        raise dual.NoDualSurface("forced")
+
+    monkeypatch.setattr(dual, "mesh_dual", fail)
+    node = sdf.load({"type": "box", "size": [1, 1, 1]})
+    assert_same_mesh(sdf.mesh(node, 16, extractor="dual"), sdf.mesh(node, 16))

@@ -130,3 +130,19 @@ def test_marching_cubes_of_a_saddle_lattice_with_caps():
         {"type": "schwarz_p", "period": 1, "offset": 0.4}, {"type": "box", "size": [2, 2, 2]}]})
     mesh = sdf.mesh(node, 64, bounds={"min": [-0.9, -1.1, -0.7], "max": [0.8, 1.1, 0.6]})
     assert not len(self_intersections(mesh.vertices, mesh.faces))
+
+
+def test_embedded_stars_prove_flat_fans_and_not_folded_ones():
+    """The star test that spares the exact test its adjacent pairs: a flat fan around a vertex is
+    proven; one whose faces overlap in projection (a fold) is not, and the exact test then finds
+    the crossing."""
+    from sdf.mesh.crossing import embedded_stars
+
+    ring = np.array([[np.cos(a), np.sin(a), 0.0] for a in np.linspace(0, 2 * np.pi, 7)[:-1]])
+    vertices = np.vstack([[0, 0, 0.0], ring])
+    faces = np.array([[0, 1 + k, 1 + (k + 1) % 6] for k in range(6)])
+    assert embedded_stars(vertices, faces)[0]
+    folded = vertices.copy()
+    folded[2] = [-0.5, -0.2, 0.0]  # vertex 2 pulled across: its faces overlap their neighbours'
+    assert not embedded_stars(folded, faces)[0]
+    assert len(self_intersections(folded, faces))

@@ -144,9 +144,9 @@ def with_colors(mesh: Mesh, node: n.Node) -> Mesh:
 
 def _extract(node: n.Node, grid: Grid, settings: MeshSettings, progress, executor, stats) -> Mesh:
     """The field's zero set on ``grid``, by the settings' method, with normals from the field."""
-    if settings.extractor == "dual":
-        vertices, faces = dual_surface(node, grid, settings, progress, executor)
-        normals = None
+    dual = dual_surface(node, grid, settings, progress, executor) if settings.extractor == "dual" else None
+    if dual is not None:
+        (vertices, faces), normals = dual, None
     elif settings.method == "dense":
         vertices, faces, normals = mesh_dense(node, grid, settings.dtype, progress)
     else:

@@ -30,6 +30,7 @@ mesh as the dense one.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -52,6 +53,10 @@ MAX_PATCHES = 4  # a cell holds at most four patches (Lewiner's tables)
 EDGE_HIGH_OF = np.array([int(np.flatnonzero((cubes.CORNERS == cubes.CORNERS[lo] + np.eye(3, dtype=int)[ax])
                                             .all(axis=1))[0]) for lo, ax in zip(cubes.EDGE_LOW_OF[:12],
                                                                                  cubes.EDGE_AXIS)])
+
+
+class NoDualSurface(RuntimeError):
+    """The checks could not be met (never seen): the caller meshes with marching cubes instead."""
 
 
 @dataclass(frozen=True)
@@ -288,10 +293,10 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray):
         sides_bad = fan_side[bad_faces]
         culprit = np.unique(patch_cell[side_patch[sides_bad[sides_bad >= 0]]])
         if not len(culprit):
-            raise RuntimeError("marching cubes' own triangles cross: no fallback left")
+            raise NoDualSurface("marching cubes' own triangles cross: no fallback left")
         use_fan[np.isin(patch_cell, culprit)] = False
     else:
-        raise RuntimeError("the dual extractor did not converge to a surface without crossings")
+        raise NoDualSurface("the dual extractor did not converge to a surface without crossings")
     used = np.unique(faces)
     remap = np.full(len(vertices), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
@@ -471,7 +476,8 @@ def _zeros_on_edges(node, cell_index, edge, corners, start, step, iterations: in
 
 def dual_surface(node: n.Node, grid: Grid, settings, progress=None, executor=None):
     """Vertices and faces of ``node``'s zero set on ``grid`` by the dual extractor, its crossing
-    cells found by the settings' method (dense or sparse: the same cells, so the same mesh)."""
+    cells found by the settings' method (dense or sparse: the same cells, so the same mesh);
+    None if its checks could not be met (the caller then uses marching cubes)."""
     from sdf.eval.prune import flatten
 
     if settings.method == "dense":
@@ -480,7 +486,12 @@ def dual_surface(node: n.Node, grid: Grid, settings, progress=None, executor=Non
         cells, corners = sparse_cells(node, grid, settings.dtype, progress, executor)
     if not len(cells):
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
-    vertices, faces = mesh_dual(flatten(node), grid, cells, corners)
+    try:
+        vertices, faces = mesh_dual(flatten(node), grid, cells, corners)
+    except NoDualSurface:
+        logging.getLogger(__name__).warning("dual extraction failed its checks: marching cubes instead",
+                                            exc_info=True)
+        return None
     if progress:
         progress(1.0)
     return vertices, faces
