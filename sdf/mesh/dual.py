@@ -40,7 +40,8 @@ from sdf import nodes as n
 from sdf.eval.gradient import value_gradient
 from sdf.eval.point import evaluate
 from sdf.mesh import cubes
-from sdf.mesh.grid import Grid
+from sdf.mesh.caps import snap_to_bounds
+from sdf.mesh.grid import Grid, mesh_bounds
 
 SINGULAR_CUTOFF = 0.1  # QEF singular values below this share of the largest are dropped
 ZERO_STEPS = 4  # regula falsi steps refining each edge crossing on the field
@@ -146,10 +147,11 @@ def qef_points(points: np.ndarray, normals: np.ndarray, group: np.ndarray, group
     return out
 
 
-def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray):
+def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, bounds=None):
     """Vertices and faces of the dual surface of the crossing cells ``cells`` (C, 3: padded index
     of corner 0, in canonical order, as ``canonical_cells`` gives them) with corner values
-    ``corners`` (C, 8); ``node`` gives the Hermite data (the crossings' zeros and gradients)."""
+    ``corners`` (C, 8); ``node`` gives the Hermite data (the crossings' zeros and gradients).
+    ``bounds`` (lo, hi): the vertices are snapped onto them and clamped inside before the checks."""
     shape = np.asarray(grid.padded_shape, dtype=np.int64)
     total = int(np.prod(shape))
     linear = (cells[:, 0] * shape[1] + cells[:, 1]) * shape[2] + cells[:, 2]
@@ -260,11 +262,14 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray):
     inside = qef_points((crossing[rows] - cell_origin[to]) / step, normals[rows], to, patches)
     patch_position = cell_origin + inside * step
 
-    # Registry of all vertices: key → position.
+    # Registry of all vertices: key → position (on the bounds' planes, as sdf.mesh.caps puts them,
+    # before the checks: the mesher's own snap afterwards then moves nothing).
     keys = np.concatenate([mc_keys.ravel(), side_a, side_b, patch_key])
     pos = np.concatenate([mc_pos.reshape(-1, 3), side_pos_a, side_pos_b, patch_position])
     vkeys, first = np.unique(keys, return_index=True)
     vertices = pos[first]
+    if bounds is not None:
+        snap_to_bounds(vertices, *bounds, step)
 
     def vid(k):
         return np.searchsorted(vkeys, k)
@@ -487,7 +492,8 @@ def dual_surface(node: n.Node, grid: Grid, settings, progress=None, executor=Non
     if not len(cells):
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
     try:
-        vertices, faces = mesh_dual(flatten(node), grid, cells, corners)
+        bounds = mesh_bounds(node, settings.resolution, settings.bounds)
+        vertices, faces = mesh_dual(flatten(node), grid, cells, corners, bounds)
     except NoDualSurface:
         logging.getLogger(__name__).warning("dual extraction failed its checks: marching cubes instead",
                                             exc_info=True)
