@@ -231,3 +231,14 @@ def test_command_line_compresses(tmp_path, capsys):
     assert _parse((tmp_path / "b.gltf").read_bytes())[0]["extensionsRequired"] == REQUIRED["meshopt"]
     assert main(["mesh", str(request), "-o", str(tmp_path / "c.obj"), "-q"]) == 2
     assert "compression 'draco' is for glb and gltf, not obj" in capsys.readouterr().err
+
+
+def test_meshopt_drops_vertices_no_triangle_uses(tmp_path, meshes):
+    """The fetch order leaves out unused vertices: the file has exactly the used ones."""
+    sphere = meshes["sphere"]
+    extra = np.vstack([sphere.vertices, [[5.0, 5.0, 5.0]]])  # one stray vertex far away
+    mesh = Mesh(extra, sphere.faces, np.vstack([sphere.normals, [[0.0, 0.0, 1.0]]]))
+    doc, _ = _parse(export(mesh, "glb", "meshopt"))
+    assert doc["accessors"][0]["count"] == len(sphere.vertices)
+    vertices, faces, _ = _trimesh_read(_meshopt_decoded(tmp_path, export(mesh, "glb", "meshopt"), "glb"))
+    assert len(vertices) == len(sphere.vertices) and len(faces) == len(sphere.faces)
