@@ -55,8 +55,9 @@ def test_peer_script_matches_our_grid(tmp_path, capsys):
     assert code == 0
     rows = [[c.strip() for c in line.strip("|").split("|")]
             for line in capsys.readouterr().out.splitlines() if line.startswith("| S1_sphere")]
-    assert [r[2] for r in rows] == ["sparse", "fogleman/sdf"]
-    assert rows[0][7] == rows[1][7]  # a sphere on the same samples: the same triangles
+    assert [r[2] for r in rows] == ["sparse", "fogleman/sdf", "fogleman fused"]
+    assert rows[0][7] == rows[1][7] == rows[2][7]  # a sphere on the same samples: the same triangles
+    assert rows[0][11].endswith("×") and rows[0][12].endswith("×")
 
 
 def test_allocator_pad_is_set_for_this_process_and_its_children(monkeypatch):
@@ -72,3 +73,14 @@ def test_allocator_pad_is_set_for_this_process_and_its_children(monkeypatch):
                            capture_output=True, text=True, check=True)
     assert int(child.stdout) == allocator.TOP_PAD
     assert allocator.keep_freed_memory() is False  # set already: glibc applied it at start-up
+
+
+def test_gallery_times_scenes_against_the_sphere(capsys):
+    """--gallery: the sphere first, then the chosen gallery scenes, each with its ratio to it."""
+    code = bench.main(["--gallery", "--resolutions", "12", "--repeat", "1", "-q",
+                       "--only", "segment_blend_60,snowman"])
+    assert code == 0
+    rows = [[c.strip() for c in line.strip("|").split("|")]
+            for line in capsys.readouterr().out.splitlines() if line.startswith("| ") and "---" not in line]
+    assert [r[0] for r in rows[1:]] == ["sphere", "segment_blend_60", "snowman"]
+    assert rows[1][4] == "1.0" and all(float(r[3]) > 0 and float(r[4]) > 0 for r in rows[1:])

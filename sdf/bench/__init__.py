@@ -5,7 +5,11 @@ own: the child meshes once at 16³ to import and warm everything, notes its resi
 meshes ``--repeat`` times and reports the median seconds and its peak RSS (``ru_maxrss``). With
 ``--peer-python`` (or ``SDF_PEER_PYTHON``) naming the python of an environment where fogleman/sdf
 (``sdfcad`` on PyPI) is installed, ``tests/peers/fogleman_scenes.py`` meshes the same scene on the
-same grid in that environment, in the same run, and the table gets the ratio to it.
+same grid in that environment, in the same run, and the table gets the ratio to it; a second
+peer row, "fogleman fused", meshes each scene's hand-fused numpy function
+(``tests/peers/fused_scenes.py``: what a user who optimises fogleman/sdf by hand writes) with the
+same ``generate`` on the same grid. ``--gallery`` times every example scene and the large skeletal
+scenes (``sdf.bench.gallery``) against a sphere instead.
 
     python -m sdf bench [--resolutions 128,256,512] [--repeat 3] [--only S1,S5] [--no-dense]
                         [--peer-python /tmp/peer-venv/bin/python] [--json results.json]
@@ -34,7 +38,8 @@ PEER_SCRIPT = REPO / "tests" / "peers" / "fogleman_scenes.py"
 METHODS = ("sparse", "dense")
 WARMUP_RESOLUTION = 16
 COLUMNS = ("scene", "res", "method", "median s", "runs", "samples", "primitive evals", "triangles",
-           "peak RSS MiB", "Δ RSS MiB", "dense / this", "fogleman / this")
+           "peak RSS MiB", "Δ RSS MiB", "dense / this", "fogleman / this", "fused / this")
+PEERS = ("fogleman/sdf", "fogleman fused")
 
 
 # --- one case, in a child process ----------------------------------------------------------------
@@ -141,10 +146,10 @@ def _ours(case: dict, timeout: float | None) -> dict:
 
 
 def _peer(python: str, script: Path, scene_path: Path, resolution: int, repeat: int,
-          grid: dict | None, timeout: float | None) -> dict:
+          grid: dict | None, timeout: float | None, fused: bool = False) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
     cmd = [python, str(script), str(scene_path), "--resolution", str(resolution),
-           "--repeat", str(repeat)]
+           "--repeat", str(repeat)] + (["--fused"] if fused else [])
     if grid is not None:  # our grid, so both sample exactly the same points
         cmd += ["--origin=" + ",".join(repr(v) for v in grid["origin"]), f"--step={grid['step']!r}",
                 "--samples=" + ",".join(str(v) for v in grid["samples"])]
@@ -171,17 +176,19 @@ def table(results: list[dict]) -> str:
     for r in results:
         dense = by_key.get((r["scene"], r["resolution"], "dense"))
         peer = by_key.get((r["scene"], r["resolution"], "fogleman/sdf"))
+        fused = by_key.get((r["scene"], r["resolution"], "fogleman fused"))
         head = [r["scene"], str(r["resolution"]), r["method"]]
         if "median" not in r:
             note = r.get("skipped") or f"failed: {r.get('error', '?')}"
             lines.append("| " + " | ".join(head + [note] + ["—"] * (len(COLUMNS) - 4)) + " |")
             continue
-        is_peer = r["method"] == "fogleman/sdf"
+        is_peer = r["method"] in PEERS
         cells = head + [
             f"{r['median']:.3f}", str(len(r["seconds"])), _millions(r.get("samples")),
             _millions(r.get("primitive_evaluations")), f"{r['triangles']:,}",
             f"{r['peak_rss_mib']:.0f}", f"{r['delta_rss_mib']:.0f}",
-            "—" if is_peer else _ratio(dense, r), "—" if is_peer else _ratio(peer, r)]
+            "—" if is_peer else _ratio(dense, r), "—" if is_peer else _ratio(peer, r),
+            "—" if is_peer else _ratio(fused, r)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -217,7 +224,8 @@ def _header(meta: dict) -> str:
         ("peak RSS: `ru_maxrss` of the fresh child process of each case, plus its worker processes' "
          "peak times their number (an upper bound); Δ RSS: the peak less "
          f"the child's resident set after imports and a warm-up mesh at {WARMUP_RESOLUTION}³."),
-        "dense / this, fogleman / this: their median seconds over this row's (> 1: this row is faster).",
+        ("dense / this, fogleman / this, fused / this: their median seconds over this row's (> 1: this "
+         "row is faster); fused: fogleman's `generate` given the scene as one hand-fused numpy function."),
     ]
     if meta.get("skips"):
         notes.append("Skipped: " + "; ".join(meta["skips"]) + ".")
@@ -242,8 +250,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenes", type=Path, default=DEFAULT_SCENES,
                    help="folder of /v1/mesh request bodies (default: the five in sdf/bench/scenes)")
     p.add_argument("--only", default="", help="comma-separated scene names or prefixes (S1,S5_capsules)")
-    p.add_argument("--resolutions", type=_int_list, default=[128, 256, 512],
-                   help="cells along the longest side, comma-separated (default 128,256,512)")
+    p.add_argument("--resolutions", type=_int_list, default=None,
+                   help="cells along the longest side, comma-separated (default 128,256,512; "
+                        "256 with --gallery)")
+    p.add_argument("--gallery", action="store_true",
+                   help="time every example scene and the large skeletal scenes against a sphere")
     p.add_argument("--repeat", type=int, default=3, help="runs per case; the median is reported")
     p.add_argument("--no-dense", action="store_true", help="skip the dense method")
     p.add_argument("--dense-max", type=int, default=256,
@@ -310,19 +321,45 @@ def run_benchmark(args) -> tuple[list[dict], dict]:
                 grid = grid or row.get("grid")
                 rows.append(row)
                 say(_progress(row))
-            if peer:
-                row = {"scene": path.stem, "resolution": resolution, "method": "fogleman/sdf"}
+            for name in PEERS if peer else ():
+                row = {"scene": path.stem, "resolution": resolution, "method": name}
                 if resolution > args.peer_max:
                     rows.append(row | {"skipped": "skipped"})
                     continue
                 row |= _peer(peer, args.peer_script, path.resolve(), resolution,
-                             args.peer_repeat or args.repeat, grid, args.timeout)
+                             args.peer_repeat or args.repeat, grid, args.timeout,
+                             fused=name == "fogleman fused")
                 row["load"] = list(os.getloadavg())
                 rows.append(row)
                 say(_progress(row))
     meta["load_end"] = list(os.getloadavg())
     meta["wall_s"] = time.perf_counter() - started
     return rows, meta
+
+
+def run_gallery(args) -> list[dict]:
+    """Every gallery scene (sdf.bench.gallery) at each resolution, sparse, each in a fresh child."""
+    import tempfile
+
+    from sdf.bench.gallery import write_scenes
+
+    say = (lambda *_: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in [env.get("PYTHONPATH")] if p])
+    code = "import sys; from sdf.bench.gallery import gallery_child; sys.exit(gallery_child())"
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="sdf-gallery-") as folder:
+        files = write_scenes(Path(folder), max(args.resolutions))
+        files = [files[0]] + _scene_files(Path(folder), args.only)  # the sphere first, always
+        for path in dict.fromkeys(files):
+            for resolution in args.resolutions:
+                case = {"scene_path": str(path), "resolution": resolution, "repeat": args.repeat}
+                row = {"scene": path.stem, "resolution": resolution}
+                row |= _spawn([sys.executable, "-c", code], json.dumps(case), env, args.timeout)
+                rows.append(row | {"load": list(os.getloadavg())})
+                say(f"{path.stem} {resolution}³: " + (f"{row['median']:.3f} s (first {row['first']:.3f})"
+                                                      if "median" in row else row.get("error", "?")))
+    return rows
 
 
 def _progress(row: dict) -> str:
@@ -338,9 +375,29 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["--"]:  # `python -m sdf bench -- --repeat 1`: argparse.REMAINDER keeps the "--"
         argv = argv[1:]
     args = build_parser().parse_args(argv)
+    if args.resolutions is None:
+        args.resolutions = [256] if args.gallery else [128, 256, 512]
     if args.repeat < 1 or (args.dense_repeat or 1) < 1 or (args.peer_repeat or 1) < 1:
         print("error: repeats must be ≥ 1", file=sys.stderr)
         return 2
+    if args.gallery:
+        from sdf.bench.gallery import gallery_table
+
+        started, load = time.perf_counter(), os.getloadavg()
+        try:
+            rows = run_gallery(args)
+        except (OSError, ValueError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        print(f"- Machine: {os.cpu_count()} CPUs; code {_revision() or '?'}; load average "
+              f"{load[0]:.2f} → {os.getloadavg()[0]:.2f}; {time.perf_counter() - started:.0f} s in all.")
+        print("- first s: load + mesh of a fresh node (one-off costs included); median s: of `--repeat` "
+              "meshes of that node; × sphere: median over the sphere's, same run.")
+        print()
+        print(gallery_table(rows))
+        if args.json:
+            args.json.write_text(json.dumps({"results": rows}, indent=1) + "\n")
+        return 1 if any("error" in r for r in rows) else 0
     try:
         rows, meta = run_benchmark(args)
     except (OSError, ValueError) as exc:

@@ -159,6 +159,8 @@ def main(argv=None) -> int:
     p.add_argument("--samples", type=lambda t: [int(v) for v in t.split(",")],
                    help="our samples per axis (nx,ny,nz)")
     p.add_argument("--workers", type=int, default=None, help="fogleman's thread pool (default: its own)")
+    p.add_argument("--fused", action="store_true",
+                   help="mesh the scene's hand-fused numpy function (fused_scenes.py), not its operators")
     args = p.parse_args(argv)
 
     request = json.loads(args.scene.read_text())
@@ -168,7 +170,12 @@ def main(argv=None) -> int:
         origin, step, samples = args.origin, args.step, args.samples
     lo = tuple(origin)
     hi = tuple(o + (n - 1 + 0.5) * step for o, n in zip(origin, samples))
-    shape = build(request["scene"])
+    if args.fused:
+        from fused_scenes import fused  # beside this script
+
+        shape = fused(args.scene.stem, request["scene"])
+    else:
+        shape = build(request["scene"])
     counted = Counted(shape)
     kwargs = {"step": step, "bounds": (lo, hi), "verbose": False}
     if args.workers:
@@ -193,7 +200,8 @@ def main(argv=None) -> int:
         "samples": evaluated, "primitive_evaluations": evaluated * primitive_count(request["scene"]),
         "peak_rss_mib": peak, "delta_rss_mib": peak - baseline,
         "grid": {"origin": list(lo), "step": step, "samples": got},
-        "smooth_union": f"pairwise polynomial smooth-min ({_SMOOTH_KEY}=)",
+        "smooth_union": ("n-ary quadratic smooth-min (hand-fused)" if args.fused
+                         else f"pairwise polynomial smooth-min ({_SMOOTH_KEY}=)"),
         "fogleman_file": fs.__file__, "numpy": np.__version__}))
     return 0
 
