@@ -116,12 +116,12 @@ def _cycle_length(nxt: dict) -> int:
 
 
 def qef_points(points: np.ndarray, normals: np.ndarray, group: np.ndarray, groups: int,
-               low: float = INSIDE, high: float = 1 - INSIDE) -> np.ndarray:
+               low=INSIDE, high=1 - INSIDE) -> np.ndarray:
     """Minimisers of Σ (n·(x − p))² per group (rows of cell-local points, unit normals, group
-    ids) within the box [low, high]³: the truncated-SVD solution from the mass point where it
-    falls inside (Lindstrom 2000), else the quadric (slightly regularised towards the mass point)
-    minimised over the box by coordinate descent, so a sharp edge that crosses the cell gives a
-    point on it inside the cell."""
+    ids) within the box [low, high] (numbers, or (groups, 3) arrays): the truncated-SVD solution
+    from the mass point where it falls inside (Lindstrom 2000), else the quadric (slightly
+    regularised towards the mass point) minimised over the box by coordinate descent, so a sharp
+    edge that crosses the box gives a point on it inside the box."""
     count = np.bincount(group, minlength=groups).astype(np.float64)
     mass = np.stack([np.bincount(group, points[:, a], groups) for a in range(3)], axis=1) / count[:, None]
     ata = np.zeros((groups, 3, 3))
@@ -133,16 +133,18 @@ def qef_points(points: np.ndarray, normals: np.ndarray, group: np.ndarray, group
     keep = w > (SINGULAR_CUTOFF ** 2) * w[:, -1:]
     inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
     free = mass + np.einsum("gij,gj->gi", v, np.einsum("gji,gj->gi", v, atb) * inv)
+    low, high = np.broadcast_to(low, free.shape), np.broadcast_to(high, free.shape)
     out = np.clip(free, low, high)
     outside = np.flatnonzero(np.any((free < low) | (free > high), axis=1))
     if len(outside):
         h = ata[outside] + REGULARISE * w[outside, -1:, None] * np.eye(3)
         c, m = atb[outside], mass[outside]
         y = out[outside] - m
+        lo, hi = low[outside] - m, high[outside] - m
         for _ in range(DESCENT_SWEEPS):
             for i in range(3):
                 rest = np.einsum("gj,gj->g", h[:, i], y) - h[:, i, i] * y[:, i]
-                y[:, i] = np.clip((c[:, i] - rest) / h[:, i, i], low - m[:, i], high - m[:, i])
+                y[:, i] = np.clip((c[:, i] - rest) / h[:, i, i], lo[:, i], hi[:, i])
         out[outside] = m + y
     return out
 
@@ -259,7 +261,17 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     facing = np.einsum("ij,ij->i", normals[rows], mean[to]) >= OPPOSED
     to, rows = to[facing | (p_rows[rows] == to)], rows[facing | (p_rows[rows] == to)]
     cell_origin = np.stack([axes[a][cells[patch_cell, a]] for a in range(3)], axis=1)
-    inside = qef_points((crossing[rows] - cell_origin[to]) / step, normals[rows], to, patches)
+    # A vertex may leave its cell into a face neighbour that has no crossing: a sharp edge or
+    # corner that passes through such a cell has no patch of its own to carry it.
+    strides = np.array([shape[1] * shape[2], shape[2], 1])
+    low, high = np.full((len(cells), 3), INSIDE), np.full((len(cells), 3), 1 - INSIDE)
+    for a in range(3):
+        low[(cells[:, a] > 0) & ~_present(linear, linear - strides[a]), a] = INSIDE - 1
+        high[(cells[:, a] < shape[a] - 2) & ~_present(linear, linear + strides[a]), a] = 2 - INSIDE
+    inside = qef_points((crossing[rows] - cell_origin[to]) / step, normals[rows], to, patches,
+                        low[patch_cell], high[patch_cell])
+    moved = np.any((inside < INSIDE) | (inside > 1 - INSIDE), axis=1)  # per patch
+    held = cell_origin + np.clip(inside, INSIDE, 1 - INSIDE) * step  # where a moved vertex goes back
     patch_position = cell_origin + inside * step
 
     # Registry of all vertices: key → position (on the bounds' planes, as sdf.mesh.caps puts them,
@@ -285,10 +297,19 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
         face_cells = _face_cells(use_fan, flip_ok, tri_patch, side_patch, s1, s2, q1, q2, patch_cell)
         degenerate = _degenerate(vertices, faces)
         proven = (counts == 1) & (np.bincount(patch_cell, ~use_fan, len(cells)) == 0)  # one fanned patch
-        crossing_pairs = _crossings(vertices, faces, face_cells, np.flatnonzero(~proven), len(cells))
+        moved_vertex = np.zeros(len(vertices), dtype=bool)
+        moved_vertex[p_id[moved & use_fan]] = True
+        crossing_pairs = _crossings(vertices, faces, face_cells, linear, ~proven, moved_vertex, grid)
         bad_faces = np.unique(np.concatenate([np.flatnonzero(degenerate), crossing_pairs.ravel()]))
         if not len(bad_faces):
             break
+        back = np.flatnonzero(moved & np.isin(p_id, faces[bad_faces]))
+        if len(back):  # first, moved vertices go back into their cells
+            moved[back] = False
+            vertices[p_id[back]] = held[back]
+            if bounds is not None:
+                snap_to_bounds(vertices, *bounds, step)
+            continue
         flips = flip_of[bad_faces]
         undone = np.unique(flips[flips >= 0])
         if len(undone):
@@ -343,37 +364,61 @@ def _face_cells(use_fan, flip_ok, tri_patch, side_patch, s1, s2, q1, q2, patch_c
     return np.concatenate([np.stack([single, np.full(len(single), -1)], axis=1), two, two])
 
 
-def _crossings(vertices, faces, face_cells, unproven, cell_count) -> np.ndarray:
+def _present(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    at = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
+    return sorted_keys[at] == keys
+
+
+def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid) -> np.ndarray:
     """The pairs of faces that cross. Faces that share a vertex are settled by the vertex's star
     (crossing.embedded_stars, exactly pair by pair where it is not proven). Faces that share none
     can only meet inside a cell that both pass through (on a cell face they would share a crossing
     or a patch vertex: a face meets a cell face only along a patch side, or from the crossing at
     its end when it straddles the cell face), and every face through a cell with one fanned patch
-    holds that patch's vertex: so only in cells with several patches or with marching cubes' own
-    triangles (``unproven``, indices into the cells) are faces tested pair by pair, exactly."""
+    holds that patch's vertex: so faces are tested pair by pair, exactly, only in cells with several
+    patches or with marching cubes' own triangles (``unproven``, per crossing cell) and in every
+    cell that a face with a vertex moved out of its cell (``moved_vertex``) may reach (its box)."""
     from sdf.mesh.crossing import _star_pairs, embedded_stars, pairs_intersect
 
     stars = embedded_stars(vertices, faces)
     pairs = [_star_pairs(faces, np.flatnonzero(~stars))]
-    if len(unproven):
-        cell = np.concatenate([face_cells[:, 0], face_cells[face_cells[:, 1] >= 0, 1]])
-        face = np.concatenate([np.arange(len(faces)), np.flatnonzero(face_cells[:, 1] >= 0)])
-        order = np.argsort(cell, kind="stable")
-        cell, face = cell[order], face[order]
-        start = np.searchsorted(cell, np.arange(cell_count + 1))
-        for u in unproven:
-            own = face[start[u] : start[u + 1]]
+    two = face_cells[:, 1] >= 0
+    key = np.concatenate([linear[face_cells[:, 0]], linear[face_cells[two, 1]]])
+    face = np.concatenate([np.arange(len(faces)), np.flatnonzero(two)])
+    hot = [linear[unproven]]
+    reach = np.flatnonzero(moved_vertex[faces].any(axis=1))
+    if len(reach):  # such a face is registered in every cell its bounding box meets
+        shape = np.asarray(grid.padded_shape, dtype=np.int64)
+        origin = np.array([ax[0] for ax in grid.axes()])
+        corners = (vertices[faces[reach]] - origin) / grid.step
+        lo = np.floor(corners.min(axis=1) - 1e-6).astype(np.int64)
+        hi = np.floor(corners.max(axis=1) + 1e-6).astype(np.int64)
+        for offset in np.ndindex(4, 4, 4):
+            cell = lo + np.array(offset)
+            ok = np.all((cell <= hi) & (cell >= 0) & (cell < shape - 1), axis=1)
+            cell_key = (cell[ok, 0] * shape[1] + cell[ok, 1]) * shape[2] + cell[ok, 2]
+            key = np.concatenate([key, cell_key])
+            face = np.concatenate([face, reach[ok]])
+            hot.append(cell_key)
+    hot = np.unique(np.concatenate(hot))
+    if len(hot):
+        order = np.argsort(key, kind="stable")
+        key, face = key[order], face[order]
+        start, stop = np.searchsorted(key, hot), np.searchsorted(key, hot, side="right")
+        for lo_, hi_ in zip(start, stop):
+            own = np.unique(face[lo_:hi_])
             i, j = np.triu_indices(len(own), 1)
             pairs.append(np.stack([own[i], own[j]], axis=1))
     pairs = np.concatenate(pairs)
     if not len(pairs):
         return pairs.reshape(0, 2)
+    pairs = np.sort(pairs, axis=1)
     key = np.unique(pairs[:, 0] * len(faces) + pairs[:, 1])
     pairs = np.stack([key // len(faces), key % len(faces)], axis=1)
     f1, f2 = faces[pairs[:, 0]], faces[pairs[:, 1]]
     shares = (f1[:, :, None] == f2[:, None, :]).any(axis=(1, 2))
-    star_pairs = np.isin(pairs[:, 0], np.flatnonzero(np.isin(faces, np.flatnonzero(~stars)).any(axis=1)))
-    pairs = pairs[~shares | star_pairs]
+    unproven_star = np.isin(faces, np.flatnonzero(~stars)).any(axis=1)
+    pairs = pairs[~shares | unproven_star[pairs[:, 0]] | unproven_star[pairs[:, 1]]]
     return pairs[pairs_intersect(vertices, faces, pairs)]
 
 
