@@ -46,6 +46,7 @@ def _mesh(args) -> int:
         resolution=args.resolution or request.get("resolution", 128), bounds=request.get("bounds"),
         method=args.method, booleans=request.get("booleans", "field"),
         extractor=args.extractor or request.get("extractor", "marching_cubes"),
+        simplify=args.simplify if args.simplify is not None else request.get("simplify", 0.0),
         decimate=args.decimate if args.decimate is not None else request.get("decimate"),
         smooth=args.smooth if args.smooth is not None else request.get("smooth"))
     started = time.perf_counter()
@@ -96,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="glb/gltf geometry compression (default none): quantize, meshopt or draco")
     m.add_argument("-m", "--method", choices=METHODS, default="auto")
     m.add_argument("--extractor", choices=EXTRACTORS, help="marching_cubes (default) or dual (sharp edges)")
+    m.add_argument("--simplify", type=float, metavar="CELLS", help="with --extractor dual: tolerance in cells")
     m.add_argument("--dask", metavar="ADDRESS",
                    help="run the sparse mesher's blocks on the Dask scheduler at ADDRESS (tcp://host:8786)")
     m.add_argument("--decimate", type=float, metavar="FRACTION",

@@ -81,6 +81,18 @@ class MeshRequest(_Envelope):
         "normals there, so the edges and corners of boxes, cylinders and sharp booleans stay sharp "
         "(SPEC §6.4): still closed, manifold and outward, and no two triangles intersect; it takes "
         "many times longer and gives about twice the triangles")
+    simplify: Number = Field(
+        0, ge=0, description="with extractor 'dual' only: a tolerance in cells (default 0, none); where "
+        "the surface moves by less than it, edges are collapsed, so flat faces take few triangles and "
+        "sharp edges stay (0.1 keeps about a tenth of marching cubes' triangles on a CSG part)",
+        examples=[0.1])
+
+    @field_validator("simplify")
+    @classmethod
+    def _simplify_needs_dual(cls, simplify: float, info: ValidationInfo) -> float:
+        if simplify and info.data.get("extractor") != "dual":
+            raise ValueError(f"simplify {simplify} needs extractor 'dual'")
+        return simplify
     decimate: Number | None = Field(
         None, gt=0, le=1, description="fraction of triangles to keep, in (0, 1]; the decimated mesh "
         "is still closed and manifold, of the same genus and components, and its volume is restored to "

@@ -257,11 +257,13 @@ async def plan_mesh(request: MeshRequest, settings: Settings, assets: AssetStore
                       format=request.format, booleans=request.booleans,
                       decimate=request.decimate or 1.0, smooth=request.smooth or 0,
                       **({"extractor": request.extractor} if request.extractor != "marching_cubes" else {}),
+                      **({"simplify": request.simplify} if request.simplify else {}),
                       **({"compression": request.compression} if request.compression != "none" else {}))
     if scheduler_for(settings, resolution) is None:  # meshed in a worker of ours, under its ceiling
         await _check_memory_once(key, scene.node, resolution, bounds, settings)
     meshing = MeshSettings(resolution=resolution, bounds=bounds, booleans=request.booleans,
-                           decimate=request.decimate, smooth=request.smooth, extractor=request.extractor)
+                           decimate=request.decimate, smooth=request.smooth, extractor=request.extractor,
+                           simplify=request.simplify)
     return MeshPlan(scene=scene, settings=meshing, format=request.format, key=key,
                     compression=request.compression)
 

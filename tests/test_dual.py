@@ -151,3 +151,30 @@ def test_a_surface_that_fails_its_checks_comes_from_marching_cubes(monkeypatch):
     monkeypatch.setattr(dual, "mesh_dual", fail)
     node = sdf.load({"type": "box", "size": [1, 1, 1]})
     assert_same_mesh(sdf.mesh(node, 16, extractor="dual"), sdf.mesh(node, 16))
+
+
+def test_simplify_keeps_few_triangles_on_flat_faces_and_every_guarantee():
+    """S2 at 64: simplify 0.1 keeps under a quarter of marching cubes' triangles, within 0.1 % of
+    the unsimplified volume, its vertices a subset of the dual mesh's (sharp edges stay), and
+    every guarantee; a box becomes a handful of triangles."""
+    request = json.loads(S2.read_text())
+    node = sdf.load(request["scene"])
+    full = sdf.mesh(node, 64, request["bounds"], extractor="dual")
+    light = sdf.mesh(node, 64, request["bounds"], extractor="dual", simplify=0.1)
+    marching = sdf.mesh(node, 64, request["bounds"])
+    _assert_guarantees(light, "simplified S2")
+    assert len(light.faces) < 0.25 * len(marching.faces)
+    assert abs(light.volume / full.volume - 1) < 1e-3
+    kept = {tuple(v) for v in full.vertices.tolist()}
+    assert all(tuple(v) in kept for v in light.vertices.tolist())
+    box = sdf.mesh(sdf.load({"type": "box", "size": [1, 0.8, 0.6], "center": [0.013, -0.021, 0.037]}), 32,
+                   extractor="dual", simplify=0.05)
+    _assert_guarantees(box, "simplified box")
+    assert len(box.faces) <= 100 and box.volume == pytest.approx(0.48, rel=1e-4)
+
+
+def test_simplify_is_checked():
+    with pytest.raises(ValueError, match="simplify 0.1 needs extractor 'dual'"):
+        MeshSettings(simplify=0.1)
+    with pytest.raises(ValueError, match="simplify must be a tolerance in cells ≥ 0, got -1"):
+        MeshSettings(extractor="dual", simplify=-1)

@@ -26,6 +26,7 @@ from sdf.mesh.exact import mesh_exact
 from sdf.mesh.grid import Grid, make_grid, mesh_bounds
 from sdf.mesh.indexed import Mesh
 from sdf.mesh.settings import BOOLEANS, METHODS, MeshSettings
+from sdf.mesh.simplify import simplified
 from sdf.mesh.sparse import SparseStats, mesh_sparse
 
 __all__ = ["BOOLEANS", "METHODS", "Mesh", "MeshSettings", "grid_for", "mesh", "mesh_with"]
@@ -33,7 +34,8 @@ __all__ = ["BOOLEANS", "METHODS", "Mesh", "MeshSettings", "grid_for", "mesh", "m
 
 def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto", *,
          booleans: str = "field", decimate: float | None = None, smooth: int | None = None,
-         extractor: str = "marching_cubes", dtype=np.float64, progress=None, executor: Executor | None = None,
+         extractor: str = "marching_cubes", simplify: float = 0.0, dtype=np.float64, progress=None,
+         executor: Executor | None = None,
          stats: SparseStats | None = None) -> Mesh:
     """Polygonize ``node`` over ``bounds`` with ``resolution`` cells along the longest side.
 
@@ -59,6 +61,8 @@ def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto",
         Taubin smoothing iterations before decimation.
     extractor : {"marching_cubes", "dual"}
         ``"dual"`` keeps sharp edges and corners (``sdf.mesh.dual``), never self-intersecting.
+    simplify : float
+        With ``"dual"``: a tolerance in cells; flat parts take few triangles (``sdf.mesh.simplify``).
     dtype : numpy dtype
         Precision of the samples (float64 by default).
     progress : callable, optional
@@ -91,7 +95,8 @@ def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto",
     True
     """
     settings = MeshSettings(resolution=resolution, bounds=bounds, method=method, booleans=booleans,
-                            dtype=dtype, decimate=decimate, smooth=smooth, extractor=extractor)
+                            dtype=dtype, decimate=decimate, smooth=smooth, extractor=extractor,
+                            simplify=simplify)
     return mesh_with(node, settings, progress=progress, executor=executor, stats=stats)
 
 
@@ -146,7 +151,7 @@ def _extract(node: n.Node, grid: Grid, settings: MeshSettings, progress, executo
     """The field's zero set on ``grid``, by the settings' method, with normals from the field."""
     dual = dual_surface(node, grid, settings, progress, executor) if settings.extractor == "dual" else None
     if dual is not None:
-        (vertices, faces), normals = dual, None
+        (vertices, faces), normals = simplified(*dual, settings.simplify * grid.step), None
     elif settings.method == "dense":
         vertices, faces, normals = mesh_dense(node, grid, settings.dtype, progress)
     else:

@@ -83,6 +83,10 @@ class MeshSettings:
     # guarantees and no self-intersection, at many times marching cubes' time (its check of
     # every triangle pair) and about twice its triangles.
     extractor: str = "marching_cubes"
+    # With "dual" only: a tolerance in cells (0: none). Where the surface moves by less than this,
+    # edges are collapsed (manifold3d's simplify), so flat faces take few triangles; sharp edges'
+    # and corners' vertices stay. 0.1 keeps about 8 % of marching cubes' triangles on the S2 part.
+    simplify: float = 0.0
 
     def __post_init__(self):
         if (isinstance(self.resolution, bool) or not isinstance(self.resolution, (int, np.integer))
@@ -94,6 +98,12 @@ class MeshSettings:
             raise ValueError(f"booleans must be one of {', '.join(BOOLEANS)}, got {self.booleans!r}")
         if self.extractor not in EXTRACTORS:
             raise ValueError(f"extractor must be one of {', '.join(EXTRACTORS)}, got {self.extractor!r}")
+        if (isinstance(self.simplify, bool) or not isinstance(self.simplify, Real) or not self.simplify >= 0
+                or not np.isfinite(self.simplify)):
+            raise ValueError(f"simplify must be a tolerance in cells ≥ 0, got {self.simplify!r}")
+        if self.simplify and self.extractor != "dual":
+            raise ValueError(f"simplify {self.simplify!r} needs extractor 'dual'")
+        object.__setattr__(self, "simplify", float(self.simplify))
         check_decimate(self.decimate)
         check_smooth(self.smooth)
         object.__setattr__(self, "resolution", int(self.resolution))

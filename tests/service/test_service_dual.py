@@ -58,3 +58,17 @@ def test_the_command_line_takes_the_extractor(tmp_path):
     subprocess.run([sys.executable, "-m", "sdf", "mesh", str(request), "-o", str(out), "-q",
                     "--extractor", "marching_cubes"], check=True)
     assert abs(_box_of(out.read_bytes()).volume / 0.48 - 1) > 5e-3
+
+
+def test_simplify_through_the_service(client):
+    full = client.post("/v1/mesh", json={"scene": BOX, "resolution": 24, "format": "stl", "extractor": "dual"})
+    light = client.post("/v1/mesh", json={"scene": BOX, "resolution": 24, "format": "stl", "extractor": "dual",
+                                          "simplify": 0.1})
+    assert light.status_code == 200, light.text
+    assert int(light.headers["x-mesh-triangles"]) < int(full.headers["x-mesh-triangles"]) / 10
+    assert abs(_box_of(light.content).volume / 0.48 - 1) < 1e-3
+    r = client.post("/v1/mesh", json={"scene": BOX, "simplify": 0.1})
+    assert r.status_code == 422
+    assert [e["pointer"] for e in r.json()["errors"]] == ["/simplify"]
+    r = client.post("/v1/mesh", json={"scene": BOX, "extractor": "dual", "simplify": -1})
+    assert r.status_code == 422 and [e["pointer"] for e in r.json()["errors"]] == ["/simplify"]
