@@ -44,12 +44,16 @@ x-api-env: &api-env
   # jobs together at most SDF_JOB_SHARE of the workers; a request waits SDF_QUEUE_WAIT_S at most (then 503)
   SDF_CLIENT_SHARE: ${SDF_CLIENT_SHARE:-0.5}
   SDF_JOB_SHARE: ${SDF_JOB_SHARE:-0.5}
+  # shares bind only under contention: idle workers are lent past a share and taken back at once
+  SDF_LEND_IDLE: ${SDF_LEND_IDLE:-true}
   SDF_QUEUE_WAIT_S: ${SDF_QUEUE_WAIT_S:-10}
   # each worker's memory ceiling (empty: the container's memory / (2 × SDF_WORKERS)); jobs' results in memory
   SDF_WORKER_MEMORY_BYTES: ${SDF_WORKER_MEMORY_BYTES:-}
   SDF_JOB_RESULT_BYTES: ${SDF_JOB_RESULT_BYTES:-536870912}
   # results
   SDF_CACHE_BYTES: ${SDF_CACHE_BYTES:-268435456}
+  # checked mesh plans by the bytes of their bodies (a repeated request skips parsing)
+  SDF_PLAN_MEMO_BYTES: ${SDF_PLAN_MEMO_BYTES:-33554432}
   SDF_CACHE_TTL_S: ${SDF_CACHE_TTL_S:-86400}
   SDF_JOB_TTL_S: ${SDF_JOB_TTL_S:-3600}
   SDF_JOB_HEARTBEAT_S: ${SDF_JOB_HEARTBEAT_S:-5}
