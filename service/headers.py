@@ -13,20 +13,25 @@ import re
 
 _INLINE_SCRIPT = re.compile(rb"<script(?![^>]*\bsrc=)[^>]*>(.*?)</script>", re.S | re.I)
 # Swagger UI styles its widgets from its own script (and shows data: images): nothing from elsewhere
-PAGE_POLICY = ("default-src 'self'; script-src 'self' {hashes}; style-src 'self' 'unsafe-inline'; "
+WASM_PAGES = "/static/playground/"  # pages that compile WebAssembly (three.js's MeshoptDecoder)
+PAGE_POLICY = ("default-src 'self'; script-src 'self' {wasm}{hashes}; style-src 'self' 'unsafe-inline'; "
                "img-src 'self' data: blob:; connect-src 'self'; worker-src 'self' blob:; object-src 'none'; "
                "base-uri 'self'; form-action 'self'; frame-ancestors 'self'")
 
 
-def page_policy(html: bytes) -> str:
-    """The CSP for a page: everything from 'self', its inline scripts by their sha256.
+def page_policy(html: bytes, wasm: bool = False) -> str:
+    """The CSP for a page: everything from 'self', its inline scripts by their sha256, and
+    WebAssembly compilation only where ``wasm``.
 
     >>> page_policy(b"<script>go()</script><script src='/a.js'></script>").split(";")[1]
     " script-src 'self' 'sha256-5KYv+PUboo5h+0+YAtGRPbwv5d/QxzHslP4YGnUaxRw='"
+    >>> page_policy(b"<p>", wasm=True).split(";")[1]
+    " script-src 'self' 'wasm-unsafe-eval'"
     """
     hashes = " ".join(f"'sha256-{base64.b64encode(hashlib.sha256(m).digest()).decode()}'"
                       for m in _INLINE_SCRIPT.findall(html))
-    return PAGE_POLICY.format(hashes=hashes).replace("'self' ;", "'self';")
+    return (PAGE_POLICY.format(wasm="'wasm-unsafe-eval' " if wasm else "", hashes=hashes)
+            .replace(" ;", ";"))
 
 
 class HeadersMiddleware:
@@ -60,7 +65,8 @@ class HeadersMiddleware:
                     if message.get("more_body"):
                         return
                     html = b"".join(chunks)
-                    start["headers"].append((b"content-security-policy", page_policy(html).encode()))
+                    policy = page_policy(html, wasm=scope["path"].startswith(WASM_PAGES))
+                    start["headers"].append((b"content-security-policy", policy.encode()))
                     await send(start)
                     message = {**message, "body": html}
                 if head:

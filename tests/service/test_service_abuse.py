@@ -141,6 +141,8 @@ def test_every_answer_says_nosniff_and_pages_carry_their_csp(live):
         assert "default-src 'self'" in policy and "script-src 'self'" in policy, path
     docs = httpx.get(live + "/docs", timeout=30).headers["content-security-policy"]
     assert "'sha256-" in docs and "unsafe-eval" not in docs and "script-src 'self' 'unsafe-inline'" not in docs
+    copy = httpx.get(live + "/static/playground/index.html", timeout=30).headers["content-security-policy"]
+    assert "'wasm-unsafe-eval'" in copy and "'unsafe-eval'" not in copy  # its MeshoptDecoder compiles WebAssembly
 
 
 def test_if_none_match_star_never_answers_for_a_result_that_does_not_exist(live):
