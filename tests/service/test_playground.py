@@ -103,6 +103,13 @@ def shape_fraction(png: bytes) -> float:
     return float((np.abs(image - np.array(BACKGROUND)).sum(axis=2) > 40).mean())
 
 
+def changed_fraction(before: bytes, after: bytes) -> float:
+    """The share of the shape's pixels in ``before`` that look different in ``after``."""
+    first, second = (np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int) for png in (before, after))
+    shape = np.abs(first - np.array(BACKGROUND)).sum(axis=2) > 40
+    return float((np.abs(second - first).sum(axis=2) > 40)[shape].mean())
+
+
 def test_page_loads_offline_and_draws_the_default_example(page, base):
     page.open()
     assert page.errors == [], page.errors
@@ -129,10 +136,12 @@ def test_page_loads_offline_and_draws_the_default_example(page, base):
 
 def test_wireframe_toggle_and_gallery(page):
     page.open()
-    solid = shape_fraction(page.page.locator("#canvas").screenshot())
+    solid_png = page.page.locator("#canvas").screenshot()
     page.page.locator("#wireframe").check()
-    wire = shape_fraction(page.page.locator("#canvas").screenshot())
-    assert wire < solid * 0.95, (wire, solid)  # the background shows between the edges
+    changed = changed_fraction(solid_png, page.page.locator("#canvas").screenshot())
+    # between the edges the shading gives way to the background and the far side's edges (a dense mesh
+    # covers as many pixels as a solid one, and a dark part is the background's colour either way)
+    assert changed > 0.3, changed
     before = page.results()
     page.page.locator("#gallery button[data-name=pebble]").click()
     page.wait_result(before)
