@@ -151,7 +151,7 @@ def _extract(node: n.Node, grid: Grid, settings: MeshSettings, progress, executo
     """The field's zero set on ``grid``, by the settings' method, with normals from the field."""
     dual = dual_surface(node, grid, settings, progress, executor) if settings.extractor == "dual" else None
     if dual is not None:
-        (vertices, faces), normals = simplified(*dual, settings.simplify * grid.step), None
+        (vertices, faces), normals = simplified(*dual, settings.simplify * grid.step, grid.step), None
     elif settings.method == "dense":
         vertices, faces, normals = mesh_dense(node, grid, settings.dtype, progress)
     else:
