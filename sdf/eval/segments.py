@@ -24,6 +24,7 @@ import hashlib
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -255,6 +256,12 @@ def _index(node, measure: str) -> SegmentIndex:
     return index
 
 
+@lru_cache(maxsize=4096)
+def _rows(node, dtype) -> np.ndarray:
+    """A short skeleton's segment rows in ``dtype`` (a blend's many small children ask often)."""
+    return SegmentTable.of(node.polyline, node.radii).rows(dtype)
+
+
 def skeleton_minimum(node, p: np.ndarray, measure: str, which: bool = False):
     """min over a Skeleton ``node``'s segments of ``measure`` ("distance", "field" or "ratio")
     at points p (N, 3), in p's dtype; with ``which``, also the segment that attains it.
@@ -267,7 +274,7 @@ def skeleton_minimum(node, p: np.ndarray, measure: str, which: bool = False):
     constant = float(radii.min()) == float(radii.max())
     inner = "squared" if constant or measure == "distance" else measure
     if len(node.polyline) - 1 < INDEX_MIN_SEGMENTS:
-        found = minimum_over_all(SegmentTable.of(node.polyline, radii).rows(p.dtype), p, inner, which)
+        found = minimum_over_all(_rows(node, p.dtype), p, inner, which)
     else:
         found = _index(node, "distance" if inner == "squared" else inner).minimum(p, inner, which)
     best, argmin = found if which else (found, None)
