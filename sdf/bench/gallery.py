@@ -98,7 +98,7 @@ def run_gallery_case(case: dict) -> dict:
 
     request = json.loads(Path(case["scene_path"]).read_text())
     bounds, resolution = request.get("bounds"), int(case["resolution"])
-    sdf.mesh(sdf.load(request["scene"]), 16, bounds)  # imports and module caches, on another node
+    sdf.mesh(sdf.load(SPHERE["scene"]), 16)  # imports only: the scene's own caches stay cold
     started = time.perf_counter()
     node = sdf.load(request["scene"])
     mesh = sdf.mesh(node, resolution, bounds)
