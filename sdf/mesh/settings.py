@@ -80,8 +80,8 @@ class MeshSettings:
     # "marching_cubes" (Lewiner's): fast, rounds every sharp edge and corner by up to half a cell.
     # "dual" (sdf.mesh.dual): vertices from the crossings and the field's gradients, so edges and
     # corners stay sharp and the volume is within a few hundredths of a percent, with the same
-    # guarantees and no self-intersection, at many times marching cubes' time (its check of
-    # every triangle pair) and about twice its triangles.
+    # guarantees and no self-intersection, at ~20-30x marching cubes' time (S2 at 128-256³: one
+    # thread of numpy for the vertices, fans, flips and exact crossing checks) and twice its triangles.
     extractor: str = "marching_cubes"
     # With "dual" only: a tolerance in cells (0: none). Where the surface moves by less than this,
     # edges are collapsed (manifold3d's simplify), so flat faces take few triangles; sharp edges'
