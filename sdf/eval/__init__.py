@@ -4,7 +4,8 @@
 - ``gradient``: analytic gradients (and vertex normals).
 - ``interval``: sound bounds of the field over boxes; ``prune``: the tree restricted to a box.
 - ``bounds``: a box that holds every point where f ≤ pad; ``slope``: Lipschitz bounds.
-- ``curves`` and ``kernels``: the skeletal curves' distances and the blending kernels they share.
+- ``curves``, ``segments`` and ``kernels``: the skeletal curves' samples, their segments' distances
+  (pruned per point by a segment index) and the blending kernels they share.
 - ``color``: the surface colour at points (SPEC §6.3), for a mesh's vertices.
 
 Each evaluator dispatches on the node's class (``functools.singledispatch``; ``batch`` keeps a
@@ -66,9 +67,8 @@ REGISTRIES: dict[str, Registry] = {
     "slope": Registry(lipschitz),
     "gradient": Registry(
         _vg, fallback="central differences of the node's field (gradient.central_difference)",
-        leaves=(n.Cone, n.Ellipsoid, n.Superellipsoid, n.Skeleton, n.Blend, n.Twist, n.Bend, n.Taper,
-                n.Repeat),
-        reason="no analytic rule written: cone, ellipsoids, skeletons and blends are differenced "
+        leaves=(n.Cone, n.Ellipsoid, n.Superellipsoid, n.Blend, n.Twist, n.Bend, n.Taper, n.Repeat),
+        reason="no analytic rule written: cone, ellipsoids and blends are differenced "
                "(six field evaluations a point); twist, bend, taper and repeat would need the chain "
                "rule through the warp"),
     "batch": Registry(
