@@ -15,6 +15,7 @@ from trees import property_settings, skeletal_trees
 
 import sdf
 from sdf.bench.gallery import LARGE
+from sdf.eval.bounds import bounds
 from sdf.eval.curves import CURVE_TOLERANCE, SAMPLES_PER_SPAN
 from sdf.eval.prune import assess, prune
 from sdf.eval.segments import SegmentIndex, SegmentTable, minimum_over_all, skeleton_minimum
@@ -101,7 +102,10 @@ def test_a_sampled_catmull_rom_stays_within_its_chord_tolerance():
 @settings(property_settings(20), derandomize=True)
 @given(skeletal_trees(), st.sampled_from([12, 17, 24]))
 def test_sparse_equals_dense_on_skeletons_and_blends(scene, resolution):
-    assert_sparse_equals_dense(sdf.load(scene), resolution)
+    node = sdf.load(scene)
+    # a shell thicker than a blend's far value (iso × scale) is inside everywhere: truly unbounded
+    assume(bounds(node) is not None)
+    assert_sparse_equals_dense(node, resolution)
 
 
 @settings(property_settings(30), derandomize=True)

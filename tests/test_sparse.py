@@ -154,7 +154,8 @@ def test_sphere_at_768_stays_under_1_5_gb():
     triangles, own_kib, child_kib, workers = (int(x) for x in out)
     assert triangles > 4_000_000
     peak_kib = own_kib + workers * child_kib
-    assert peak_kib < 1.5 * 1024 * 1024, f"peak RSS {peak_kib / 1024:.0f} MiB"
+    assert peak_kib < 1.5 * 1024 * 1024, (f"peak RSS {peak_kib / 1024:.0f} MiB: own {own_kib // 1024} MiB, "
+                                          f"{workers} workers × {child_kib // 1024} MiB")
 
 
 @pytest.mark.parametrize("name, resolution", [("THIN_CHAIN", 64), ("FINE_GYROID", 24)])
