@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
-from test_sparse import _boxes, _samples, assert_intervals_hold, assert_sparse_equals_dense
+from test_sparse import (
+    _boxes,
+    _samples,
+    assert_intervals_hold,
+    assert_pruned_values_identical,
+    assert_sparse_equals_dense,
+)
 from trees import property_settings, skeletal_trees
 
 import sdf
@@ -122,15 +128,7 @@ def test_intervals_hold_over_skeletons_and_blends(scene, seed):
 def test_pruned_skeletal_trees_give_identical_values_inside_their_boxes(scene, seed):
     node = sdf.load(scene)
     assume(sdf.bounds(node) is not None)
-    rng = np.random.default_rng(seed)
-    center, half = _boxes(rng, node, 32)
-    _, _, mask = assess(node, center, half)
-    if mask is None:
-        return
-    points = _samples(rng, center, half, 16)
-    full = node(points.reshape(-1, 3)).reshape(len(center), -1)
-    for variant, boxes in prune(node, mask):
-        assert np.array_equal(variant(points[boxes].reshape(-1, 3)).reshape(len(boxes), -1), full[boxes])
+    assert_pruned_values_identical(node, seed)
 
 
 @pytest.mark.parametrize("name", sorted(LARGE))

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -108,7 +110,11 @@ def test_interval_bounds_contain_sampled_values(scene, seed):
 @settings(property_settings(60), derandomize=True)
 @given(bounded_trees(max_leaves=6), st.integers(0, 2**31))
 def test_pruned_trees_give_identical_values_inside_their_boxes(scene, seed):
-    node = sdf.load(scene)
+    assert_pruned_values_identical(sdf.load(scene), seed)
+
+
+def assert_pruned_values_identical(node, seed: int) -> None:
+    """Each tree ``prune`` makes for random boxes gives exactly the whole tree's values inside them."""
     rng = np.random.default_rng(seed)
     center, half = _boxes(rng, node, 32)
     _, _, mask = assess(node, center, half)
@@ -137,6 +143,7 @@ def test_progress_reaches_one_and_is_monotone():
     assert all(a <= b for a, b in zip(seen, seen[1:]))
 
 
+ROOT = Path(__file__).resolve().parents[1]
 MEMORY_SCRIPT = """
 import resource, sys, sdf
 from sdf.mesh.sparse import worker_count
@@ -149,7 +156,10 @@ print(len(mesh.faces), own, child, worker_count())
 def test_sphere_at_768_stays_under_1_5_gb():
     """Peak RSS of the process plus, as if all peaked at once, each worker process's peak (an
     upper bound: forked workers share the parent's pages, which both RSS figures count)."""
-    out = subprocess.run([sys.executable, "-c", MEMORY_SCRIPT, "768"], check=True,
+    # a clean environment and cwd: what earlier tests left in this process's (a full run measured
+    # 2.1 GiB where the same script alone peaks at 0.8) must not change the measure
+    env = {"PATH": os.environ.get("PATH", ""), "HOME": os.environ.get("HOME", "/tmp"), "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", MEMORY_SCRIPT, "768"], check=True, cwd=ROOT, env=env,
                          capture_output=True, text=True, timeout=600).stdout.split()
     triangles, own_kib, child_kib, workers = (int(x) for x in out)
     assert triangles > 4_000_000
