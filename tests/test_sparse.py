@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -143,12 +141,15 @@ def test_progress_reaches_one_and_is_monotone():
     assert all(a <= b for a, b in zip(seen, seen[1:]))
 
 
-ROOT = Path(__file__).resolve().parents[1]
+# The script's own peak is its VmHWM, not getrusage's ru_maxrss: Linux carries the high-water mark of
+# the mm a process had before exec into ru_maxrss, so a script started by a big pytest process (2.3 GiB
+# after the whole suite) would report that process's size.
 MEMORY_SCRIPT = """
-import resource, sys, sdf
+import re, resource, sys, sdf
 from sdf.mesh.sparse import worker_count
 mesh = sdf.mesh(sdf.load({"type": "sphere", "radius": 1}), int(sys.argv[1]))
-own, child = (resource.getrusage(who).ru_maxrss for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+own = int(re.search(r"VmHWM:\\s+(\\d+) kB", open("/proc/self/status").read()).group(1))
+child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
 print(len(mesh.faces), own, child, worker_count())
 """
 
@@ -156,10 +157,7 @@ print(len(mesh.faces), own, child, worker_count())
 def test_sphere_at_768_stays_under_1_5_gb():
     """Peak RSS of the process plus, as if all peaked at once, each worker process's peak (an
     upper bound: forked workers share the parent's pages, which both RSS figures count)."""
-    # a clean environment and cwd: what earlier tests left in this process's (a full run measured
-    # 2.1 GiB where the same script alone peaks at 0.8) must not change the measure
-    env = {"PATH": os.environ.get("PATH", ""), "HOME": os.environ.get("HOME", "/tmp"), "PYTHONPATH": str(ROOT)}
-    out = subprocess.run([sys.executable, "-c", MEMORY_SCRIPT, "768"], check=True, cwd=ROOT, env=env,
+    out = subprocess.run([sys.executable, "-c", MEMORY_SCRIPT, "768"], check=True,
                          capture_output=True, text=True, timeout=600).stdout.split()
     triangles, own_kib, child_kib, workers = (int(x) for x in out)
     assert triangles > 4_000_000
