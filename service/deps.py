@@ -10,6 +10,7 @@ from fastapi import Depends, Request, Response
 from service.assets import AssetStore
 from service.cache import Cache
 from service.clients import gate
+from service.headers import add_vary
 from service.jobs import Jobs
 from service.observe import Metrics
 from service.plans import PlanMemo
@@ -134,9 +135,7 @@ def negotiate(request: Request, response: Response) -> Response:
     if BINARY in accepted and own not in accepted and own.split("/")[0] + "/*" not in accepted:
         response.headers["content-type"] = BINARY
         response.media_type = BINARY
-    vary = response.headers.get("vary")
-    if not vary or "accept" not in {v.strip().lower() for v in vary.split(",")}:
-        response.headers["vary"] = f"{vary}, Accept" if vary else "Accept"
+    add_vary(response.headers, "Accept")
     return response
 
 

@@ -17,6 +17,8 @@ from starlette.datastructures import Headers
 from starlette.responses import FileResponse, Response
 from starlette.staticfiles import StaticFiles
 
+from service.headers import add_vary, matches
+
 # zlib level 1, as nginx's gzip_comp_level defaults to: a 15 MB OBJ (S2 at 128³) becomes 4.6x
 # smaller in 97 ms, where level 6 makes it 6.0x in 530 ms, 2.5x the export itself (measured here)
 LEVEL = 1
@@ -66,12 +68,6 @@ def will_gzip(accept_encoding: str | None, media_type: str | None) -> bool:
     return compressible(media_type) and accepts_gzip(accept_encoding)
 
 
-def _add_vary(headers) -> None:
-    vary = headers.get("vary")
-    if not vary or "accept-encoding" not in {v.strip().lower() for v in vary.split(",")}:
-        headers["vary"] = f"{vary}, Accept-Encoding" if vary else "Accept-Encoding"
-
-
 async def gzipped(accept_encoding: str | None, response: Response, level: int = LEVEL) -> Response:
     """``response`` (a complete body) gzip-encoded when it is text and the client accepts gzip;
     a big body is compressed on a thread (a 2 MB OBJ takes ~50 ms: the event loop never waits).
@@ -86,7 +82,7 @@ async def gzipped(accept_encoding: str | None, response: Response, level: int = 
     """
     if not compressible(response.media_type or response.headers.get("content-type")):
         return response
-    _add_vary(response.headers)
+    add_vary(response.headers, "Accept-Encoding")
     if (not accepts_gzip(accept_encoding) or len(response.body) < MIN_BYTES
             or "content-encoding" in response.headers):
         return response
@@ -115,15 +111,14 @@ class GzipStaticFiles(StaticFiles):
         response = await super().get_response(path, scope)
         if not isinstance(response, FileResponse) or not compressible(response.media_type):
             return response
-        _add_vary(response.headers)
+        add_vary(response.headers, "Accept-Encoding")
         request_headers = Headers(scope=scope)
         stat = os.stat(response.path)
         if not accepts_gzip(request_headers.get("accept-encoding")) or stat.st_size < MIN_BYTES:
             return response
         headers = {k: v for k, v in response.headers.items() if k not in ("content-length", "etag")}
         etag = representation_etag(response.headers.get("etag", ""), True)
-        if etag and etag in {t.strip().removeprefix("W/") for t in
-                             request_headers.get("if-none-match", "").split(",")}:
+        if etag and matches(request_headers.get("if-none-match"), etag):
             return Response(status_code=304, headers={"etag": etag, "vary": headers["vary"]})
         body = await asyncio.to_thread(_gzip_file, response.path, stat.st_mtime_ns, stat.st_size)
         headers.update({"content-encoding": "gzip", "etag": etag})

@@ -34,6 +34,28 @@ def page_policy(html: bytes, wasm: bool = False) -> str:
             .replace(" ;", ";"))
 
 
+def add_vary(headers, name: str) -> None:
+    """Adds ``name`` to the ``Vary`` of ``headers`` (a response's mutable headers) unless it is there.
+
+    >>> from starlette.datastructures import MutableHeaders
+    >>> headers = MutableHeaders({"vary": "Accept"})
+    >>> add_vary(headers, "Accept-Encoding"); add_vary(headers, "accept"); headers["vary"]
+    'Accept, Accept-Encoding'
+    """
+    vary = headers.get("vary")
+    if not vary or name.lower() not in {v.strip().lower() for v in vary.split(",")}:
+        headers["vary"] = f"{vary}, {name}" if vary else name
+
+
+def matches(if_none_match: str | None, etag: str, exists: bool = False) -> bool:
+    """RFC 9110 weak comparison of ``If-None-Match`` against our ETag; ``*`` matches only a result
+    that ``exists`` (is stored already), never one that would first have to be computed."""
+    if not if_none_match:
+        return False
+    tags = [t.strip() for t in if_none_match.split(",")]
+    return any(t.removeprefix("W/") == etag for t in tags) or ("*" in tags and exists)
+
+
 class HeadersMiddleware:
     def __init__(self, app):
         self.app = app

@@ -20,6 +20,7 @@ from service.deps import (
     require_api_key,
 )
 from service.encoding import gzipped, representation_etag, will_gzip
+from service.headers import matches
 from service.models import MeshRequest
 from service.plans import PlanMemo
 from service.scenes import MeshPlan, plan_mesh
@@ -49,15 +50,6 @@ MESH_RESPONSES = {
 
 def etag_of(key: str) -> str:
     return f'"{key}"'
-
-
-def matches(if_none_match: str | None, etag: str, exists: bool = False) -> bool:
-    """RFC 9110 weak comparison of ``If-None-Match`` against our ETag; ``*`` matches only a result
-    that ``exists`` (is stored already), never one that would first have to be computed."""
-    if not if_none_match:
-        return False
-    tags = [t.strip() for t in if_none_match.split(",")]
-    return any(t.removeprefix("W/") == etag for t in tags) or ("*" in tags and exists)
 
 
 async def stored(svc: Services, if_none_match: str | None, key: str) -> bool:
