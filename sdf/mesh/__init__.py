@@ -120,8 +120,8 @@ def mesh_with(node: n.Node, settings: MeshSettings, *, progress=None, executor: 
     >>> round(len(half.faces) / len(full.faces), 2), half.is_closed(), round(half.volume / full.volume, 6)
     (0.5, True, 1.0)
     """
-    grid = grid_for(node, settings)
-    lo, hi = mesh_bounds(node, settings.resolution, settings.bounds)
+    lo, hi = mesh_bounds(node, settings.resolution, settings.bounds)  # the scene's bounds: one walk
+    grid = make_grid(lo, hi, settings.resolution)
     surface = capped(node, lo, hi)  # capped exactly at the bounds (SPEC 3)
 
     if settings.booleans == "exact":  # many parts: no single progress to report
