@@ -18,21 +18,13 @@ import statistics
 import time
 
 import numpy as np
+from benchkit import timed
 
 import sdf
 from sdf.bench import DEFAULT_SCENES
 from sdf.mesh.cluster import dask_executor
 
 BENCH = DEFAULT_SCENES
-
-
-def _timed(repeats: int, make):
-    times, mesh = [], None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        mesh = make()
-        times.append(time.perf_counter() - start)
-    return times, mesh
 
 
 def main(argv=None) -> int:
@@ -49,7 +41,7 @@ def main(argv=None) -> int:
     def local():
         return sdf.mesh(node, args.resolution, request["bounds"])
 
-    rows = [("local, default executor", *_timed(args.repeats, local))]
+    rows = [("local, default executor", *timed(args.repeats, local))]
     cluster = None
     if args.scheduler is None:
         from distributed import LocalCluster
@@ -66,7 +58,7 @@ def main(argv=None) -> int:
 
             remote()  # the workers import sdf and numpy on their first task
             label = f"Dask, {args.workers} workers" if cluster else f"Dask at {address}"
-            rows.append((label, *_timed(args.repeats, remote)))
+            rows.append((label, *timed(args.repeats, remote)))
     finally:
         if cluster is not None:
             cluster.close()

@@ -15,11 +15,12 @@ import json
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from benchkit import best_of  # noqa: E402
 
 import sdf  # noqa: E402
 from sdf.bench import DEFAULT_SCENES  # noqa: E402
@@ -27,15 +28,6 @@ from sdf.io.export import export  # noqa: E402
 
 GLTFPACK = ROOT / "tests" / "js" / "node_modules" / ".bin" / "gltfpack"
 MODES = ("none", "quantize", "meshopt", "draco")
-
-
-def best_of(repeat: int, run) -> tuple[float, object]:
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        start = time.perf_counter()
-        out = run()
-        best = min(best, time.perf_counter() - start)
-    return best, out
 
 
 def gltfpack(source: Path, flag: str, repeat: int) -> tuple[float, int]:

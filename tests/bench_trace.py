@@ -12,27 +12,19 @@ import argparse
 import io
 import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchkit import best_of  # noqa: E402
+
 import sdf  # noqa: E402
 from sdf.bench import DEFAULT_SCENES  # noqa: E402
 from sdf.io.render import render  # noqa: E402
 from sdf.io.trace import trace_image  # noqa: E402
 from sdf.mesh.grid import mesh_bounds  # noqa: E402
-
-
-def best_of(repeat, run):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        start = time.perf_counter()
-        out = run()
-        best = min(best, time.perf_counter() - start)
-    return best, out
 
 
 def main(argv=None) -> int:
