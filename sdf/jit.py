@@ -73,4 +73,7 @@ def kernel(fn=None, **options):
         return lambda f: kernel(f, **options)
     if not ENABLED:
         return fn
-    return numba.njit(cache=True, nogil=True, **options)(fn)
+    try:
+        return numba.njit(cache=True, nogil=True, **options)(fn)
+    except RuntimeError:  # no cache locator for this source (a zip, an interactive session)
+        return numba.njit(cache=False, nogil=True, **options)(fn)
