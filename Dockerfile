@@ -19,9 +19,15 @@ COPY sdf ./sdf
 COPY service ./service
 COPY openapi ./openapi
 RUN /opt/venv/bin/pip install -e ".[dask,meshlab]"
+# The compiled kernels (sdf/jit.py), compiled once here into a seed cache: the image's root may be
+# read-only, so at run time numba's cache lives in the temp dir, filled from this seed on start.
+# A generic CPU target keeps the seed valid on whatever x86-64 host runs the image.
+ENV NUMBA_CPU_NAME=generic
+RUN NUMBA_CACHE_DIR=/app/.jit-seed /opt/venv/bin/python -m sdf warm
 
 FROM python:3.11-slim-bookworm
-ENV PATH=/opt/venv/bin:$PATH PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1
+ENV PATH=/opt/venv/bin:$PATH PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1 \
+    NUMBA_CPU_NAME=generic SDF_JIT_SEED=/app/.jit-seed
 # libosmesa6: the offscreen OpenGL that VTK loads for POST /v1/render (a container has no display).
 # Unpinned on purpose: Debian's security updates of the GL stack matter more than byte-equal images.
 # hadolint ignore=DL3008

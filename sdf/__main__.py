@@ -79,6 +79,15 @@ def _validate(args) -> int:
     return 0
 
 
+def _warm(args) -> int:
+    from sdf.jit import ENABLED
+    from sdf.warm import warm
+
+    seconds = warm()
+    print(f"kernels {'ready' if ENABLED else 'off (numpy references)'} in {seconds:.2f} s")
+    return 0
+
+
 def _bench(args) -> int:
     from sdf.bench import main as bench_main
 
@@ -109,6 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="validate a scene and print its node count, depth and bounds")
     v.add_argument("scene")
     v.set_defaults(run=_validate)
+    w = sub.add_parser("warm", help="load (or compile, the first time) every compiled kernel: the image's build runs it")
+    w.set_defaults(run=_warm)
     b = sub.add_parser("bench", help="benchmark the meshers on the benchmark scenes", add_help=False)
     b.add_argument("rest", nargs=argparse.REMAINDER)
     b.set_defaults(run=_bench)

@@ -62,6 +62,7 @@ if _wanted():
         numba = None
 
 ENABLED = numba is not None
+KERNELS: list = []  # every compiled kernel, for ``cache_stats``
 
 
 def kernel(fn=None, **options):
@@ -74,6 +75,16 @@ def kernel(fn=None, **options):
     if not ENABLED:
         return fn
     try:
-        return numba.njit(cache=True, nogil=True, **options)(fn)
+        compiled = numba.njit(cache=True, nogil=True, **options)(fn)
     except RuntimeError:  # no cache locator for this source (a zip, an interactive session)
-        return numba.njit(cache=False, nogil=True, **options)(fn)
+        compiled = numba.njit(cache=False, nogil=True, **options)(fn)
+    KERNELS.append(compiled)
+    return compiled
+
+
+def cache_stats() -> dict:
+    """How this process got its kernels' machine code so far: loaded from the disk cache
+    (``hits``) or compiled (``misses``), summed over kernels and argument types."""
+    hits = sum(sum(k.stats.cache_hits.values()) for k in KERNELS)
+    misses = sum(sum(k.stats.cache_misses.values()) for k in KERNELS)
+    return {"kernels": len(KERNELS), "hits": hits, "misses": misses}

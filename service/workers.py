@@ -44,7 +44,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 log = logging.getLogger("service.workers")
 POLL_S = 0.1  # how soon a deadline or a cancellation is noticed
-PRELOAD = ["service.tasks"]  # imported once in the fork server: numpy, scipy, skimage, sdf
+PRELOAD = ["service.preload"]  # imported once in the fork server: the task code, kernels loaded
 
 
 def share_of(fraction: float, total: int) -> int:

@@ -1,0 +1,41 @@
+"""Every compiled kernel loaded (or compiled, the first time) before the first real request.
+
+``warm()`` meshes a small scene through every path that runs kernels — both extractors, both
+sample dtypes, sparse and dense — so numba's dispatchers hold machine code for the argument types
+that real meshes use. The service calls it once in the fork server its workers come from (so
+each worker inherits loaded kernels), and the Docker image's build runs ``python -m sdf warm`` to
+leave the compiled cache in the image (sdf/jit.py: ``SDF_JIT_SEED``). Without numba, or with
+``SDF_JIT=0``, it only imports and runs the numpy paths once.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from sdf.scene import load
+
+SCENE = {"type": "difference", "children": [
+    {"type": "box", "size": [1.2, 1.0, 0.8]},
+    {"type": "union", "smooth": 0.1, "children": [
+        {"type": "sphere", "radius": 0.45, "center": [0.3, 0.1, 0.0]},
+        {"type": "capsule", "a": [-0.5, -0.2, 0.0], "b": [0.5, 0.3, 0.1], "radius": 0.15}]},
+    {"type": "blend", "children": [
+        {"type": "skeleton", "shape": "catmull_rom", "points": [[0.0, 0.0, -0.3], [0.2, 0.1, 0.0], [0.0, 0.3, 0.3]], "radius": 0.1},
+        {"type": "gyroid", "period": 0.5, "thickness": 0.05},
+        {"type": "skeleton", "shape": "point", "points": [[-0.3, 0.0, 0.0]], "radius": 0.12}]}]}
+RESOLUTION = 12
+
+
+def warm() -> float:
+    """Runs every kernel path once on a small mesh; returns the seconds it took."""
+    from sdf.mesh import mesh
+
+    start = time.perf_counter()
+    node = load(SCENE)
+    for dtype in (np.float64, np.float32):
+        for method in ("sparse", "dense"):
+            mesh(node, RESOLUTION, method=method, dtype=dtype)
+        mesh(node, RESOLUTION, extractor="dual", dtype=dtype)
+    return time.perf_counter() - start
