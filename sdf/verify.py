@@ -78,10 +78,11 @@ def _grid_bounds(node: n.Node, resolution: int, region):
 UNRESOLVED_CELLS = 0.5  # results with a mean thickness below this many cells are not comparable
 
 
-def check_boolean(node: n.Node, resolution: int, bounds) -> dict:
-    """Field mesh of one sharp boolean against manifold3d's boolean of its children's meshes."""
-    field = field_mesh(node, resolution, bounds)
-    parts = [to_manifold(field_mesh(c, resolution, bounds)) for c in node.children]
+def check_boolean(node: n.Node, resolution: int, bounds, extractor: str = "marching_cubes") -> dict:
+    """Field mesh of one sharp boolean against manifold3d's boolean of its children's meshes (all
+    three by ``extractor``: 'dual' meshes are closed and manifold too, and closer to the surface)."""
+    field = field_mesh(node, resolution, bounds, extractor=extractor)
+    parts = [to_manifold(field_mesh(c, resolution, bounds, extractor=extractor)) for c in node.children]
     exact = combine(node, parts)
     exact_mesh = from_manifold(exact)
     field_manifold = to_manifold(field)
@@ -111,11 +112,12 @@ def check_boolean(node: n.Node, resolution: int, bounds) -> dict:
     }
 
 
-def verify(node: n.Node, resolution: int = 96, bounds=None) -> dict:
+def verify(node: n.Node, resolution: int = 96, bounds=None, extractor: str = "marching_cubes") -> dict:
     """Cross-checks every sharp boolean of the scene against manifold3d (see the module doc).
 
     Each boolean is checked in its own coordinates on a grid over its own bounds (with a
-    margin), or over ``bounds`` when it is unbounded. Returns {"booleans": [...], "agrees"}.
+    margin), or over ``bounds`` when it is unbounded, its meshes made by ``extractor``.
+    Returns {"booleans": [...], "agrees"}.
     """
     region = parse_bounds(bounds)
     reports = []
@@ -131,7 +133,7 @@ def verify(node: n.Node, resolution: int = 96, bounds=None) -> dict:
                 entry.update(comparable=False, agrees=None,
                              reason="this boolean is unbounded: give explicit bounds to check it")
             else:
-                entry.update(check_boolean(boolean, resolution, box))
+                entry.update(check_boolean(boolean, resolution, box, extractor))
         reports.append(entry)
     checked = [r["agrees"] for r in reports if r["comparable"]]
     return {"resolution": resolution, "booleans": reports, "checked": len(checked),

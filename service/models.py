@@ -58,7 +58,30 @@ class Bounds(_Envelope):
         return self
 
 
-class MeshRequest(_Envelope):
+Extractor = Annotated[Literal["marching_cubes", "dual"], Field(
+    description="'marching_cubes' (default, fastest) rounds sharp edges and corners by up to half a cell; 'dual' "
+    "places vertices from the edge crossings and the field's normals there, so the edges and corners of boxes, "
+    "cylinders and sharp booleans stay sharp (SPEC §6.4): still closed, manifold and outward, and no two "
+    "triangles intersect; it takes many times longer and gives about twice the triangles")]
+Simplify = Annotated[Number, Field(
+    ge=0, description="with extractor 'dual' only: a tolerance in cells (default 0, none); where the surface "
+    "moves by less than it, edges are collapsed, so flat faces take few triangles and sharp edges stay (0.1 "
+    "keeps about a tenth of marching cubes' triangles on a CSG part)", examples=[0.1])]
+
+
+class _Extracted(_Envelope):
+    """The check of the requests that take ``extractor`` then ``simplify`` (/v1/mesh, /v1/jobs,
+    /v1/render): one rule, one message, wherever the two fields are."""
+
+    @field_validator("simplify", check_fields=False)
+    @classmethod
+    def _simplify_needs_dual(cls, simplify: float, info: ValidationInfo) -> float:
+        if simplify and info.data.get("extractor") != "dual":
+            raise ValueError(f"simplify {simplify} needs extractor 'dual'")
+        return simplify
+
+
+class MeshRequest(_Extracted):
     """A scene to polygonize, and how."""
 
     scene: Scene
@@ -75,24 +98,8 @@ class MeshRequest(_Envelope):
         "marching cubes rounds their sharp edges; 'exact': sharp booleans (smooth 0) are built by "
         "manifold3d from their children's meshes, so intersection curves stay crisp (smooth booleans "
         "and everything else stay in the field); the mesh is still closed and manifold")
-    extractor: Literal["marching_cubes", "dual"] = Field(
-        "marching_cubes", description="'marching_cubes' (default, fastest) rounds sharp edges and "
-        "corners by up to half a cell; 'dual' places vertices from the edge crossings and the field's "
-        "normals there, so the edges and corners of boxes, cylinders and sharp booleans stay sharp "
-        "(SPEC §6.4): still closed, manifold and outward, and no two triangles intersect; it takes "
-        "many times longer and gives about twice the triangles")
-    simplify: Number = Field(
-        0, ge=0, description="with extractor 'dual' only: a tolerance in cells (default 0, none); where "
-        "the surface moves by less than it, edges are collapsed, so flat faces take few triangles and "
-        "sharp edges stay (0.1 keeps about a tenth of marching cubes' triangles on a CSG part)",
-        examples=[0.1])
-
-    @field_validator("simplify")
-    @classmethod
-    def _simplify_needs_dual(cls, simplify: float, info: ValidationInfo) -> float:
-        if simplify and info.data.get("extractor") != "dual":
-            raise ValueError(f"simplify {simplify} needs extractor 'dual'")
-        return simplify
+    extractor: Extractor = "marching_cubes"
+    simplify: Simplify = 0
     decimate: Number | None = Field(
         None, gt=0, le=1, description="fraction of triangles to keep, in (0, 1]; the decimated mesh "
         "is still closed and manifold, of the same genus and components, and its volume is restored to "
@@ -148,6 +155,8 @@ class VerifyRequest(_Envelope):
     bounds: Bounds | None = Field(
         None, description="the box to check booleans in that are unbounded (a plane, a lattice…); "
         "bounded booleans are checked over their own bounds")
+    extractor: Extractor = Field("marching_cubes", description="the extractor of both meshes compared, the "
+                                 "boolean's field and each child's: as for /v1/mesh")
 
 
 HexColor = Annotated[str, Field(pattern=r"^#[0-9a-fA-F]{6}$")]
@@ -155,7 +164,7 @@ Unit = Annotated[Number, Field(ge=0, le=1)]
 Color = HexColor | tuple[Unit, Unit, Unit]
 
 
-class RenderRequest(_Envelope):
+class RenderRequest(_Extracted):
     """A scene to mesh and picture from a camera: a PNG preview rendered on the server."""
 
     scene: Scene
@@ -164,6 +173,8 @@ class RenderRequest(_Envelope):
         "at most the server's SDF_MAX_RESOLUTION (413 past it)", examples=[96])
     bounds: Bounds | None = Field(None, description="as for /v1/mesh")
     booleans: Literal["field", "exact"] = Field("field", description="as for /v1/mesh")
+    extractor: Extractor = "marching_cubes"
+    simplify: Simplify = 0
     width: Int = Field(640, ge=16, description="picture width in pixels; at most SDF_MAX_IMAGE_SIZE (413)")
     height: Int = Field(480, ge=16, description="picture height in pixels; at most SDF_MAX_IMAGE_SIZE (413)")
     azimuth: Number = Field(30, ge=-360, le=360, description="camera angle about the z axis, degrees: 0 "
@@ -178,7 +189,7 @@ class RenderRequest(_Envelope):
         "mesh", description="'mesh' (default): mesh the scene at `resolution`, then draw the mesh; 'trace': "
         "sphere-trace the field itself, no mesh (SPEC §6.5): steps bounded by the field's slope bound so "
         "thin parts are not stepped over, screen tiles the interval evaluator proves empty skipped; same "
-        "camera and colours. `resolution`, `booleans` and `edges` do not apply to it")
+        "camera and colours. `resolution`, `booleans`, `extractor`, `simplify` and `edges` do not apply to it")
 
     def view(self) -> dict:
         """The camera and look, as ``sdf.render.render`` takes them (colour None: the mesh's own)."""

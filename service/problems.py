@@ -19,6 +19,7 @@ from starlette.responses import Response
 
 import sdf
 from sdf.errors import pointer
+from sdf.scene import _short
 
 MEDIA_TYPE = "application/problem+json"
 TYPE_BASE = "/problems/"  # relative URI references: GET /problems/<kind> describes each type
@@ -125,6 +126,8 @@ def pydantic_errors(errors, prefix: tuple = ()) -> list[dict]:
         elif e.get("type") == "missing":
             message = ("a value is missing here: vectors are [x, y, z]" if loc and isinstance(loc[-1], int)
                        else "this key is required")
+        elif e.get("type") != "value_error" and isinstance(e.get("input"), (str, int, float)) and "got" not in message:
+            message += f" (got {_short(e['input'])})"  # pydantic says what is allowed; sdf.scene adds the value too
         out.append({"pointer": pointer([*prefix, *loc]), "message": message, "kind": e.get("type", "")})
     return out
 

@@ -274,6 +274,7 @@ class VerifyPlan:
     resolution: int
     bounds: tuple[tuple[float, ...], tuple[float, ...]] | None  # for unbounded booleans only
     key: str  # content address of the request: the cache key
+    extractor: str = "marching_cubes"  # of both meshes compared
 
 
 async def plan_verify(request: VerifyRequest, settings: Settings, assets: AssetStore | None = None) -> VerifyPlan:
@@ -288,5 +289,6 @@ async def plan_verify(request: VerifyRequest, settings: Settings, assets: AssetS
         _check_extent(own)
     bounds = None if request.bounds is None else (request.bounds.min, request.bounds.max)
     key = content_key("verify", scene=scene.canonical, resolution=resolution,
-                      bounds=None if bounds is None else [list(bounds[0]), list(bounds[1])])
-    return VerifyPlan(scene=scene, resolution=resolution, bounds=bounds, key=key)
+                      bounds=None if bounds is None else [list(bounds[0]), list(bounds[1])],
+                      **({"extractor": request.extractor} if request.extractor != "marching_cubes" else {}))
+    return VerifyPlan(scene=scene, resolution=resolution, bounds=bounds, key=key, extractor=request.extractor)

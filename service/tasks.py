@@ -122,12 +122,12 @@ def _finite(value):
     return value
 
 
-def verify_task(node, resolution, bounds, progress=None) -> dict:
+def verify_task(node, resolution, bounds, extractor: str = "marching_cubes", progress=None) -> dict:
     """``sdf.verify.verify``'s report, pointers prefixed by /scene, serialised as the response."""
     from sdf.verify import verify
 
     start = time.perf_counter()
-    report = _finite(verify(node, resolution=resolution, bounds=bounds))
+    report = _finite(verify(node, resolution=resolution, bounds=bounds, extractor=extractor))
     for entry in report["booleans"]:
         entry["pointer"] = "/scene" + entry["pointer"]
     verified = time.perf_counter()

@@ -55,7 +55,7 @@ async def render(request: Request, svc: ServicesDep, if_none_match: str | None =
     _check_size(body, svc.settings.max_image_size)
     timings.lap("parse")
     mesh_body = MeshRequest(scene=body.scene, resolution=body.resolution, bounds=body.bounds,
-                            booleans=body.booleans)
+                            booleans=body.booleans, extractor=body.extractor, simplify=body.simplify)
     plan = await plan_mesh(mesh_body, svc.settings, svc.assets)
     view = body.view()
     tracing = body.method == "trace"

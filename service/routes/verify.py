@@ -40,7 +40,7 @@ async def verify(request: Request, svc: ServicesDep):
     timings.lap("cache", "hit" if cached else "miss")
     svc.metrics.cache.labels("hit" if cached else "miss").inc()
     if cached is None:
-        result = await run(svc.pool, svc.metrics, "verify", (plan.scene.node, plan.resolution, plan.bounds),
+        result = await run(svc.pool, svc.metrics, "verify", (plan.scene.node, plan.resolution, plan.bounds, plan.extractor),
                            svc.settings.request_timeout_s, on_start=lambda: timings.lap("queue"))
         for stage, seconds in result["timings"].items():
             timings.add(stage, seconds)

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import pytest
 import trimesh
 
 BOX = {"type": "box", "size": [1.0, 0.8, 0.6], "center": [0.013, -0.021, 0.037]}
@@ -71,4 +72,59 @@ def test_simplify_through_the_service(client):
     assert r.status_code == 422
     assert [e["pointer"] for e in r.json()["errors"]] == ["/simplify"]
     r = client.post("/v1/mesh", json={"scene": BOX, "extractor": "dual", "simplify": -1})
+    assert r.status_code == 422 and [e["pointer"] for e in r.json()["errors"]] == ["/simplify"]
+
+
+CUT = {"type": "difference", "children": [{"type": "box", "size": [1.0, 0.8, 0.6], "center": [0.013, -0.021, 0.037]},
+                                          {"type": "sphere", "radius": 0.45, "center": [0.5, 0.4, 0.3]}]}
+RENDER = {"scene": BOX, "resolution": 16, "width": 64, "height": 48}
+
+
+def test_render_takes_the_extractor_and_simplify_as_mesh_does(client):
+    """Both values, each its own picture (ETag) from its own mesh; simplify needs dual."""
+    answers = {name: client.post("/v1/render", json={**RENDER, **extra}) for name, extra in (
+        ("default", {}), ("marching_cubes", {"extractor": "marching_cubes"}), ("dual", {"extractor": "dual"}),
+        ("simplified", {"extractor": "dual", "simplify": 0.1}))}
+    for name, r in answers.items():
+        assert r.status_code == 200 and r.headers["content-type"] == "image/png", (name, r.text)
+    triangles = {name: int(r.headers["x-mesh-triangles"]) for name, r in answers.items()}
+    assert answers["default"].headers["etag"] == answers["marching_cubes"].headers["etag"]  # the default
+    assert len({answers[k].headers["etag"] for k in ("default", "dual", "simplified")}) == 3
+    mesh = {k: client.post("/v1/mesh", json={"scene": BOX, "resolution": 16, "format": "stl", **extra})
+            for k, extra in (("marching_cubes", {}), ("dual", {"extractor": "dual"}))}
+    for k, r in mesh.items():  # the picture's mesh is /v1/mesh's
+        assert triangles[k] == int(r.headers["x-mesh-triangles"])
+    assert triangles["dual"] > triangles["marching_cubes"] and triangles["simplified"] < triangles["dual"] / 10
+
+
+@pytest.mark.parametrize("route", ["/v1/mesh", "/v1/render", "/v1/verify"])
+def test_a_bad_extractor_is_the_same_422_everywhere_naming_the_value(client, route):
+    r = client.post(route, json={"scene": BOX, "extractor": "dc"})
+    assert r.status_code == 422
+    (error,) = r.json()["errors"]
+    assert error["pointer"] == "/extractor" and error["kind"] == "literal_error"
+    assert "'dc'" in error["message"] and "'dual'" in error["message"], error
+
+
+@pytest.mark.parametrize("route", ["/v1/mesh", "/v1/render"])
+def test_simplify_is_checked_the_same_on_mesh_and_render(client, route):
+    for body, message in (({"simplify": 0.1}, "needs extractor 'dual'"),
+                          ({"extractor": "dual", "simplify": -1}, "(got -1)")):
+        r = client.post(route, json={"scene": BOX, **body})
+        assert r.status_code == 422
+        assert [(e["pointer"], message in e["message"]) for e in r.json()["errors"]] == [("/simplify", True)], r.text
+
+
+def test_verify_takes_the_extractor_and_agrees_with_both(client):
+    reports = {}
+    for extractor in ("marching_cubes", "dual"):
+        r = client.post("/v1/verify", json={"scene": CUT, "resolution": 24, "extractor": extractor})
+        assert r.status_code == 200, r.text
+        reports[extractor] = r.json()
+        assert reports[extractor]["checked"] == 1 and reports[extractor]["agrees"] is True, r.text
+    dual, marching = reports["dual"]["booleans"][0], reports["marching_cubes"]["booleans"][0]
+    assert dual["relative_difference"] < marching["relative_difference"]  # sharp meshes of both sides
+    default = client.post("/v1/verify", json={"scene": CUT, "resolution": 24}).json()
+    assert default == reports["marching_cubes"]
+    r = client.post("/v1/verify", json={"scene": CUT, "extractor": "dual", "simplify": 0.1})
     assert r.status_code == 422 and [e["pointer"] for e in r.json()["errors"]] == ["/simplify"]
