@@ -14,6 +14,10 @@ from functools import lru_cache
 import numpy as np
 
 from sdf import nodes as n
+from sdf.jit import ENABLED
+
+if ENABLED:
+    from sdf.eval import batch_kernels
 
 
 @lru_cache(maxsize=65536)
@@ -32,8 +36,29 @@ def _parameters(children: tuple[n.Node, ...]) -> np.ndarray:
     return np.array([_row(c) for c in children], dtype=np.float64)
 
 
+def _compiled_rows(children: tuple, p: np.ndarray, capsule: bool) -> np.ndarray:
+    out = np.empty((len(children), len(p)), dtype=p.dtype)
+    q = _parameters(children).astype(p.dtype, copy=False)
+    batch_kernels.rows(q, np.ascontiguousarray(p), np.array([0, 1], dtype=p.dtype), capsule, out)
+    return out
+
+
 def spheres(children: tuple[n.Sphere, ...], p: np.ndarray) -> np.ndarray:
     """(C, N) distances of the points to each sphere."""
+    if ENABLED:
+        return _compiled_rows(children, p, False)
+    return spheres_numpy(children, p)
+
+
+def capsules(children: tuple[n.Capsule, ...], p: np.ndarray) -> np.ndarray:
+    """(C, N) distances of the points to each capsule."""
+    if ENABLED:
+        return _compiled_rows(children, p, True)
+    return capsules_numpy(children, p)
+
+
+def spheres_numpy(children: tuple[n.Sphere, ...], p: np.ndarray) -> np.ndarray:
+    """The reference of ``spheres``."""
     q = _parameters(children).astype(p.dtype, copy=False)
     dx = p[:, 0][None, :] - q[:, 0:1]
     dy = p[:, 1][None, :] - q[:, 1:2]
@@ -41,8 +66,8 @@ def spheres(children: tuple[n.Sphere, ...], p: np.ndarray) -> np.ndarray:
     return np.sqrt(dx * dx + dy * dy + dz * dz) - q[:, 3:4]
 
 
-def capsules(children: tuple[n.Capsule, ...], p: np.ndarray) -> np.ndarray:
-    """(C, N) distances of the points to each capsule."""
+def capsules_numpy(children: tuple[n.Capsule, ...], p: np.ndarray) -> np.ndarray:
+    """The reference of ``capsules``."""
     q = _parameters(children).astype(p.dtype, copy=False)
     ax, ay, az, bx, by, bz, inv_len2, r = (q[:, i : i + 1] for i in range(8))
     px = p[:, 0][None, :] - ax
@@ -54,6 +79,30 @@ def capsules(children: tuple[n.Capsule, ...], p: np.ndarray) -> np.ndarray:
 
 
 BATCH_EVALUATORS = {n.Sphere: spheres, n.Capsule: capsules}
+
+
+def _homogeneous(children: tuple[n.Node, ...]) -> type | None:
+    """The batchable type of children that are all of it (two or more; compiled kernels only)."""
+    if not ENABLED or len(children) < 2:
+        return None
+    kind = type(children[0])
+    if kind not in BATCH_EVALUATORS or any(type(c) is not kind for c in children):
+        return None
+    return kind
+
+
+def smallest_two(children: tuple[n.Node, ...], p: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The smallest and second-smallest child value per point, without the (C, N) array, for
+    children all spheres or all capsules (compiled kernels only; None otherwise): what
+    ``reduce_min`` computes from ``batched_values``, bit for bit."""
+    kind = _homogeneous(children)
+    if kind is None:
+        return None
+    q = _parameters(children).astype(p.dtype, copy=False)
+    low, second = np.full(len(p), np.inf, dtype=p.dtype), np.full(len(p), np.inf, dtype=p.dtype)
+    batch_kernels.min2(q, np.ascontiguousarray(p), np.array([0, 1], dtype=p.dtype), kind is n.Capsule,
+                       low, second)
+    return low, second
 
 
 def batched_values(children: tuple[n.Node, ...], p: np.ndarray, single) -> np.ndarray:
@@ -69,3 +118,17 @@ def batched_values(children: tuple[n.Node, ...], p: np.ndarray, single) -> np.nd
         else:
             out[rows] = BATCH_EVALUATORS[kind](tuple(children[i] for i in rows), p)
     return out
+
+
+def smallest_two_indexed(children: tuple[n.Node, ...], p: np.ndarray):
+    """``smallest_two`` with the children that give them: (first, second, low, second_value),
+    first and second as np.argmin picks them (the first on ties); None where not fused."""
+    kind = _homogeneous(children)
+    if kind is None:
+        return None
+    q = _parameters(children).astype(p.dtype, copy=False)
+    first, second = np.empty(len(p), dtype=np.int64), np.empty(len(p), dtype=np.int64)
+    low, second_value = np.empty(len(p), dtype=p.dtype), np.empty(len(p), dtype=p.dtype)
+    batch_kernels.argmin2(q, np.ascontiguousarray(p), np.array([0, 1], dtype=p.dtype), kind is n.Capsule,
+                          first, second, low, second_value)
+    return first, second, low, second_value

@@ -19,7 +19,7 @@ from functools import singledispatch
 import numpy as np
 
 from sdf import nodes as n
-from sdf.eval.batch import BATCH_EVALUATORS, _parameters
+from sdf.eval.batch import BATCH_EVALUATORS, _parameters, smallest_two_indexed
 from sdf.eval.point import (
     IDENTITY,
     TAU,
@@ -31,6 +31,7 @@ from sdf.eval.point import (
     graded_lattice,
     lattice_trig,
     reduce_min,
+    smooth_min,
 )
 from sdf.eval.segments import skeleton_gradient
 from sdf.nodes.graded import is_graded
@@ -111,7 +112,7 @@ def gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> np.ndarray:
     grads = np.empty_like(p)
     chunk = chunk_size(node)
     for start in range(0, len(p), chunk):
-        grads[start : start + chunk] = _boolean_rows_gradient(node, p[start : start + chunk], eps)[1]
+        grads[start : start + chunk] = _boolean_value_gradient(node, p[start : start + chunk], eps)[1]
     return grads
 
 
@@ -309,30 +310,37 @@ def _two_smallest(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return first, np.argmin(masked, axis=0)
 
 
-def _boolean_rows_gradient(node: n.Union | n.Intersection | n.Difference, p, eps):
-    """The boolean's rows (``boolean_rows`` of its children's values) and its gradient."""
-    rows = boolean_rows(node, child_values(node, p))
-    sign = boolean_rows(node, np.ones((len(node.children), 1)))[:, 0]  # d(row)/d(child)
-    first, second = _two_smallest(rows)
-    columns = np.arange(len(p))
-    g = _children_gradient(node.children, first, p, eps) * sign[first][:, None]
-    m = rows[first, columns]
+def _boolean_value_gradient(node: n.Union | n.Intersection | n.Difference, p, eps):
+    """The boolean's value (as sdf.evaluate computes it) and its gradient."""
     k = node.smooth
-    if k > 0 and len(rows) > 1:
-        h = np.maximum(k - (rows[second, columns] - m), 0.0) / k
+    fused = smallest_two_indexed(node.children, p) if isinstance(node, n.Union) else None
+    if fused is not None:  # a union of spheres or of capsules: no (C, N) array
+        first, second, m, m2 = fused
+        sign = np.ones(len(node.children))
+        f = smooth_min(m, m2, k) if k > 0 else m  # as reduce_min
+    else:
+        rows = boolean_rows(node, child_values(node, p))
+        sign = boolean_rows(node, np.ones((len(node.children), 1)))[:, 0]  # d(row)/d(child)
+        first, second = _two_smallest(rows)
+        columns = np.arange(len(p))
+        m, m2 = rows[first, columns], rows[second, columns]
+        f = reduce_min(rows, k)  # as sdf.evaluate's _boolean
+    g = _children_gradient(node.children, first, p, eps) * sign[first][:, None]
+    if k > 0 and len(node.children) > 1:
+        h = np.maximum(k - (m2 - m), 0.0) / k
         blended = np.flatnonzero(h > 0)
         if len(blended):  # d(m − k/4·h²) = (1 − h/2)·dm + (h/2)·dm₂
             hb = h[blended][:, None]
             g2 = _children_gradient(node.children, second[blended], p[blended], eps)
             g[blended] = (1.0 - 0.5 * hb) * g[blended] + 0.5 * hb * (g2 * sign[second[blended]][:, None])
-    return rows, (g if isinstance(node, n.Union) else -g)
+    if isinstance(node, n.Union):
+        return f, g
+    return -f, -g
 
 
 @_vg.register
 def _boolean(node: n.Union | n.Intersection | n.Difference, p, eps):
-    rows, g = _boolean_rows_gradient(node, p, eps)
-    f = reduce_min(rows, node.smooth)  # as sdf.evaluate's _boolean
-    return (f if isinstance(node, n.Union) else -f), g
+    return _boolean_value_gradient(node, p, eps)
 
 
 BOOLEANS = (n.Union, n.Intersection, n.Difference)

@@ -15,7 +15,7 @@ from itertools import product
 import numpy as np
 
 from sdf import nodes as n
-from sdf.eval.batch import batched_values, capsules, spheres
+from sdf.eval.batch import batched_values, capsules, smallest_two, spheres
 from sdf.eval.kernels import kernel_value
 from sdf.eval.segments import skeleton_minimum
 from sdf.nodes.graded import is_graded
@@ -315,6 +315,11 @@ def reduce_min(values: np.ndarray, k: float) -> np.ndarray:
     for row in values:
         second = np.minimum(second, np.maximum(low, row))
         low = np.minimum(low, row)
+    return smooth_min(m, second, k)
+
+
+def smooth_min(m: np.ndarray, second: np.ndarray, k: float) -> np.ndarray:
+    """``reduce_min``'s smooth minimum from the smallest and second-smallest values (k > 0)."""
     h = np.maximum(k - (second - m), 0.0) / k
     return m - (k * 0.25) * (h * h)
 
@@ -337,6 +342,11 @@ def boolean_rows(node: n.Union | n.Intersection | n.Difference, values: np.ndarr
 
 @field.register
 def _boolean(node: n.Union | n.Intersection | n.Difference, p):
+    if isinstance(node, n.Union):
+        fused = smallest_two(node.children, p)  # spheres or capsules only: no (C, N) array
+        if fused is not None:
+            low, second = fused
+            return smooth_min(low, second, node.smooth) if node.smooth > 0 else low
     result = reduce_min(boolean_rows(node, child_values(node, p)), node.smooth)
     return result if isinstance(node, n.Union) else -result
 

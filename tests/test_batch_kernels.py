@@ -1,0 +1,89 @@
+"""The compiled sphere and capsule batches (sdf.eval.batch_kernels) against their numpy
+references, to the last bit: row by row, and the fused smooth union over whole scenes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sdf
+from sdf import nodes as n
+from sdf.eval import batch
+from sdf.eval.gradient import value_gradient
+from sdf.jit import ENABLED
+
+pytestmark = pytest.mark.skipif(not ENABLED, reason="numba not installed or SDF_JIT=0")
+SCENES = Path(sdf.__file__).parent / "bench" / "scenes"
+
+
+def _children(rng, count: int):
+    spheres = tuple(n.Sphere(radius=float(r), center=tuple(map(float, c)))
+                    for r, c in zip(rng.uniform(0.01, 0.5, count), rng.uniform(-1, 1, (count, 3))))
+    ends = rng.uniform(-1, 1, (count, 2, 3))
+    ends[0, 1] = ends[0, 0]  # a degenerate capsule: a sphere
+    capsules = tuple(n.Capsule(a=tuple(map(float, a)), b=tuple(map(float, b)), radius=float(r))
+                     for (a, b), r in zip(ends, rng.uniform(0.01, 0.3, count)))
+    return spheres, capsules
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_rows_equal_the_numpy_reference(dtype):
+    rng = np.random.default_rng(7)
+    spheres, capsules = _children(rng, 37)
+    p = rng.uniform(-1.5, 1.5, (5000, 3)).astype(dtype)
+    for compiled, reference, children in ((batch.spheres, batch.spheres_numpy, spheres),
+                                          (batch.capsules, batch.capsules_numpy, capsules)):
+        got, want = compiled(children, p), reference(children, p)
+        assert got.dtype == want.dtype == dtype
+        np.testing.assert_array_equal(got, want)
+
+
+def _scene_values(scene: dict, p: np.ndarray, monkeypatch, compiled: bool, dtype) -> np.ndarray:
+    monkeypatch.setattr(batch, "ENABLED", compiled)
+    return sdf.evaluate(sdf.load(scene), p, dtype=dtype)
+
+
+@pytest.mark.parametrize("name", ["S3_blobs", "S5_capsules"])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_fused_union_equals_the_reference(name, dtype, monkeypatch):
+    scene = json.loads((SCENES / f"{name}.json").read_text())["scene"]
+    p = np.random.default_rng(3).uniform(-1.2, 1.2, (20000, 3))
+    for smooth in (0.0, scene["smooth"], 0.3):
+        variant = {**scene, "smooth": smooth}
+        got = _scene_values(variant, p, monkeypatch, True, dtype)
+        want = _scene_values(variant, p, monkeypatch, False, dtype)
+        assert got.dtype == dtype
+        np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("name", ["S3_blobs", "S5_capsules"])
+def test_fused_union_gradient_equals_the_reference(name, monkeypatch):
+    scene = json.loads((SCENES / f"{name}.json").read_text())["scene"]
+    rng = np.random.default_rng(5)
+    p = rng.uniform(-1.2, 1.2, (20000, 3))
+    p[:50] = p[50:100]  # repeated points: ties between equal children are common near joints
+    for smooth in (0.0, scene["smooth"]):
+        node = sdf.load({**scene, "smooth": smooth})
+        results = []
+        for compiled in (True, False):
+            monkeypatch.setattr(batch, "ENABLED", compiled)
+            results.append(value_gradient(node, p, 1e-4))
+        for got, want in zip(*results):
+            np.testing.assert_array_equal(got, want)
+
+
+def test_ties_pick_the_first_child_as_argmin_does(monkeypatch):
+    twin = n.Sphere(radius=0.5, center=(0.0, 0.0, 0.0))
+    children = (n.Sphere(radius=0.2, center=(3.0, 0.0, 0.0)), twin, twin, twin)
+    p = np.array([[0.1, 0.2, 0.3], [3.0, 0.0, 0.1]])
+    first, second, low, second_value = batch.smallest_two_indexed(children, p)
+    rows = batch.spheres_numpy(children, p)
+    np.testing.assert_array_equal(first, np.argmin(rows, axis=0))
+    masked = rows.copy()
+    masked[first, [0, 1]] = np.inf
+    np.testing.assert_array_equal(second, np.argmin(masked, axis=0))
+    np.testing.assert_array_equal(low, rows.min(axis=0))
+    np.testing.assert_array_equal(second_value, masked.min(axis=0))
