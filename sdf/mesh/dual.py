@@ -291,15 +291,19 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
 
     use_fan = disk.copy()  # per patch
     flip_ok = dual_count[inverse] == 1  # per side pair
+    last = None  # the previous round's faces: what stays unchanged is not tested again
     for _ in range(32):
-        fan_side, faces, flip_of = _assemble(use_fan, flip_ok, tri_patch, mc_faces, side_patch,
-                                             a_id, b_id, p_id, s1, s2, q1, q2)
+        fan_side, faces, flip_of, origin = _assemble(use_fan, flip_ok, tri_patch, mc_faces, side_patch,
+                                                     a_id, b_id, p_id, s1, s2, q1, q2)
         face_cells = _face_cells(use_fan, flip_ok, tri_patch, side_patch, s1, s2, q1, q2, patch_cell)
-        degenerate = _degenerate(vertices, faces)
+        changed, degenerate, kept_pairs = _changes(last, vertices, faces, origin)
+        degenerate[changed] = _degenerate(vertices, faces[changed])
         proven = (counts == 1) & (np.bincount(patch_cell, ~use_fan, len(cells)) == 0)  # one fanned patch
         moved_vertex = np.zeros(len(vertices), dtype=bool)
         moved_vertex[p_id[moved & use_fan]] = True
-        crossing_pairs = _crossings(vertices, faces, face_cells, linear, ~proven, moved_vertex, grid)
+        crossing_pairs = np.concatenate([kept_pairs, _crossings(vertices, faces, face_cells, linear, ~proven,
+                                                                moved_vertex, grid, changed)])
+        last = (vertices.copy(), origin, degenerate, crossing_pairs)
         bad_faces = np.unique(np.concatenate([np.flatnonzero(degenerate), crossing_pairs.ravel()]))
         if not len(bad_faces):
             break
@@ -348,7 +352,32 @@ def _assemble(use_fan, flip_ok, tri_patch, mc_faces, side_patch, a_id, b_id, p_i
     faces = np.concatenate([mc, fan, flipped])
     fan_side = np.concatenate([np.full(len(mc), -1), fan_sides, np.full(len(flipped), -1)])
     flip_of = np.concatenate([np.full(len(mc) + len(fan), -1), pairs, pairs])
-    return fan_side, faces, flip_of
+    mc_at, sides = len(tri_patch), len(side_patch)
+    origin = np.concatenate([np.flatnonzero(~use_fan[tri_patch]), mc_at + fan_sides, mc_at + sides + pairs,
+                             mc_at + sides + len(q1) + pairs])
+    return fan_side, faces, flip_of, origin
+
+
+def _changes(last, vertices, faces, origin):
+    """What the previous round (None, or its vertices, origins, degenerate flags and crossing
+    pairs) settled for the faces of this one (``origin``: a face's source, which fixes its
+    vertices): the faces that are new or have a vertex that moved (to be checked), the degenerate
+    flags and the crossing pairs of the unchanged ones (the same triangles as before)."""
+    if last is None:
+        return np.ones(len(faces), dtype=bool), np.zeros(len(faces), dtype=bool), np.zeros((0, 2), np.int64)
+    old_vertices, old_origin, old_degenerate, old_pairs = last
+    size = int(max(origin.max(initial=-1), old_origin.max(initial=-1))) + 1
+    old_face = np.full(size, -1, dtype=np.int64)
+    old_face[old_origin] = np.arange(len(old_origin))
+    before = old_face[origin]
+    moved = np.any(vertices != old_vertices, axis=1)
+    changed = (before < 0) | moved[faces].any(axis=1)
+    degenerate = np.zeros(len(faces), dtype=bool)
+    degenerate[~changed] = old_degenerate[before[~changed]]
+    now = np.full(len(old_origin), -1, dtype=np.int64)
+    now[before[~changed]] = np.flatnonzero(~changed)
+    pairs = now[old_pairs]
+    return changed, degenerate, pairs[np.all(pairs >= 0, axis=1)]
 
 
 def _face_cells(use_fan, flip_ok, tri_patch, side_patch, s1, s2, q1, q2, patch_cell) -> np.ndarray:
@@ -369,8 +398,9 @@ def _present(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
     return sorted_keys[at] == keys
 
 
-def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid) -> np.ndarray:
-    """The pairs of faces that cross. Faces that share a vertex are settled by the vertex's star
+def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid, changed) -> np.ndarray:
+    """The pairs of faces that cross, of those with at least one ``changed`` face (the others
+    were settled in an earlier round). Faces that share a vertex are settled by the vertex's star
     (crossing.embedded_stars, exactly pair by pair where it is not proven). Faces that share none
     can only meet inside a cell that both pass through (on a cell face they would share a crossing
     or a patch vertex: a face meets a cell face only along a patch side, or from the crossing at
@@ -380,7 +410,10 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
     cell that a face with a vertex moved out of its cell (``moved_vertex``) may reach (its box)."""
     from sdf.mesh.crossing import _star_pairs, embedded_stars, pairs_intersect
 
-    stars = embedded_stars(vertices, faces)
+    touched = np.zeros(len(vertices), dtype=bool)
+    touched[faces[changed]] = True
+    stars = np.ones(len(vertices), dtype=bool)  # only the stars of touched vertices matter
+    stars[touched] = embedded_stars(vertices, faces[touched[faces].any(axis=1)])[touched]
     pairs = [_star_pairs(faces, np.flatnonzero(~stars))]
     two = face_cells[:, 1] >= 0
     key = np.concatenate([linear[face_cells[:, 0]], linear[face_cells[two, 1]]])
@@ -406,10 +439,13 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
         key, face = key[order], face[order]
         start, stop = np.searchsorted(key, hot), np.searchsorted(key, hot, side="right")
         for lo_, hi_ in zip(start, stop):
+            if not changed[face[lo_:hi_]].any():
+                continue
             own = np.unique(face[lo_:hi_])
             i, j = np.triu_indices(len(own), 1)
             pairs.append(np.stack([own[i], own[j]], axis=1))
     pairs = np.concatenate(pairs)
+    pairs = pairs[changed[pairs].any(axis=1)] if len(pairs) else pairs
     if not len(pairs):
         return pairs.reshape(0, 2)
     pairs = np.sort(pairs, axis=1)
@@ -417,7 +453,7 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
     pairs = np.stack([key // len(faces), key % len(faces)], axis=1)
     f1, f2 = faces[pairs[:, 0]], faces[pairs[:, 1]]
     shares = (f1[:, :, None] == f2[:, None, :]).any(axis=(1, 2))
-    unproven_star = np.isin(faces, np.flatnonzero(~stars)).any(axis=1)
+    unproven_star = ~stars[faces].all(axis=1)
     pairs = pairs[~shares | unproven_star[pairs[:, 0]] | unproven_star[pairs[:, 1]]]
     return pairs[pairs_intersect(vertices, faces, pairs)]
 
