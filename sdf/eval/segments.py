@@ -28,6 +28,11 @@ from functools import lru_cache
 
 import numpy as np
 
+from sdf.jit import ENABLED
+
+if ENABLED:
+    from sdf.eval import segment_kernels
+
 INDEX_MIN_SEGMENTS = 8  # polylines with fewer segments are evaluated segment by segment
 ROOT_CELLS = 4          # cells a side of the coarsest level
 MAX_LEVELS = 5          # finest cells: ROOT_CELLS · 2^MAX_LEVELS a side (128), one int32 each
@@ -185,6 +190,15 @@ class SegmentIndex:
         best = np.full(len(p), np.inf, p.dtype)
         argmin = np.zeros(len(p), np.int64)
         lists = self.lists_of(p)
+        if ENABLED:
+            p = np.ascontiguousarray(p)
+            code, unit = segment_kernels.MEASURES[measure], np.array([0, 1], dtype=p.dtype)
+            segment_kernels.listed_minimum(rows, p, lists, self.list_start, self.list_length,
+                                           self.candidates, code, unit, best, argmin)
+            outside = np.flatnonzero(lists < 0)
+            if len(outside):
+                best[outside], argmin[outside] = minimum_over_all(rows, p[outside], measure, True)
+            return (best, argmin) if which else best
         outside = np.flatnonzero(lists < 0)
         if len(outside):
             best[outside], argmin[outside] = minimum_over_all(rows, p[outside], measure, True)
@@ -219,6 +233,11 @@ class SegmentIndex:
 def minimum_over_all(rows: np.ndarray, p: np.ndarray, measure: str, which: bool = False):
     """The measure's minimum at points p over every segment, one segment at a time (with
     ``which``, also the lowest segment index that attains it)."""
+    if ENABLED:
+        best, argmin = np.full(len(p), np.inf, p.dtype), np.zeros(len(p), np.int64)
+        segment_kernels.full_minimum(rows, np.ascontiguousarray(p), segment_kernels.MEASURES[measure],
+                                     np.array([0, 1], dtype=p.dtype), best, argmin)
+        return (best, argmin) if which else best
     px, py, pz = (np.ascontiguousarray(p[:, i]) for i in range(3))
     best = np.full(len(p), np.inf, p.dtype)
     argmin = np.zeros(len(p), np.int64)

@@ -1,0 +1,54 @@
+"""The compiled skeleton minima (sdf.eval.segment_kernels) against sdf.eval.segments' numpy
+loops, to the last bit: values and the segment that attains them, every measure, both dtypes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sdf.eval import segments
+from sdf.jit import ENABLED
+
+pytestmark = pytest.mark.skipif(not ENABLED, reason="numba not installed or SDF_JIT=0")
+
+
+def _polyline(rng, count: int):
+    points = np.cumsum(rng.normal(0, 0.08, (count, 3)), axis=0)
+    points[3] = points[2]  # a zero-length segment
+    return points, rng.uniform(0.02, 0.12, count)
+
+
+def _both(monkeypatch, run):
+    results = []
+    for compiled in (True, False):
+        monkeypatch.setattr(segments, "ENABLED", compiled)
+        results.append(run())
+    return results
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("measure", ["distance", "field", "ratio"])
+def test_indexed_minimum_equals_the_numpy_loop(dtype, measure, monkeypatch):
+    rng = np.random.default_rng(11)
+    points, radii = _polyline(rng, 90)
+    index = segments.SegmentIndex(points, radii, measure, 2.0)
+    inner = "squared" if measure == "distance" else measure
+    p = np.concatenate([rng.uniform(points.min(0) - 0.3, points.max(0) + 0.3, (30000, 3)),
+                        rng.uniform(-9, 9, (200, 3))]).astype(dtype)  # some outside the index's cube
+    got, want = _both(monkeypatch, lambda: index.minimum(p, inner, which=True))
+    for a, b in zip(got, want):
+        assert a.dtype == b.dtype
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("measure", ["squared", "field", "ratio"])
+def test_full_minimum_equals_the_numpy_loop(dtype, measure, monkeypatch):
+    rng = np.random.default_rng(12)
+    points, radii = _polyline(rng, 7)
+    rows = segments.SegmentTable.of(points, radii).rows(dtype)
+    p = rng.uniform(-1, 1, (20000, 3)).astype(dtype)
+    p[:100] = p[100:200]
+    got, want = _both(monkeypatch, lambda: segments.minimum_over_all(rows, p, measure, True))
+    for a, b in zip(got, want):
+        np.testing.assert_array_equal(a, b)
