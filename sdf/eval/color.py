@@ -79,6 +79,8 @@ def colors(node: n.Node, points, chunk: int = CHUNK) -> np.ndarray | None:
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"points must have shape (N, 3), got {pts.shape}")
+    if node.color is not None:  # the root's colour is every point's: one conversion, not N
+        return np.repeat(linear_to_srgb(_linear_color(tuple(node.color))[None, :]), len(pts), axis=0)
     out = np.empty((len(pts), 3))
     for tree, index in _pruned(node, pts):
         for start in range(0, len(index), chunk):
