@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sdf.jit import ENABLED
 from sdf.mesh.lewiner_tables import TABLES
 
 # Corner offsets on our axes. scikit-image indexes a volume [z, y, x] with x the last axis, so its
@@ -188,8 +189,19 @@ def triangulate(corners: np.ndarray, index: np.ndarray | None = None) -> tuple[n
     Returns, per triangle, its cell (an index into ``corners``) and its three edge ids (0–11,
     or 12 for the cell centre), wound as scikit-image winds them with its default
     ``gradient_direction`` (outward for a field negative inside). The tests run on the values
-    rounded to float32, as scikit-image sees them."""
+    rounded to float32, as scikit-image sees them. Where ``sdf.jit.ENABLED`` a kernel
+    (``sdf.mesh.cubes_kernels``) gives the same cells and edges; ``triangulate_numpy`` is the
+    reference."""
     index = cube_index(corners) if index is None else index
+    if ENABLED:
+        from sdf.mesh import cubes_kernels  # it imports this module's tables
+
+        return cubes_kernels.triangulate(corners, index)
+    return triangulate_numpy(corners, index)
+
+
+def triangulate_numpy(corners: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``triangulate`` in numpy: the reference that defines the order of the triangles."""
     case, config = CASE_OF[index], CONFIG_OF[index]
     out = _Triangles()
     order = np.argsort(case, kind="stable")  # cells grouped by case, in order within each

@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sdf.mesh import cubes
+from sdf.jit import ENABLED
+from sdf.mesh import cubes, cubes_kernels
+from sdf.mesh import extract_kernels as kernels
 from sdf.mesh.grid import Grid
 
 ZERO_BAND = 1e-3  # samples with |f| below ZERO_BAND · step are moved outside (exact-zero pitfall)
@@ -69,6 +71,34 @@ def extract_blocks(values: np.ndarray, origins: np.ndarray, grid: Grid, axes: li
     ``canonical``: a function from vertex slots (4 × flat sample index + axis, 3 for a centre)
     to the slot of the same vertex in the one block that should hold it; the batch's vertices
     are then unique. Otherwise ``weld_keyed`` merges the copies of different blocks."""
+    if ENABLED:
+        return _extract_compiled(values, origins, grid, axes, canonical)
+    return _extract_numpy(values, origins, grid, axes, canonical)
+
+
+def _extract_compiled(values, origins, grid, axes, canonical):
+    """``_extract_numpy``'s surface from the kernels of ``sdf.mesh.extract_kernels``."""
+    b, *shape = values.shape
+    flat = values.reshape(-1)
+    base, index, step = kernels.crossing_cells(flat, b, *shape)
+    if not len(base):
+        return None, None
+    bucket, row = cubes_kernels.classify(flat, base, index, step)
+    slots = kernels.face_slots(base, bucket, row, index, step)
+    used, faces = kernels.number(slots, flat.size * 4)
+    if canonical is not None:
+        used, faces = kernels.renumber(canonical(used), faces, flat.size * 4)
+    keys, positions, g, blk, centre = kernels.place(
+        used, flat, np.asarray(origins, dtype=np.int64), *axes, *shape, grid.step,
+        np.asarray(grid.padded_shape, dtype=np.int64))
+    if len(centre):
+        sample = used[centre] >> 2
+        positions[centre] += cubes.centre_offsets(flat[sample[:, None] + step[None, :]]) * grid.step
+    return BlockSurface(keys=keys, positions=positions, faces=faces, samples=g), blk
+
+
+def _extract_numpy(values, origins, grid, axes, canonical):
+    """The reference of ``extract_blocks`` (run where ``not sdf.jit.ENABLED``)."""
     b, *shape = values.shape
     flat = values.reshape(-1)
     block_size = int(np.prod(shape))
@@ -150,6 +180,9 @@ def on_faces(surface: BlockSurface, low: np.ndarray, high: np.ndarray, grid: Gri
     """Which vertices of ``surface`` (from ``extract_blocks``) lie on a face of the sample box
     [low, high] (padded indices): the only ones that a neighbouring box can share.
     Cell-centre vertices never do."""
+    if ENABLED:
+        return kernels.on_faces(surface.keys, surface.samples, np.asarray(low, dtype=np.int64),
+                                np.asarray(high, dtype=np.int64), 3 * int(np.prod(grid.padded_shape)))
     edge = surface.keys < 3 * int(np.prod(grid.padded_shape))
     return edge & np.any((surface.samples == low) | (surface.samples == high), axis=1)
 

@@ -16,7 +16,9 @@ import numpy as np
 
 from sdf.eval.point import evaluate
 from sdf.eval.prune import primitive_count
-from sdf.mesh.extract import nudge_zeros
+from sdf.jit import ENABLED
+from sdf.mesh import leaves_kernels as kernels
+from sdf.mesh.extract import ZERO_BAND, nudge_zeros
 from sdf.mesh.grid import Grid
 
 if TYPE_CHECKING:
@@ -63,6 +65,11 @@ def _own_points(starts: np.ndarray, axes_ext: list[np.ndarray]) -> np.ndarray:
 
 
 _OFFSETS = [tuple(int(x) - 1 for x in d) for d in np.ndindex(3, 3, 3)]  # all neighbour offsets
+# _FAR, _SHIFT and the upper neighbours' columns of LeafTable.near, packed for the kernels
+_UPPER_AT = np.array([_OFFSETS.index(d) for d in _UPPER], dtype=np.int64)
+_FAR_ALL = np.concatenate([_FAR[d] for d in _UPPER]).astype(np.int64)
+_FAR_START = np.cumsum([0] + [len(_FAR[d]) for d in _UPPER]).astype(np.int64)
+_SHIFT_ALL = np.array([_SHIFT[d] for d in _UPPER], dtype=np.int64)
 
 
 class LeafTable:
@@ -88,6 +95,9 @@ class LeafTable:
         leaves goes to the first of them that exists, in one fixed order (``_SHARED_EDGES``), so
         every leaf that holds it names the same slot."""
         m3 = (LEAF_CELLS + 1) ** 3
+        if ENABLED:
+            edges = _SHARED_EDGES
+            return kernels.canonical(slots, self.near, edges.offset, edges.slot, edges.count, m3)
         leaf, local = np.divmod(slots, 4 * m3)
         shared = np.flatnonzero(_SHARED_EDGES.count[local] > 0)  # the rest are the leaf's own
         if not len(shared):
@@ -162,8 +172,34 @@ def sample_leaves(groups: list, grid: Grid, axes, dtype, stats: SparseStats, ori
     # past the grid's last sample the axes go on: such samples belong to no extracted cell
     axes_ext = [np.concatenate([ax, ax[-1] + grid.step * np.arange(1, b + 1)]) for ax in axes]
     values = np.empty((len(starts), b + 1, b + 1, b + 1), dtype=dtype)
-    flat, m3 = values.reshape(-1), (b + 1) ** 3
     leaves = LeafTable(starts, origin, size)
+    if ENABLED:
+        _sample_compiled(groups, grid, dtype, stats, leaves, first, axes_ext, values.reshape(-1))
+    else:
+        _sample_numpy(groups, grid, dtype, stats, leaves, first, axes_ext, values)
+    _pad_leaves(values, starts, grid)
+    return values, leaves, group_of
+
+
+def _sample_compiled(groups, grid, dtype, stats, leaves, first, axes_ext, flat) -> None:
+    """``_sample_numpy`` with its points, stores and copies in kernels (the same values)."""
+    near, b = leaves.near, LEAF_CELLS
+    for g, (tree, _) in enumerate(groups):
+        points, target = kernels.group_points(leaves.starts, first[g], first[g + 1], near, _UPPER_AT,
+                                              _FAR_ALL, _FAR_START, *axes_ext, b)
+        stats.samples += len(points)
+        stats.primitive_evaluations += len(points) * primitive_count(tree)
+        result = evaluate(tree, points, dtype=dtype)
+        band = result.dtype.type(ZERO_BAND * grid.step)  # nudge_zeros' band, in the result's dtype
+        kernels.store(flat, result, first[g], first[g + 1], target, b, band)
+    kernels.copy_far(flat, near, _UPPER_AT, _FAR_ALL, _FAR_START, _SHIFT_ALL, (b + 1) ** 3)
+
+
+def _sample_numpy(groups, grid, dtype, stats, leaves, first, axes_ext, values) -> None:
+    """Each leaf's own and lonely far samples evaluated by its group, then the far faces that a
+    neighbour owns copied from it (the reference of ``_sample_compiled``)."""
+    b, starts = LEAF_CELLS, leaves.starts
+    flat, m3 = values.reshape(-1), (b + 1) ** 3
     neighbours = leaves.neighbours()
     lonely = {d: np.flatnonzero(neighbour < 0) for d, neighbour in neighbours.items()}
     far_leaf = np.concatenate([np.repeat(rows, len(_FAR[d])) for d, rows in lonely.items()])
@@ -186,8 +222,6 @@ def sample_leaves(groups: list, grid: Grid, axes, dtype, stats: SparseStats, ori
         have = np.flatnonzero(neighbour >= 0)
         source = (neighbour[have] * m3)[:, None] + (_FAR[d] - _SHIFT[d])
         flat[(have * m3)[:, None] + _FAR[d]] = flat[source]
-    _pad_leaves(values, starts, grid)
-    return values, leaves, group_of
 
 
 def _pad_leaves(values: np.ndarray, starts: np.ndarray, grid: Grid) -> None:
