@@ -17,6 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from sdf.jit import ENABLED
+from sdf.mesh import dual_kernels
+
 _EPS = np.finfo(np.float64).eps / 2  # Shewchuk's epsilon: half an ulp of 1
 _O3_BOUND = (7.0 + 56.0 * _EPS) * _EPS
 _O2_BOUND = (3.0 + 16.0 * _EPS) * _EPS
@@ -128,22 +131,34 @@ def pairs_intersect(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray) 
     """For each pair (i, j) of face indices, whether the two triangles meet anywhere beyond the
     vertices they share by index (see the module's docstring). ``pairs`` is (N, 2)."""
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    X = vertices
+    # Most pairs have one triangle strictly on one side of the other's plane (but for shared
+    # vertices, which lie on both planes): those cannot meet beyond what they share.
+    if ENABLED:
+        apart = dual_kernels.apart(X, faces, pairs)
+    else:
+        apart = np.zeros(len(pairs), dtype=bool)
+        f1, f2 = faces[pairs[:, 0]], faces[pairs[:, 1]]
+        in2 = (f1[:, :, None] == f2[:, None, :]).any(axis=2)  # (N, 3): vertex k of f1 is in f2
+        in1 = (f2[:, :, None] == f1[:, None, :]).any(axis=2)
+        for s, t, in_t in ((f1, f2, in2), (f2, f1, in1)):
+            side = np.stack([orient3d(X[t[:, 0]], X[t[:, 1]], X[t[:, 2]], X[s[:, k]], exact=False)
+                             for k in range(3)], axis=1)  # 0 where unsure: not apart, tested below
+            positive, negative = (side > 0) | in_t, (side < 0) | in_t  # a shared vertex is on the plane
+            apart |= (in2.sum(axis=1) < 2) & (np.all(positive, axis=1) | np.all(negative, axis=1))
+    out = np.zeros(len(pairs), dtype=bool)
+    near = np.flatnonzero(~apart)
+    out[near] = _meet(X, faces, pairs[near])
+    return out
+
+
+def _meet(X: np.ndarray, faces: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """``pairs_intersect`` for pairs that its plane-side filter did not settle."""
     f1, f2 = faces[pairs[:, 0]], faces[pairs[:, 1]]
     in2 = (f1[:, :, None] == f2[:, None, :]).any(axis=2)  # (N, 3): vertex k of f1 is in f2
     in1 = (f2[:, :, None] == f1[:, None, :]).any(axis=2)
     shared = in2.sum(axis=1)
     out = shared == 3
-    X = vertices
-    # Most pairs have one triangle strictly on one side of the other's plane (but for shared
-    # vertices, which lie on both planes): those cannot meet beyond what they share.
-    apart = np.zeros(len(pairs), dtype=bool)
-    for s, t, in_t in ((f1, f2, in2), (f2, f1, in1)):
-        side = np.stack([orient3d(X[t[:, 0]], X[t[:, 1]], X[t[:, 2]], X[s[:, k]], exact=False)
-                         for k in range(3)], axis=1)  # 0 where unsure: not apart, tested below
-        positive, negative = (side > 0) | in_t, (side < 0) | in_t  # a shared vertex is on the plane
-        apart |= (shared < 2) & (np.all(positive, axis=1) | np.all(negative, axis=1))
-    out &= ~apart
-    f1, f2, in1, in2, shared = f1.copy(), f2.copy(), in1, in2, np.where(apart, -1, shared)
     none = np.flatnonzero(shared == 0)
     if len(none):
         t1, t2 = f1[none], f2[none]

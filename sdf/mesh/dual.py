@@ -39,8 +39,10 @@ import numpy as np
 from sdf import nodes as n
 from sdf.eval.gradient import value_gradient
 from sdf.eval.point import evaluate
-from sdf.mesh import cubes
+from sdf.jit import ENABLED
+from sdf.mesh import cubes, dual_kernels
 from sdf.mesh.caps import snap_to_bounds
+from sdf.mesh.crossing import embedded_stars, pairs_intersect
 from sdf.mesh.grid import Grid, mesh_bounds
 
 SINGULAR_CUTOFF = 0.1  # QEF singular values below this share of the largest are dropped
@@ -408,13 +410,19 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
     holds that patch's vertex: so faces are tested pair by pair, exactly, only in cells with several
     patches or with marching cubes' own triangles (``unproven``, per crossing cell) and in every
     cell that a face with a vertex moved out of its cell (``moved_vertex``) may reach (its box)."""
-    from sdf.mesh.crossing import _star_pairs, embedded_stars, pairs_intersect
-
     touched = np.zeros(len(vertices), dtype=bool)
     touched[faces[changed]] = True
     stars = np.ones(len(vertices), dtype=bool)  # only the stars of touched vertices matter
-    stars[touched] = embedded_stars(vertices, faces[touched[faces].any(axis=1)])[touched]
-    pairs = [_star_pairs(faces, np.flatnonzero(~stars))]
+    if ENABLED:
+        stars = dual_kernels.star_proven(vertices, faces, touched)
+    else:
+        stars[touched] = embedded_stars(vertices, faces[touched[faces].any(axis=1)])[touched]
+    corner_face = np.flatnonzero((~stars)[faces.ravel()])  # corners at unproven vertices
+    corner_vertex = faces.ravel()[corner_face]
+    order = np.argsort(corner_vertex, kind="stable")
+    corner_face, corner_vertex = corner_face[order] // 3, corner_vertex[order]
+    bounds = np.flatnonzero(np.r_[True, corner_vertex[1:] != corner_vertex[:-1], True])
+    pairs = [_group_pairs(corner_face, bounds[:-1], bounds[1:], changed)]
     two = face_cells[:, 1] >= 0
     key = np.concatenate([linear[face_cells[:, 0]], linear[face_cells[two, 1]]])
     face = np.concatenate([np.arange(len(faces)), np.flatnonzero(two)])
@@ -438,14 +446,8 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
         order = np.argsort(key, kind="stable")
         key, face = key[order], face[order]
         start, stop = np.searchsorted(key, hot), np.searchsorted(key, hot, side="right")
-        for lo_, hi_ in zip(start, stop):
-            if not changed[face[lo_:hi_]].any():
-                continue
-            own = np.unique(face[lo_:hi_])
-            i, j = np.triu_indices(len(own), 1)
-            pairs.append(np.stack([own[i], own[j]], axis=1))
+        pairs.append(_group_pairs(face, start, stop, changed))
     pairs = np.concatenate(pairs)
-    pairs = pairs[changed[pairs].any(axis=1)] if len(pairs) else pairs
     if not len(pairs):
         return pairs.reshape(0, 2)
     pairs = np.sort(pairs, axis=1)
@@ -456,6 +458,21 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
     unproven_star = ~stars[faces].all(axis=1)
     pairs = pairs[~shares | unproven_star[pairs[:, 0]] | unproven_star[pairs[:, 1]]]
     return pairs[pairs_intersect(vertices, faces, pairs)]
+
+
+def _group_pairs(member, start, stop, changed) -> np.ndarray:
+    """Every pair (i < j) of the distinct faces ``member[start[g]:stop[g]]`` of each group g
+    with at least one ``changed`` face."""
+    if ENABLED:
+        return dual_kernels.group_pairs(member, start, stop, changed)
+    pairs = [np.zeros((0, 2), dtype=np.int64)]
+    for lo, hi in zip(start, stop):
+        if changed[member[lo:hi]].any():
+            own = np.unique(member[lo:hi])
+            i, j = np.triu_indices(len(own), 1)
+            pairs.append(np.stack([own[i], own[j]], axis=1))
+    pairs = np.concatenate(pairs)
+    return pairs[changed[pairs].any(axis=1)]
 
 
 def _degenerate(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

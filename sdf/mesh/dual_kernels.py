@@ -1,0 +1,173 @@
+"""Compiled parts of the dual extractor's crossing checks (``sdf.jit``), beside their numpy
+references in ``sdf.mesh.crossing`` and ``sdf.mesh.dual``.
+
+``star_proven`` is ``crossing.embedded_stars`` for some vertices; ``group_pairs`` the pairs of
+faces within groups (a vertex's star, a cell's faces) that the numpy code builds group by group;
+``apart`` the plane-side filter that opens ``crossing.pairs_intersect``. The first and last are
+sound proofs in floating point (with the same formulas and margins as the references), so a
+rounding difference could only send a pair to the exact test, never change a result.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sdf.jit import kernel
+
+STAR_MARGIN = 1e-9  # as crossing.STAR_MARGIN
+STAR_TURN_TOLERANCE = 1e-6  # as crossing.STAR_TURN_TOLERANCE
+O3_BOUND = (7.0 + 56.0 * (np.finfo(np.float64).eps / 2)) * (np.finfo(np.float64).eps / 2)
+
+
+@kernel
+def _corners_of(faces, wanted, nv):
+    """CSR of the corners (face, k) at each wanted vertex, in numpy's order (k, then face)."""
+    start = np.zeros(nv + 1, np.int64)
+    for k in range(3):
+        for f in range(faces.shape[0]):
+            if wanted[faces[f, k]]:
+                start[faces[f, k] + 1] += 1
+    for v in range(nv):
+        start[v + 1] += start[v]
+    fill = start[:-1].copy()
+    face = np.empty(start[nv], np.int64)
+    corner = np.empty(start[nv], np.int64)
+    for k in range(3):
+        for f in range(faces.shape[0]):
+            v = faces[f, k]
+            if wanted[v]:
+                face[fill[v]] = f
+                corner[fill[v]] = k
+                fill[v] += 1
+    return start, face, corner
+
+
+@kernel
+def star_proven(X, faces, wanted):
+    """Per vertex, ``embedded_stars``' proof for the ``wanted`` ones (True for the others)."""
+    nv = X.shape[0]
+    start, face, corner = _corners_of(faces, wanted, nv)
+    ok = np.ones(nv, np.bool_)
+    for v in range(nv):
+        if not wanted[v]:
+            continue
+        lo, hi = start[v], start[v + 1]
+        nx = ny = nz = 0.0
+        for s in range(lo, hi):
+            f = face[s]
+            a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+            p0, p1, p2 = X[b, 0] - X[a, 0], X[b, 1] - X[a, 1], X[b, 2] - X[a, 2]
+            q0, q1, q2 = X[c, 0] - X[a, 0], X[c, 1] - X[a, 1], X[c, 2] - X[a, 2]
+            nx += p1 * q2 - p2 * q1
+            ny += p2 * q0 - p0 * q2
+            nz += p0 * q1 - p1 * q0
+        length = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if not length > 0:
+            ok[v] = False
+            continue
+        nx, ny, nz = nx / length, ny / length, nz / length
+        hx, hy = (1.0, 0.0) if abs(nx) < 0.6 else (0.0, 1.0)
+        e1x, e1y, e1z = -nz * hy, nz * hx, nx * hy - ny * hx  # n × helper (helper z = 0)
+        size = max(math.sqrt(e1x * e1x + e1y * e1y + e1z * e1z), 1e-300)
+        e1x, e1y, e1z = e1x / size, e1y / size, e1z / size
+        e2x, e2y, e2z = ny * e1z - nz * e1y, nz * e1x - nx * e1z, nx * e1y - ny * e1x
+        turn = 0.0
+        good = True
+        for s in range(lo, hi):
+            f, k = face[s], corner[s]
+            u, w = faces[f, (k + 1) % 3], faces[f, (k + 2) % 3]
+            d0, d1, d2 = X[u, 0] - X[v, 0], X[u, 1] - X[v, 1], X[u, 2] - X[v, 2]
+            g0, g1, g2 = X[w, 0] - X[v, 0], X[w, 1] - X[v, 1], X[w, 2] - X[v, 2]
+            u0, u1 = d0 * e1x + d1 * e1y + d2 * e1z, d0 * e2x + d1 * e2y + d2 * e2z
+            w0, w1 = g0 * e1x + g1 * e1y + g2 * e1z, g0 * e2x + g1 * e2y + g2 * e2z
+            cross = u0 * w1 - u1 * w0
+            scale = math.sqrt(u0 * u0 + u1 * u1) * math.sqrt(w0 * w0 + w1 * w1)
+            if not cross > STAR_MARGIN * scale:
+                good = False
+            turn += math.atan2(cross, u0 * w0 + u1 * w1)
+        if not good or not abs(turn - 2 * math.pi) < STAR_TURN_TOLERANCE:
+            ok[v] = False
+            continue
+        for s in range(lo, hi):  # the far edges u → w close one cycle: u's distinct, w's = u's
+            f, k = face[s], corner[s]
+            u, w = faces[f, (k + 1) % 3], faces[f, (k + 2) % 3]
+            seen_w = False
+            for r in range(lo, hi):
+                if r != s and faces[face[r], (corner[r] + 1) % 3] == u:
+                    good = False
+                if r != s and faces[face[r], (corner[r] + 2) % 3] == w:
+                    good = False
+                if faces[face[r], (corner[r] + 1) % 3] == w:
+                    seen_w = True
+            good &= seen_w
+        ok[v] = good
+    return ok
+
+
+@kernel
+def group_pairs(member, start, stop, changed):
+    """Every pair (i < j) of the distinct faces ``member[start[g]:stop[g]]`` of each group g
+    with at least one ``changed`` face, group by group."""
+    total = 0
+    for g in range(len(start)):
+        own = np.unique(member[start[g] : stop[g]])
+        for i in range(len(own)):
+            for j in range(i + 1, len(own)):
+                total += changed[own[i]] or changed[own[j]]
+    out = np.empty((total, 2), np.int64)
+    at = 0
+    for g in range(len(start)):
+        own = np.unique(member[start[g] : stop[g]])
+        for i in range(len(own)):
+            for j in range(i + 1, len(own)):
+                if changed[own[i]] or changed[own[j]]:
+                    out[at, 0], out[at, 1] = own[i], own[j]
+                    at += 1
+    return out
+
+
+@kernel
+def _side(X, t, p):
+    """orient3d(t0, t1, t2, p) by the floating-point filter alone: 0 where it cannot decide."""
+    a0, a1, a2 = X[t[0], 0] - X[p, 0], X[t[0], 1] - X[p, 1], X[t[0], 2] - X[p, 2]
+    b0, b1, b2 = X[t[1], 0] - X[p, 0], X[t[1], 1] - X[p, 1], X[t[1], 2] - X[p, 2]
+    c0, c1, c2 = X[t[2], 0] - X[p, 0], X[t[2], 1] - X[p, 1], X[t[2], 2] - X[p, 2]
+    m1 = b1 * c2 - b2 * c1
+    m2 = b0 * c2 - b2 * c0
+    m3 = b0 * c1 - b1 * c0
+    det = a0 * m1 - a1 * m2 + a2 * m3
+    perm = (abs(a0) * (abs(b1 * c2) + abs(b2 * c1)) + abs(a1) * (abs(b0 * c2) + abs(b2 * c0))
+            + abs(a2) * (abs(b0 * c1) + abs(b1 * c0)))
+    if abs(det) <= O3_BOUND * perm:
+        return 0
+    return 1 if det > 0 else -1
+
+
+@kernel
+def apart(X, faces, pairs):
+    """Per pair, sharing fewer than two vertices and one triangle strictly on one side of the
+    other's plane (but for shared vertices): they cannot meet beyond what they share."""
+    out = np.zeros(len(pairs), np.bool_)
+    for r in range(len(pairs)):
+        f1, f2 = faces[pairs[r, 0]], faces[pairs[r, 1]]
+        shared = 0
+        for i in range(3):
+            for j in range(3):
+                if f1[i] == f2[j]:
+                    shared += 1
+                    break
+        if shared >= 2:
+            continue
+        for s, t in ((f1, f2), (f2, f1)):
+            positive = negative = True
+            for k in range(3):
+                if s[k] == t[0] or s[k] == t[1] or s[k] == t[2]:
+                    continue
+                side = _side(X, t, s[k])
+                positive &= side > 0
+                negative &= side < 0
+            if positive or negative:
+                out[r] = True
+    return out
