@@ -15,9 +15,11 @@ from itertools import product
 import numpy as np
 
 from sdf import nodes as n
+from sdf.eval import blend_kernels
 from sdf.eval.batch import batched_values, capsules, smallest_two, spheres
 from sdf.eval.kernels import kernel_value
 from sdf.eval.segments import skeleton_minimum
+from sdf.jit import ENABLED as JIT
 from sdf.nodes.graded import is_graded
 from sdf.nodes.lattices import LATTICE_GRADIENT
 from sdf.nodes.warps import AXIS_INDEX, repeat_cell, repeat_range, taper_scale
@@ -288,9 +290,12 @@ def potential(child: n.Node, p: np.ndarray, blend: n.Blend) -> np.ndarray:
 
 @field.register
 def _blend(node: n.Blend, p):
-    total = np.zeros(len(p), p.dtype)
-    for child in node.children:
-        total += potential(child, p, node)
+    if JIT and blend_kernels.fusible(node):  # short skeletons only: one compiled pass
+        total = blend_kernels.potentials(node, p)
+    else:
+        total = np.zeros(len(p), p.dtype)
+        for child in node.children:
+            total += potential(child, p, node)
     return (node.iso - total) * node.scale
 
 

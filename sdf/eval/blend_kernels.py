@@ -1,0 +1,116 @@
+"""A blend of short skeletons summed in one compiled pass (sdf.jit): no per-child numpy calls.
+
+A blob tree of many small skeletons (points, segments, short polylines) spends its time in
+numpy calls on each child; here one kernel walks every child's segments per point and adds the
+potentials. It performs ``sdf.eval.point.potential``'s operations in the same order and dtype —
+every Python-float constant rounded to the points' dtype first, as numpy does when a Python
+float meets an array — so the sum equals the numpy one to the last bit
+(tests/test_blend_kernels.py). Blinn's kernel is left to numpy: its ``exp`` is numpy's own
+SIMD code, which libm's need not match to the last bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from sdf import nodes as n
+from sdf.eval.kernels import kernel_value
+from sdf.eval.segment_kernels import segment_value
+from sdf.eval.segments import INDEX_MIN_SEGMENTS, _rows
+from sdf.jit import kernel
+
+KERNEL_CODES = {"wyvill": 0, "soft_object": 1, "metaball": 2}
+# the kernels' Python-float constants, rounded to the points' dtype as numpy rounds them
+CONSTANTS = (0.0, 1.0, 1.0 / 3.0, 3.0, 1.5, -22.0 / 9.0, 17.0 / 9.0, 4.0, 9.0, np.inf)
+
+
+@dataclass(frozen=True)
+class PackedBlend:
+    rows: np.ndarray  # (S, 9) every child's segment rows, child after child
+    start: np.ndarray  # (C,) each child's first row
+    count: np.ndarray  # (C,) its rows
+    constant: np.ndarray  # (C,) 1 where its radius is constant (min of squared distances)
+    radius: np.ndarray  # (C,) that radius, in dtype
+    falloff: np.ndarray  # (C,) in dtype
+    code: np.ndarray  # (C,) KERNEL_CODES
+    weight: np.ndarray  # (C,) weight × level, in dtype
+    constants: np.ndarray  # CONSTANTS in dtype
+
+
+def fusible(node: n.Blend) -> bool:
+    """Whether every child is a short skeleton with a kernel this module computes exactly."""
+    return len(node.children) > 1 and all(
+        isinstance(c, n.Skeleton) and c.kernel in KERNEL_CODES and len(c.polyline) - 1 < INDEX_MIN_SEGMENTS
+        for c in node.children)
+
+
+@lru_cache(maxsize=65536)
+def _child(child: n.Skeleton, iso: float, dtype) -> tuple:
+    """One child's rows and constants (cached: a pruned blend shares its children's)."""
+    level = iso / float(kernel_value(child.kernel, np.float64(1.0 / child.falloff)))
+    return (_rows(child, dtype), float(child.radii.min()) == float(child.radii.max()), child.radii[0],
+            child.falloff, KERNEL_CODES[child.kernel], child.weight * level)
+
+
+@lru_cache(maxsize=1024)
+def packed(node: n.Blend, dtype) -> PackedBlend:
+    """The blend's children as flat tables in ``dtype`` (built once per blend and dtype)."""
+    dtype = np.dtype(dtype)
+    parts = [_child(c, node.iso, dtype) for c in node.children]
+    count = np.array([len(part[0]) for part in parts], np.int64)
+    column = list(zip(*parts))
+    return PackedBlend(np.ascontiguousarray(np.concatenate(column[0])), np.cumsum(count) - count, count,
+                       np.array(column[1], np.int64), np.array(column[2], dtype),
+                       np.array(column[3], dtype), np.array(column[4], np.int64),
+                       np.array(column[5], dtype), np.array(CONSTANTS, dtype))
+
+
+def potentials(node: n.Blend, p: np.ndarray) -> np.ndarray:
+    """Σ of the children's potentials at p (N, 3), in p's dtype: ``_blend``'s ``total``."""
+    b = packed(node, p.dtype)
+    total = np.zeros(len(p), p.dtype)
+    summed(b.rows, b.start, b.count, b.constant, b.radius, b.falloff, b.code, b.weight, b.constants,
+           np.ascontiguousarray(p), total)
+    return total
+
+
+@kernel
+def _profile(code, u, k):
+    """kernel_value(name, u) for u ≥ 0 (k: CONSTANTS in u's dtype)."""
+    zero, one = k[0], k[1]
+    if u >= one:
+        return zero
+    if code == 0:  # wyvill
+        s = one - u * u
+        return s * s * s
+    if code == 1:  # soft_object: 1 + u²(−22/9 + u²(17/9 − u²·4/9))
+        u2 = u * u
+        return one + u2 * (k[5] + u2 * (k[6] - u2 * k[7] / k[8]))
+    if u < k[2]:  # metaball
+        return one - k[3] * u * u
+    w = one - u
+    return k[4] * (w * w)
+
+
+@kernel
+def summed(rows, start, count, constant, radius, falloff, code, weight, k, p, total):
+    """total[i] += every child's potential at point i, child after child."""
+    zero, one = k[0], k[1]
+    for i in range(p.shape[0]):
+        x, y, z = p[i, 0], p[i, 1], p[i, 2]
+        acc = total[i]
+        for c in range(start.shape[0]):
+            first = start[c]
+            best = k[9]  # +inf in the points' dtype
+            measure = 0 if constant[c] else 2
+            for s in range(first, first + count[c]):
+                v = segment_value(rows, s, x, y, z, measure, zero, one)
+                if v < best:
+                    best = v
+            ratio = math.sqrt(best) / radius[c] if constant[c] else best
+            acc += weight[c] * _profile(code[c], ratio / falloff[c], k)
+        total[i] = acc

@@ -1,0 +1,52 @@
+"""The compiled blend of short skeletons (sdf.eval.blend_kernels) against the numpy sum of
+potentials, to the last bit: every exact kernel, constant and varying radii, weights that carve,
+both dtypes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import sdf
+from sdf.eval import blend_kernels, point
+from sdf.jit import ENABLED
+
+pytestmark = pytest.mark.skipif(not ENABLED, reason="numba not installed or SDF_JIT=0")
+
+
+def _blend(rng, count: int, kernels) -> dict:
+    children = []
+    for i in range(count):
+        shape = ("point", "segment", "polyline")[i % 3]
+        size = {"point": 1, "segment": 2, "polyline": 5}[shape]
+        radius = float(rng.uniform(0.05, 0.2)) if i % 2 else [float(r) for r in rng.uniform(0.05, 0.2, size)]
+        children.append({"type": "skeleton", "shape": shape, "radius": radius,
+                         "points": rng.uniform(-0.8, 0.8, (size, 3)).round(4).tolist(),
+                         "kernel": kernels[i % len(kernels)], "falloff": float(rng.uniform(1.5, 3.0)),
+                         "weight": -0.4 if i % 7 == 3 else 1.0})
+    return {"type": "blend", "iso": 0.4, "children": children}
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("kernels", [("wyvill",), ("soft_object",), ("metaball",),
+                                     ("wyvill", "metaball", "soft_object")])
+def test_fused_blend_equals_the_numpy_sum(dtype, kernels, monkeypatch):
+    rng = np.random.default_rng(len(kernels) * 10 + len(kernels[0]))
+    node = sdf.load(_blend(rng, 40, kernels))
+    assert blend_kernels.fusible(node)
+    p = rng.uniform(-1.2, 1.2, (30000, 3)).astype(dtype)
+    values = []
+    for compiled in (True, False):
+        monkeypatch.setattr(point, "JIT", compiled)
+        values.append(sdf.evaluate(node, p, dtype=dtype))
+    assert values[0].dtype == values[1].dtype == dtype
+    np.testing.assert_array_equal(values[0], values[1])
+
+
+def test_blinn_and_long_polylines_stay_on_numpy():
+    rng = np.random.default_rng(1)
+    assert not blend_kernels.fusible(sdf.load(_blend(rng, 6, ("blinn", "wyvill"))))
+    long = _blend(rng, 4, ("wyvill",))
+    long["children"][0] = {"type": "skeleton", "shape": "polyline", "radius": 0.1,
+                           "points": rng.uniform(-0.8, 0.8, (20, 3)).tolist()}
+    assert not blend_kernels.fusible(sdf.load(long))
