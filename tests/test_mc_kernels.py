@@ -16,12 +16,12 @@ from trees import bounded_trees, property_settings
 import sdf
 from sdf.bench import DEFAULT_SCENES
 from sdf.jit import ENABLED
-from sdf.mesh import cubes, extract, leaves
+from sdf.mesh import cubes, extract, leaves, sparse
 from sdf.mesh.grid import Grid
 
 pytestmark = pytest.mark.skipif(not ENABLED, reason="numba is off (SDF_JIT=0) or not installed")
 SCENES = sorted(DEFAULT_SCENES.glob("*.json"))
-MODULES = (cubes, extract, leaves)  # the modules that choose between kernels and numpy
+MODULES = (cubes, extract, leaves, sparse)  # the modules that choose between kernels and numpy
 
 
 def _numpy(monkeypatch):
@@ -95,6 +95,15 @@ def test_extract_blocks_kernel_equals_numpy(monkeypatch, shape, dtype):
     seam = extract.on_faces(reference[0], low, high, grid)
     _compiled(monkeypatch)
     assert_identical(seam, extract.on_faces(compiled[0], low, high, grid))
+
+
+@pytest.mark.parametrize("leaves_a_side", [2, 4])
+def test_shared_masks_kernel_equals_numpy(monkeypatch, leaves_a_side):
+    rng = np.random.default_rng(leaves_a_side)
+    starts = rng.integers(0, 30, size=(500, 3)) * leaves.LEAF_CELLS
+    mask = rng.random((17, 500)) < 0.2
+    reference, compiled = _both(monkeypatch, lambda: sparse._shared_masks(mask, starts, leaves_a_side))
+    assert_identical(reference, compiled)
 
 
 def _mesh(node, resolution, bounds=None, method="sparse", dtype=np.float64):

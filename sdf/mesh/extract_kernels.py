@@ -184,3 +184,22 @@ def on_faces(keys, samples, low, high, edges):
                     out[v] = True
                     break
     return out
+
+
+@kernel
+def fill_part(index, kept, lo, faces, positions, normals, with_normals, faces_out, positions_out,
+              normals_out, row, first):
+    """One part of ``join``: its faces renumbered through ``index`` into rows ``row`` … of
+    ``faces_out``, its kept vertices (and normals) from row ``first`` on."""
+    for t in range(faces.shape[0]):
+        for e in range(3):
+            faces_out[row + t, e] = index[lo + faces[t, e]]
+    v = first
+    for p in range(positions.shape[0]):
+        if kept[lo + p]:
+            for a in range(3):
+                positions_out[v, a] = positions[p, a]
+            if with_normals:
+                for a in range(3):
+                    normals_out[v, a] = normals[p, a]
+            v += 1

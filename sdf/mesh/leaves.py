@@ -79,6 +79,10 @@ class LeafTable:
 
     def __init__(self, starts: np.ndarray, origin: np.ndarray, size: int):
         self.starts = starts
+        if ENABLED:
+            self.near = kernels.near_table(np.asarray(starts, dtype=np.int64), np.asarray(origin, dtype=np.int64),
+                                           size // LEAF_CELLS, LEAF_CELLS, np.asarray(_OFFSETS, dtype=np.int64))
+            return
         table = np.full((size // LEAF_CELLS + 2,) * 3, -1, dtype=np.int64)
         cell = (starts - origin) // LEAF_CELLS + 1
         table[tuple(cell.T)] = np.arange(len(starts))

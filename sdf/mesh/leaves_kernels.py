@@ -100,3 +100,39 @@ def canonical(slots, near, offset, slot, count, m3):
                 out[s] = near[leaf, d] * width + slot[local, k]
                 break
     return out
+
+
+@kernel
+def near_table(starts, origin, side, b, offsets):
+    """``LeafTable.near``: per leaf, the leaf at each neighbour offset (−1: none), from a dense
+    table of ``side`` + 2 leaves a side."""
+    n = side + 2
+    table = np.full(n * n * n, -1, dtype=np.int64)
+    cell = np.empty(len(starts), dtype=np.int64)
+    for leaf in range(len(starts)):
+        i = (starts[leaf, 0] - origin[0]) // b + 1
+        j = (starts[leaf, 1] - origin[1]) // b + 1
+        k = (starts[leaf, 2] - origin[2]) // b + 1
+        cell[leaf] = (i * n + j) * n + k
+        table[cell[leaf]] = leaf
+    near = np.empty((len(starts), len(offsets)), dtype=np.int64)
+    for leaf in range(len(starts)):
+        for o in range(len(offsets)):
+            near[leaf, o] = table[cell[leaf] + (offsets[o, 0] * n + offsets[o, 1]) * n + offsets[o, 2]]
+    return near
+
+
+@kernel
+def shared_masks(mask, parent, parents):
+    """``sparse._shared_masks``: each leaf's column of ``mask`` (children × leaves) OR-ed over
+    the leaves of its parent block."""
+    union = np.zeros((parents, mask.shape[0]), dtype=np.bool_)
+    for leaf in range(mask.shape[1]):
+        for c in range(mask.shape[0]):
+            if mask[c, leaf]:
+                union[parent[leaf], c] = True
+    out = np.empty(mask.shape, dtype=np.bool_)
+    for c in range(mask.shape[0]):
+        for leaf in range(mask.shape[1]):
+            out[c, leaf] = union[parent[leaf], c]
+    return out

@@ -32,6 +32,8 @@ from sdf import nodes as n
 from sdf.eval.gradient import normals as field_normals
 from sdf.eval.point import evaluate, widest
 from sdf.eval.prune import MARGIN, assess, flatten, primitive_count, prune_masks, restrict
+from sdf.jit import ENABLED
+from sdf.mesh import leaves_kernels as leaf_kernels
 from sdf.mesh.extract import ZERO_BAND, extract_blocks, join, on_faces
 from sdf.mesh.grid import Grid
 from sdf.mesh.leaves import LEAF_CELLS, sample_leaves
@@ -101,6 +103,8 @@ def _shared_masks(mask: np.ndarray, starts: np.ndarray, leaves: int) -> np.ndarr
     key = (block[:, 0] * (block[:, 1].max() + 1) + block[:, 1]) * (block[:, 2].max() + 1) + block[:, 2]
     _, parent = np.unique(key, return_inverse=True)
     parent = parent.reshape(-1)
+    if ENABLED:
+        return leaf_kernels.shared_masks(np.ascontiguousarray(mask), parent, int(parent.max()) + 1)
     union = np.zeros((parent.max() + 1, mask.shape[0]), dtype=bool)
     np.logical_or.at(union, parent, mask.T)
     return union[parent].T
@@ -198,12 +202,17 @@ def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
     surface, leaf_of = extract_blocks(values, leaves.starts, grid, axes, leaves.canonical)
     if surface is None:
         return None, None, stats
-    vertex_group = group_of[leaf_of]
-    surface.normals = np.empty_like(surface.positions)
-    for g, (tree, _) in enumerate(groups):
-        mine = np.flatnonzero(vertex_group == g)
-        if len(mine):
-            surface.normals[mine] = field_normals(tree, surface.positions[mine], grid.normal_eps)
+    if len(groups) == 1:
+        surface.normals = field_normals(groups[0][0], surface.positions, grid.normal_eps)
+    else:  # each group's vertices, ascending (a stable sort by group)
+        vertex_group = group_of[leaf_of]
+        order = np.argsort(vertex_group, kind="stable")
+        cut = np.searchsorted(vertex_group[order], np.arange(len(groups) + 1))
+        surface.normals = np.empty_like(surface.positions)
+        for g, (tree, _) in enumerate(groups):
+            mine = order[cut[g] : cut[g + 1]]
+            if len(mine):
+                surface.normals[mine] = field_normals(tree, surface.positions[mine], grid.normal_eps)
     high = np.minimum(start + size, np.asarray(grid.padded_shape) - 1)
     seam = on_faces(surface, start, high, grid)
     surface.samples = None  # the parent needs keys, positions, normals and faces only
