@@ -214,6 +214,24 @@ def test_the_same_point_gets_the_same_bits_in_any_batch(mesh):
     assert np.array_equal(np.concatenate([node(p[i : i + 7]) for i in range(0, 210, 7)]), whole[:210])
 
 
+def test_one_scan_named_three_times_is_queried_once_per_points_array(monkeypatch):
+    node = TriangleMesh.of(*MESHES["closed"])
+    scene = sdf.nodes.Union(children=(sdf.nodes.Shell(child=node, thickness=0.05),
+                                      sdf.nodes.Intersection(children=(node, sdf.nodes.Sphere(radius=0.5)))))
+    p = samples(node, 4000, seed=5)
+    queried = []
+    original = type(accel(node)).query
+    monkeypatch.setattr(type(accel(node)), "query", lambda self, q: queried.append(len(q)) or original(self, q))
+    values = sdf.evaluate(scene, p)
+    assert queried == [len(p)]
+    moved = p + 0.01  # another array: asked again, and answered for its own points
+    np.testing.assert_array_equal(sdf.evaluate(scene, moved), sdf.evaluate(scene, moved.copy()))
+    assert len(queried) == 3
+    reference = np.abs(node(p)) - 0.025  # the shell
+    np.testing.assert_array_equal(values, np.minimum(reference, np.maximum(node(p), sdf.evaluate(
+        sdf.nodes.Sphere(radius=0.5), p))))
+
+
 def test_gradients_are_unit_and_match_differences(mesh):
     _, node = mesh
     p = samples(node, 400, seed=4)

@@ -287,13 +287,26 @@ def accel(node: TriangleMesh) -> _Accel:
     return built
 
 
+_LAST = threading.local()  # per thread: the last query's mesh, points and answer
+
+
 def signed(node: TriangleMesh, p: np.ndarray):
-    """Signed distance, closest face, closest point and the unsigned distance at points p."""
+    """Signed distance, closest face, closest point and the unsigned distance at points p.
+
+    A scene often names one scan several times (a bone's shell, the bone that bounds its infill,
+    the infill's graded thickness), and its nodes see the very same points array; the last
+    answer of this thread is kept with its points, so the same mesh at the same array object is
+    answered once (femur_infill at 256³: 2.7 M queried points for 0.65 M samples before)."""
     acc = accel(node)
     q = np.ascontiguousarray(p, dtype=np.float64)
+    last = getattr(_LAST, "answer", None)
+    if last is not None and last[0] == node.key and last[1] is q:
+        return last[2]
     d, face, closest = acc.query(q)
     inside = acc.inside(q, d, face, closest)
-    return np.where(inside, -d, d), face, closest, d, acc
+    answer = (np.where(inside, -d, d), face, closest, d, acc)
+    _LAST.answer = (node.key, q, answer)  # holds q: its id cannot be reused while remembered
+    return answer
 
 
 @field.register
