@@ -18,7 +18,7 @@ import numpy as np
 
 import sdf
 from sdf.mesh import MeshSettings
-from sdf.mesh.budget import sparse_peak_bound, sparse_peak_bytes
+from sdf.mesh.budget import blocks_peak_bytes, sparse_peak_bound, sparse_peak_bytes
 from sdf.mesh.grid import UNBOUNDED
 from sdf.scene import Sources, asset_ids, check_size, validate
 from sdf.scene.build import build_node
@@ -201,26 +201,34 @@ _WITHIN_MEMORY: OrderedDict[tuple[str, int], None] = OrderedDict()  # requests e
 WITHIN_MEMORY_KEPT = 4096
 
 
-async def _check_memory_once(key: str, node: sdf.Node, resolution: int, bounds, settings: Settings) -> None:
+async def _check_memory_once(key: str, node: sdf.Node, resolution: int, bounds, settings: Settings,
+                             extractor: str = "marching_cubes") -> None:
     """``check_memory``, once per request content and ceiling: a request asked again (a cache hit,
-    an ETag check) costs no second estimate."""
+    an ETag check) costs no second estimate. Within the quick bound it is answered here; a closer
+    estimate samples the field, so it runs on a thread whatever the body's size."""
     seen = (key, worker_memory(settings))
     if seen in _WITHIN_MEMORY:
         _WITHIN_MEMORY.move_to_end(seen)
         return
-    await _for_body(check_memory, node, resolution, bounds, settings)
+    if sparse_peak_bound(node, resolution, extractor=extractor) > worker_memory(settings):
+        await off_loop(check_memory, node, resolution, bounds, settings, extractor, size=None, inline_bytes=0)
     _WITHIN_MEMORY[seen] = None
     while len(_WITHIN_MEMORY) > WITHIN_MEMORY_KEPT:
         _WITHIN_MEMORY.popitem(last=False)
 
 
-def check_memory(node: sdf.Node, resolution: int, bounds, settings: Settings) -> None:
-    """413 naming SDF_WORKER_MEMORY_BYTES when the mesher's estimated peak would pass a worker's
-    ceiling (``sdf.mesh.budget``); the ceiling itself (RLIMIT_DATA) catches what this misses."""
+def check_memory(node: sdf.Node, resolution: int, bounds, settings: Settings,
+                 extractor: str = "marching_cubes") -> None:
+    """413 naming SDF_WORKER_MEMORY_BYTES when the mesher's estimated peak by ``extractor`` would
+    pass a worker's ceiling (``sdf.mesh.budget``); the ceiling itself (RLIMIT_DATA) catches what
+    this misses. Cheapest first: the quick bound, the blocks' arrays (a grid), then the surface
+    (the field sampled on a coarse grid)."""
     limit = worker_memory(settings)
-    if sparse_peak_bound(node, resolution) <= limit:  # far below the ceiling: no grid needed to know
+    if sparse_peak_bound(node, resolution, extractor=extractor) <= limit:  # no grid needed to know
         return
-    need = sparse_peak_bytes(node, resolution, bounds)
+    need = blocks_peak_bytes(node, resolution, bounds)
+    if need <= limit:
+        need = sparse_peak_bytes(node, resolution, bounds, extractor=extractor)
     if need > limit:
         raise over_limit("worker_memory_bytes", limit,
                          f"meshing this scene at resolution {resolution} would need about {need / 2**30:.1f} GiB, "
@@ -259,8 +267,8 @@ async def plan_mesh(request: MeshRequest, settings: Settings, assets: AssetStore
                       **({"extractor": request.extractor} if request.extractor != "marching_cubes" else {}),
                       **({"simplify": request.simplify} if request.simplify else {}),
                       **({"compression": request.compression} if request.compression != "none" else {}))
-    if scheduler_for(settings, resolution) is None:  # meshed in a worker of ours, under its ceiling
-        await _check_memory_once(key, scene.node, resolution, bounds, settings)
+    if scheduler_for(settings, resolution) is None or request.extractor == "dual":  # in a worker of ours
+        await _check_memory_once(key, scene.node, resolution, bounds, settings, request.extractor)
     meshing = MeshSettings(resolution=resolution, bounds=bounds, booleans=request.booleans,
                            decimate=request.decimate, smooth=request.smooth, extractor=request.extractor,
                            simplify=request.simplify)

@@ -300,9 +300,10 @@ class _PeakRss:
 
 def test_a_worker_has_a_memory_ceiling():
     """Issue 18: a smooth union of 9,999 tiny spheres at 256³ (620 KB) grew a worker past 12 GiB. Now
-    the estimate refuses it with 413 naming SDF_WORKER_MEMORY_BYTES before any worker starts, and
-    work the estimate lets through (a fine gyroid's millions of triangles) meets the worker's
-    RLIMIT_DATA: MemoryError, 413, the worker replaced, its RSS under the ceiling throughout."""
+    the estimate refuses it with 413 naming SDF_WORKER_MEMORY_BYTES before any worker starts (and a
+    fine gyroid's millions of triangles: the estimate counts the surface), and work the estimate
+    lets through (smoothing, which it does not model) meets the worker's RLIMIT_DATA: MemoryError,
+    413, the worker replaced, its RSS under the ceiling throughout."""
     import random
 
     ceiling = 700 * 1024 * 1024
@@ -321,9 +322,12 @@ def test_a_worker_has_a_memory_ceiling():
             gyroid = {"scene": {"type": "gyroid", "period": 0.2, "thickness": 0.03}, "resolution": 256,
                       "bounds": {"min": [-1] * 3, "max": [1] * 3}}
             r = client.post("/v1/mesh", json=gyroid)
+            assert r.status_code == 413 and r.json()["estimate_bytes"] > ceiling, r.text[:300]
+            r = client.post("/v1/mesh", json={"scene": SPHERE, "resolution": 256, "smooth": 100})
             assert r.status_code == 413, r.text[:300]
             assert r.json()["setting"] == "SDF_WORKER_MEMORY_BYTES" and r.json()["limit_value"] == ceiling
-        print(f"\n9,999 spheres at 256³ refused in {refused_in:.2f} s; the gyroid stopped at its ceiling: "
+            assert "estimate_bytes" not in r.json()  # found past the ceiling while it ran
+        print(f"\n9,999 spheres at 256³ refused in {refused_in:.2f} s; the smoothing stopped at its ceiling: "
               f"worker peak RSS {rss.peak / 2**20:.0f} MiB under {ceiling / 2**20:.0f} MiB")
         assert 0 < rss.peak < ceiling
         assert client.post("/v1/mesh", json={"scene": SPHERE, "resolution": 32}).status_code == 200

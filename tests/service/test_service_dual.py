@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import io
 import json
 import subprocess
@@ -10,6 +11,13 @@ import time
 
 import pytest
 import trimesh
+
+import sdf
+from sdf.mesh.budget import sparse_peak_bytes
+from service.models import MeshRequest
+from service.problems import Problem
+from service.scenes import check_memory, plan_mesh
+from service.settings import Settings
 
 BOX = {"type": "box", "size": [1.0, 0.8, 0.6], "center": [0.013, -0.021, 0.037]}
 
@@ -128,3 +136,20 @@ def test_verify_takes_the_extractor_and_agrees_with_both(client):
     assert default == reports["marching_cubes"]
     r = client.post("/v1/verify", json={"scene": CUT, "extractor": "dual", "simplify": 0.1})
     assert r.status_code == 422 and [e["pointer"] for e in r.json()["errors"]] == ["/simplify"]
+
+
+def test_the_memory_estimate_counts_dual_and_holds_with_a_cluster():
+    """Under a ceiling that marching cubes' estimate fits, dual's (12× a crossing cell) is a 413, also
+    with a Dask scheduler: dual's pass after the blocks runs in the worker itself."""
+    node = sdf.load(BOX)
+    ceiling = (sparse_peak_bytes(node, 64) + sparse_peak_bytes(node, 64, extractor="dual")) // 2
+    settings = Settings(worker_memory_bytes=ceiling, max_resolution=64, dask_scheduler="tcp://127.0.0.1:9",
+                        dask_min_resolution=32)
+    check_memory(node, 64, None, settings)
+    with pytest.raises(Problem) as refused:
+        check_memory(node, 64, None, settings, "dual")
+    assert refused.value.status == 413 and "SDF_WORKER_MEMORY_BYTES" in refused.value.detail
+    asyncio.run(plan_mesh(MeshRequest(scene=BOX, resolution=64), settings))  # on the cluster: not checked here
+    with pytest.raises(Problem) as refused:
+        asyncio.run(plan_mesh(MeshRequest(scene=BOX, resolution=64, extractor="dual"), settings))
+    assert refused.value.status == 413
