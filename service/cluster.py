@@ -38,6 +38,9 @@ def mesh_field(node, settings: MeshSettings, progress=None,
                          on_extracted=lambda: extracted.append(time.perf_counter()))
 
     if scheduler:
+        if settings.extractor == "dual":  # its pass joins patches across blocks: one pass, over all of them
+            log.info("extractor dual on the Dask cluster at %s: the blocks' crossing cells there, the dual "
+                     "pass in this worker", scheduler)
         try:
             return run(cluster.shared_executor(scheduler)), extracted[-1]
         except _UNREACHABLE as exc:

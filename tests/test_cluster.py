@@ -43,6 +43,19 @@ def test_cluster_mesh_equals_local_mesh(dask_cluster, dask_tasks_executed, path)
     assert_identical(local, remote)
 
 
+def test_cluster_dual_mesh_equals_local_dual_mesh(dask_cluster, dask_tasks_executed):
+    """extractor="dual": the blocks' crossing cells come from the cluster, the dual pass runs here."""
+    request = _request(BENCH / "S2_csg.json")
+    node = sdf.load(request["scene"])
+    local = sdf.mesh(node, 40, request["bounds"], extractor="dual")
+    before = dask_tasks_executed(dask_cluster)
+    with dask_executor(dask_cluster.scheduler_address) as pool:
+        remote = sdf.mesh(node, 40, request["bounds"], extractor="dual", executor=pool)
+    assert dask_tasks_executed(dask_cluster) > before, "no block ran on the cluster"
+    assert len(local.faces) > 1.5 * len(sdf.mesh(node, 40, request["bounds"]).faces)  # dual's: about twice
+    assert_identical(local, remote)
+
+
 def test_cluster_workers_import_this_checkout(dask_cluster):
     from distributed import Client
 

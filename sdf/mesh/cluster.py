@@ -3,7 +3,9 @@
 The sparse mesher submits one task per top block (pruning, sampling, extraction and normals of
 its regions) to any ``concurrent.futures``-style executor and welds the results by exact edge
 keys, so running its blocks on Dask workers gives the same mesh, bit for bit, as running them
-locally. This module only connects:
+locally. With ``extractor="dual"`` the blocks' tasks find the crossing cells (the sampling) and
+the dual pass that joins them runs in the caller, so that mesh is the local one too. This module
+only connects:
 
 >>> with dask_executor("tcp://scheduler:8786") as pool:          # doctest: +SKIP
 ...     m = sdf.mesh(node, resolution=512, executor=pool)

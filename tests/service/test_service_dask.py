@@ -33,6 +33,19 @@ def test_large_meshes_run_on_the_cluster_small_ones_locally(dask_cluster, dask_t
         assert status["status"] == "done", status
 
 
+def test_dual_meshes_on_the_cluster_equal_local_ones(dask_cluster, dask_tasks_executed):
+    box = {"type": "box", "size": [1.0, 0.8, 0.6], "center": [0.013, -0.021, 0.037]}
+    expected = sdf.mesh(sdf.load(box), 64, extractor="dual").export("stl")
+    env = {"SDF_DASK_SCHEDULER": dask_cluster.scheduler_address, "SDF_DASK_MIN_RESOLUTION": "64"}
+    with run_server(env) as (base, _):
+        before = dask_tasks_executed(dask_cluster)
+        r = httpx.post(base + "/v1/mesh", json={"scene": box, "resolution": 64, "format": "stl", "extractor": "dual"},
+                       timeout=120)
+        assert r.status_code == 200, r.text
+        assert dask_tasks_executed(dask_cluster) > before, "the dual mesh's blocks did not run on the cluster"
+        assert r.content == expected
+
+
 def test_an_unreachable_cluster_falls_back_to_local_meshing(monkeypatch, caplog):
     monkeypatch.setattr(mesh_cluster, "CONNECT_TIMEOUT_S", 0.5)
     node = sdf.load(TORUS)
