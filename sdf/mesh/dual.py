@@ -107,6 +107,52 @@ def layout(triangles: tuple) -> Layout:
                   members)
 
 
+@dataclass(frozen=True)
+class LayoutTable:
+    """The distinct cell triangulations' layouts as padded arrays, indexed by triangulation."""
+    patches: np.ndarray  # (K,)
+    tri_patch: np.ndarray  # (K, max triangles)
+    disk: np.ndarray  # (K, MAX_PATCHES)
+    side_count: np.ndarray  # (K,)
+    sides: np.ndarray  # (K, max sides, 3)
+    members: np.ndarray  # (K, MAX_PATCHES, 12)
+
+
+def _cell_layouts(edges: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, LayoutTable]:
+    """Each cell's triangulation (its rows ``edges[starts[c]:starts[c + 1]]``) as an index into
+    the table of the distinct ones' layouts (a few hundred, where cells are many)."""
+    n_tri = np.diff(starts)
+    width = int(n_tri.max(initial=1))
+    cell = np.repeat(np.arange(len(n_tri)), n_tri)
+    padded = np.full((len(n_tri), width * 3), 255, dtype=np.uint8)
+    local = np.arange(len(cell)) - starts[cell]
+    for k in range(3):
+        padded[cell, local * 3 + k] = edges[:, k]
+    words = np.zeros((len(n_tri), -(-padded.shape[1] // 8) * 8), dtype=np.uint8)
+    words[:, : padded.shape[1]] = padded
+    words = words.view(np.uint64)
+    digest = np.zeros(len(n_tri), dtype=np.uint64)
+    for w in range(words.shape[1]):  # a hash of the row, then checked row by row
+        digest = (digest ^ words[:, w]) * np.uint64(0x100000001B3)
+    _, first, kind = np.unique(digest, return_index=True, return_inverse=True)
+    if not np.array_equal(padded, padded[first[kind]]):  # a collision: sort the rows themselves
+        _, first, kind = np.unique(padded, axis=0, return_index=True, return_inverse=True)
+    lays = [layout(tuple(map(tuple, edges[starts[c] : starts[c + 1]].tolist()))) for c in first]
+    most_sides = max([len(lay.sides) for lay in lays], default=1)
+    tri_patch = np.zeros((len(lays), width), dtype=np.int64)
+    disk = np.zeros((len(lays), MAX_PATCHES), dtype=bool)
+    sides = np.zeros((len(lays), most_sides, 3), dtype=np.int64)
+    members = np.zeros((len(lays), MAX_PATCHES, 12), dtype=bool)
+    for u, lay in enumerate(lays):
+        tri_patch[u, : len(lay.tri_patch)] = lay.tri_patch
+        disk[u, : lay.patches] = lay.disk
+        sides[u, : len(lay.sides)] = lay.sides
+        members[u, : lay.patches] = lay.members
+    table = LayoutTable(np.array([lay.patches for lay in lays], dtype=np.int64), tri_patch, disk,
+                        np.array([len(lay.sides) for lay in lays], dtype=np.int64), sides, members)
+    return kind.ravel(), table
+
+
 def _cycle_length(nxt: dict) -> int:
     if not nxt:
         return 0
@@ -124,13 +170,17 @@ def qef_points(points: np.ndarray, normals: np.ndarray, group: np.ndarray, group
     from the mass point where it falls inside (Lindstrom 2000), else the quadric (slightly
     regularised towards the mass point) minimised over the box by coordinate descent, so a sharp
     edge that crosses the box gives a point on it inside the box."""
-    count = np.bincount(group, minlength=groups).astype(np.float64)
-    mass = np.stack([np.bincount(group, points[:, a], groups) for a in range(3)], axis=1) / count[:, None]
-    ata = np.zeros((groups, 3, 3))
-    np.add.at(ata, group, normals[:, :, None] * normals[:, None, :])
-    offset = np.einsum("ij,ij->i", normals, points - mass[group])
-    atb = np.zeros((groups, 3))
-    np.add.at(atb, group, normals * offset[:, None])
+    if ENABLED:
+        mass, ata, atb = dual_kernels.qef_sums(points, normals, group, groups)
+    else:
+        count = np.bincount(group, minlength=groups).astype(np.float64)
+        mass = np.stack([np.bincount(group, points[:, a], groups) for a in range(3)], axis=1) / count[:, None]
+        ata = np.zeros((groups, 3, 3))
+        np.add.at(ata, group, normals[:, :, None] * normals[:, None, :])
+        d = points - mass[group]
+        offset = normals[:, 0] * d[:, 0] + normals[:, 1] * d[:, 1] + normals[:, 2] * d[:, 2]
+        atb = np.zeros((groups, 3))
+        np.add.at(atb, group, normals * offset[:, None])
     w, v = np.linalg.eigh(ata)  # ascending eigenvalues of AᵀA: squared singular values
     keep = w > (SINGULAR_CUTOFF ** 2) * w[:, -1:]
     inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
@@ -143,10 +193,13 @@ def qef_points(points: np.ndarray, normals: np.ndarray, group: np.ndarray, group
         c, m = atb[outside], mass[outside]
         y = out[outside] - m
         lo, hi = low[outside] - m, high[outside] - m
-        for _ in range(DESCENT_SWEEPS):
-            for i in range(3):
-                rest = np.einsum("gj,gj->g", h[:, i], y) - h[:, i, i] * y[:, i]
-                y[:, i] = np.clip((c[:, i] - rest) / h[:, i, i], lo[:, i], hi[:, i])
+        if ENABLED:
+            dual_kernels.qef_descent(h, c, y, lo, hi, DESCENT_SWEEPS)
+        else:
+            for _ in range(DESCENT_SWEEPS):
+                for i in range(3):
+                    rest = h[:, i, 0] * y[:, 0] + h[:, i, 1] * y[:, 1] + h[:, i, 2] * y[:, 2] - h[:, i, i] * y[:, i]
+                    y[:, i] = np.clip((c[:, i] - rest) / h[:, i, i], lo[:, i], hi[:, i])
         out[outside] = m + y
     return out
 
@@ -163,18 +216,20 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     order = np.argsort(cell_of, kind="stable")
     cell_of, edges = cell_of[order], edges[order]
     starts = np.searchsorted(cell_of, np.arange(len(cells) + 1))
-    rows = edges.tolist()
-    layouts = [layout(tuple(map(tuple, rows[starts[c] : starts[c + 1]]))) for c in range(len(cells))]
-    counts = np.array([lay.patches for lay in layouts], dtype=np.int64)
+    kind, table = _cell_layouts(edges, starts)
+    counts = table.patches[kind]
     first_patch = np.concatenate([[0], np.cumsum(counts)])
     patches = int(first_patch[-1])
-    tri_patch = first_patch[cell_of] + np.concatenate([lay.tri_patch for lay in layouts])
-    disk = np.concatenate([lay.disk for lay in layouts])
-    side_cell = np.repeat(np.arange(len(cells)), [len(lay.sides) for lay in layouts])
-    sides = np.concatenate([lay.sides for lay in layouts])
-    side_patch = first_patch[side_cell] + sides[:, 0]
-    members = np.concatenate([lay.members for lay in layouts])  # (P, 12)
     patch_cell = np.repeat(np.arange(len(cells)), counts)
+    local_patch = np.arange(patches) - first_patch[patch_cell]
+    tri_patch = first_patch[cell_of] + table.tri_patch[kind[cell_of], np.arange(len(cell_of)) - starts[cell_of]]
+    disk = table.disk[kind[patch_cell], local_patch]
+    side_count = table.side_count[kind]
+    side_cell = np.repeat(np.arange(len(cells)), side_count)
+    sides = table.sides[kind[side_cell], np.arange(len(side_cell)) - np.repeat(np.cumsum(side_count) - side_count,
+                                                                                side_count)]
+    side_patch = first_patch[side_cell] + sides[:, 0]
+    members = table.members[kind[patch_cell], local_patch]  # (P, 12)
 
     # Marching cubes' vertices, keyed and placed exactly as sdf.mesh.extract places them.
     axes = grid.axes()
@@ -184,51 +239,41 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
         g = cells[cell_index] + cubes.EDGE_LOW[edge]
         return ((cubes.EDGE_AXIS[edge] * shape[0] + g[:, 0]) * shape[1] + g[:, 1]) * shape[2] + g[:, 2]
 
-    def edge_position(cell_index, edge):
-        g = cells[cell_index] + cubes.EDGE_LOW[edge]
-        axis = cubes.EDGE_AXIS[edge]
-        low, high = cubes.EDGE_LOW_OF[edge], EDGE_HIGH_OF[edge]
-        v0 = corners[cell_index, low]
-        v1 = corners[cell_index, high]
-        pos = np.stack([axes[a][g[:, a]] for a in range(3)], axis=1)
-        if refined is None:  # the linear guess, as marching cubes places it
-            t = v0 / (v0 - v1)
-        else:
-            t = refined[np.searchsorted(edge_keys, edge_key(cell_index, edge))]
-        pos[np.arange(len(edge)), axis] += t * step
-        return pos
+    def edge_id(cell_index, edge):  # the crossing grid edge's index in edge_keys
+        return np.searchsorted(edge_keys, edge_key(cell_index, edge))
 
     # Every crossing grid edge's zero, found on the field itself (Illinois' regula falsi from the
     # linear guess): Hermite data on the surface, where the gradient is the surface's normal.
-    refined = None
     all_keys = edge_key(cell_of.repeat(3), np.where(edges.ravel() == cubes.CENTRE, 0, edges.ravel()))
     edge_keys, pick = np.unique(all_keys[edges.ravel() != cubes.CENTRE], return_index=True)
     sel_cell = cell_of.repeat(3)[edges.ravel() != cubes.CENTRE][pick]
     sel_edge = edges.ravel()[edges.ravel() != cubes.CENTRE][pick]
     g = cells[sel_cell] + cubes.EDGE_LOW[sel_edge]
-    refined = _zeros_on_edges(node, sel_cell, sel_edge, corners,
-                              np.stack([axes[a][g[:, a]] for a in range(3)], axis=1), step)
+    edge_pos = np.stack([axes[a][g[:, a]] for a in range(3)], axis=1)
+    refined = _zeros_on_edges(node, sel_cell, sel_edge, corners, edge_pos, step)
+    edge_pos[np.arange(len(edge_pos)), cubes.EDGE_AXIS[sel_edge]] += refined * step
 
-    # Vertex keys: grid edges as in extract (4 per sample), centres 3·N + cell, patches after.
-    patch_key = 4 * total + linear[patch_cell] * MAX_PATCHES + (np.arange(patches) - first_patch[patch_cell])
+    # Vertices: the crossing grid edges (in key order, as extract keys them: 4 per sample), the
+    # centres of the cells with one (3·N + cell), the patches' (after), each with its id.
     tri_cell = cell_of
-    mc_keys = np.empty(edges.shape, dtype=np.int64)
-    mc_pos = np.empty(edges.shape + (3,))
+    centre_at = np.flatnonzero(edges.ravel() == cubes.CENTRE)  # (triangle, corner), row-major
+    centre_pos = np.empty((len(centre_at), 3))
+    for k in range(3):  # placed as before: one batch per triangle corner
+        rows_k = centre_at[centre_at % 3 == k] // 3
+        offs = cubes.centre_offsets(corners[tri_cell[rows_k]])
+        base = np.stack([axes[a][cells[tri_cell[rows_k], a]] for a in range(3)], axis=1)
+        centre_pos[centre_at % 3 == k] = base + offs * step
+    centre_cells, first_centre = np.unique(tri_cell[centre_at // 3], return_index=True)
+    centre_pos = centre_pos[first_centre]
+    mc_faces = np.empty(edges.shape, dtype=np.int64)
     for k in range(3):
         e = edges[:, k]
         centre = e == cubes.CENTRE
-        ee = np.where(centre, 0, e)
-        mc_keys[:, k] = np.where(centre, 3 * total + linear[tri_cell], edge_key(tri_cell, ee))
-        mc_pos[:, k] = edge_position(tri_cell, ee)
-        if centre.any():
-            offs = cubes.centre_offsets(corners[tri_cell[centre]])
-            base = np.stack([axes[a][cells[tri_cell[centre], a]] for a in range(3)], axis=1)
-            mc_pos[centre, k] = base + offs * step
+        mc_faces[~centre, k] = edge_id(tri_cell[~centre], e[~centre])
+        mc_faces[centre, k] = len(edge_keys) + np.searchsorted(centre_cells, tri_cell[centre])
 
     side_a = edge_key(side_cell, sides[:, 1])
     side_b = edge_key(side_cell, sides[:, 2])
-    side_pos_a = edge_position(side_cell, sides[:, 1])
-    side_pos_b = edge_position(side_cell, sides[:, 2])
 
     # Flips: a side shared by two fanned patches (its undirected key appears twice).
     und = np.minimum(side_a, side_b) * (4 * total) + np.maximum(side_a, side_b)
@@ -244,24 +289,28 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     # Patch vertices: the QEF of each disk patch's crossings and its neighbours' (the patches
     # across its sides), so a corner near a cell face is seen from the cell that holds it.
     p_rows, e_cols = np.nonzero(members)  # sorted by patch
-    crossing_key = edge_key(patch_cell[p_rows], e_cols)
-    crossing = edge_position(patch_cell[p_rows], e_cols)
-    _, normals = value_gradient(node, crossing, grid.normal_eps)
-    length = np.linalg.norm(normals, axis=1, keepdims=True)
-    normals = np.where(length > 0, normals / np.where(length > 0, length, 1.0), 0.0)
+    crossing_edge = edge_id(patch_cell[p_rows], e_cols)
+    _, edge_normals = value_gradient(node, edge_pos, grid.normal_eps)  # once per grid edge
+    length = np.linalg.norm(edge_normals, axis=1, keepdims=True)
+    edge_normals = np.where(length > 0, edge_normals / np.where(length > 0, length, 1.0), 0.0)
+    crossing, normals = edge_pos[crossing_edge], edge_normals[crossing_edge]
     row_start = np.searchsorted(p_rows, np.arange(patches + 1))
-    dst, src = np.concatenate([q1, q2, np.arange(patches)]), np.concatenate([q2, q1, np.arange(patches)])
-    size = row_start[src + 1] - row_start[src]
-    to = np.repeat(dst, size)
-    rows = np.repeat(row_start[src] - np.cumsum(size) + size, size) + np.arange(int(size.sum()))
-    _, unique_rows = np.unique(to * (4 * total + 4) + crossing_key[rows], return_index=True)
-    to, rows = to[unique_rows], rows[unique_rows]
     # not the far side of a thin wall: a neighbour's normal must not face against the patch's own
-    mean = np.zeros((patches, 3))
-    np.add.at(mean, p_rows, normals)
+    mean = np.stack([np.bincount(p_rows, normals[:, a], patches) for a in range(3)], axis=1)
     mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-300)
-    facing = np.einsum("ij,ij->i", normals[rows], mean[to]) >= OPPOSED
-    to, rows = to[facing | (p_rows[rows] == to)], rows[facing | (p_rows[rows] == to)]
+    if ENABLED:
+        to, rows = dual_kernels.neighbour_rows(patches, q1, q2, row_start, crossing_edge, normals, mean, p_rows,
+                                               OPPOSED)
+    else:
+        dst, src = np.concatenate([q1, q2, np.arange(patches)]), np.concatenate([q2, q1, np.arange(patches)])
+        size = row_start[src + 1] - row_start[src]
+        to = np.repeat(dst, size)
+        rows = np.repeat(row_start[src] - np.cumsum(size) + size, size) + np.arange(int(size.sum()))
+        _, unique_rows = np.unique(to * len(edge_keys) + crossing_edge[rows], return_index=True)
+        to, rows = to[unique_rows], rows[unique_rows]
+        n, m = normals[rows], mean[to]
+        facing = n[:, 0] * m[:, 0] + n[:, 1] * m[:, 1] + n[:, 2] * m[:, 2] >= OPPOSED
+        to, rows = to[facing | (p_rows[rows] == to)], rows[facing | (p_rows[rows] == to)]
     cell_origin = np.stack([axes[a][cells[patch_cell, a]] for a in range(3)], axis=1)
     # A vertex may leave its cell into a face neighbour that has no crossing: a sharp edge or
     # corner that passes through such a cell has no patch of its own to carry it.
@@ -276,20 +325,13 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     held = cell_origin + np.clip(inside, INSIDE, 1 - INSIDE) * step  # where a moved vertex goes back
     patch_position = cell_origin + inside * step
 
-    # Registry of all vertices: key → position (on the bounds' planes, as sdf.mesh.caps puts them,
-    # before the checks: the mesher's own snap afterwards then moves nothing).
-    keys = np.concatenate([mc_keys.ravel(), side_a, side_b, patch_key])
-    pos = np.concatenate([mc_pos.reshape(-1, 3), side_pos_a, side_pos_b, patch_position])
-    vkeys, first = np.unique(keys, return_index=True)
-    vertices = pos[first]
+    # All vertices (on the bounds' planes, as sdf.mesh.caps puts them, before the checks: the
+    # mesher's own snap afterwards then moves nothing).
+    vertices = np.concatenate([edge_pos, centre_pos, patch_position])
     if bounds is not None:
         snap_to_bounds(vertices, *bounds, step)
-
-    def vid(k):
-        return np.searchsorted(vkeys, k)
-
-    mc_faces = vid(mc_keys)
-    a_id, b_id, p_id = vid(side_a), vid(side_b), vid(patch_key)
+    a_id, b_id = np.searchsorted(edge_keys, side_a), np.searchsorted(edge_keys, side_b)
+    p_id = len(edge_keys) + len(centre_cells) + np.arange(patches)
 
     use_fan = disk.copy()  # per patch
     flip_ok = dual_count[inverse] == 1  # per side pair
@@ -329,7 +371,9 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
         use_fan[np.isin(patch_cell, culprit)] = False
     else:
         raise NoDualSurface("the dual extractor did not converge to a surface without crossings")
-    used = np.unique(faces)
+    used = np.zeros(len(vertices), dtype=bool)
+    used[faces] = True
+    used = np.flatnonzero(used)
     remap = np.full(len(vertices), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     return vertices[used], remap[faces]
@@ -424,8 +468,8 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
     bounds = np.flatnonzero(np.r_[True, corner_vertex[1:] != corner_vertex[:-1], True])
     pairs = [_group_pairs(corner_face, bounds[:-1], bounds[1:], changed)]
     two = face_cells[:, 1] >= 0
-    key = np.concatenate([linear[face_cells[:, 0]], linear[face_cells[two, 1]]])
-    face = np.concatenate([np.arange(len(faces)), np.flatnonzero(two)])
+    keys = [linear[face_cells[:, 0]], linear[face_cells[two, 1]]]
+    members = [np.arange(len(faces)), np.flatnonzero(two)]
     hot = [linear[unproven]]
     reach = np.flatnonzero(moved_vertex[faces].any(axis=1))
     if len(reach):  # such a face is registered in every cell its bounding box meets
@@ -438,11 +482,14 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
             cell = lo + np.array(offset)
             ok = np.all((cell <= hi) & (cell >= 0) & (cell < shape - 1), axis=1)
             cell_key = (cell[ok, 0] * shape[1] + cell[ok, 1]) * shape[2] + cell[ok, 2]
-            key = np.concatenate([key, cell_key])
-            face = np.concatenate([face, reach[ok]])
+            keys.append(cell_key)
+            members.append(reach[ok])
             hot.append(cell_key)
     hot = np.unique(np.concatenate(hot))
-    if len(hot):
+    if len(hot):  # the faces registered in hot cells, by cell
+        key, face = np.concatenate(keys), np.concatenate(members)
+        keep = np.flatnonzero(_present(hot, key))
+        key, face = key[keep], face[keep]
         order = np.argsort(key, kind="stable")
         key, face = key[order], face[order]
         start, stop = np.searchsorted(key, hot), np.searchsorted(key, hot, side="right")
@@ -477,6 +524,8 @@ def _group_pairs(member, start, stop, changed) -> np.ndarray:
 
 def _degenerate(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Faces with repeated vertices or (near) zero area."""
+    if ENABLED:
+        return dual_kernels.degenerate(vertices, faces)
     v = vertices[faces]
     area2 = np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
     scale = np.max(np.abs(v[:, 1:] - v[:, :1]), axis=(1, 2)) ** 2

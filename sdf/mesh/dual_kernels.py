@@ -171,3 +171,113 @@ def apart(X, faces, pairs):
             if positive or negative:
                 out[r] = True
     return out
+
+
+@kernel
+def qef_sums(points, normals, group, groups):
+    """Per group: the mass point, AᵀA and Aᵀb about it (``dual.qef_points``' sums, in its order)."""
+    count = np.zeros(groups)
+    mass = np.zeros((groups, 3))
+    for r in range(len(group)):
+        count[group[r]] += 1.0
+        for a in range(3):
+            mass[group[r], a] += points[r, a]
+    for g in range(groups):
+        for a in range(3):
+            mass[g, a] = mass[g, a] / count[g]
+    ata = np.zeros((groups, 3, 3))
+    atb = np.zeros((groups, 3))
+    for r in range(len(group)):
+        g = group[r]
+        n0, n1, n2 = normals[r, 0], normals[r, 1], normals[r, 2]
+        offset = (n0 * (points[r, 0] - mass[g, 0]) + n1 * (points[r, 1] - mass[g, 1])
+                  + n2 * (points[r, 2] - mass[g, 2]))
+        for i in range(3):
+            for j in range(3):
+                ata[g, i, j] += normals[r, i] * normals[r, j]
+            atb[g, i] += normals[r, i] * offset
+    return mass, ata, atb
+
+
+@kernel
+def qef_descent(h, c, y, lo, hi, sweeps):
+    """Coordinate descent of ½yᵀhy − cᵀy over the box [lo, hi], in place on ``y``."""
+    for g in range(len(y)):
+        for _ in range(sweeps):
+            for i in range(3):
+                rest = h[g, i, 0] * y[g, 0] + h[g, i, 1] * y[g, 1] + h[g, i, 2] * y[g, 2] - h[g, i, i] * y[g, i]
+                x = (c[g, i] - rest) / h[g, i, i]
+                if x < lo[g, i]:
+                    x = lo[g, i]
+                if x > hi[g, i]:
+                    x = hi[g, i]
+                y[g, i] = x
+    return y
+
+
+@kernel
+def neighbour_rows(patches, q1, q2, row_start, edge, normals, mean, patch_of_row, opposed):
+    """The crossings each patch's QEF sees: for every patch (ascending) the rows of its own and
+    its neighbours' crossings (``q1[i]`` – ``q2[i]``), one per grid edge (ascending), the first in
+    the order (pairs as q1 → q2, pairs as q2 → q1, itself): ``dual``'s np.unique, row for row;
+    then, as there, a neighbour's row only where its normal · the patch's ``mean`` ≥ ``opposed``."""
+    n = len(q1)
+    start = np.zeros(patches + 1, np.int64)
+    for i in range(n):
+        start[q1[i] + 1] += 1
+        start[q2[i] + 1] += 1
+    for p in range(patches):
+        start[p + 1] += start[p] + 1
+    fill = start[:-1].copy()
+    source = np.empty(start[patches], np.int64)
+    for i in range(n):
+        source[fill[q1[i]]] = q2[i]
+        fill[q1[i]] += 1
+    for i in range(n):
+        source[fill[q2[i]]] = q1[i]
+        fill[q2[i]] += 1
+    for p in range(patches):
+        source[fill[p]] = p
+    total = 0
+    for p in range(patches):
+        for s in range(start[p], start[p + 1]):
+            total += row_start[source[s] + 1] - row_start[source[s]]
+    to = np.empty(total, np.int64)
+    rows = np.empty(total, np.int64)
+    at = 0
+    for p in range(patches):
+        first = at
+        for s in range(start[p], start[p + 1]):
+            for r in range(row_start[source[s]], row_start[source[s] + 1]):
+                rows[at] = r
+                at += 1
+        own = rows[first:at].copy()
+        order = np.argsort(edge[own], kind="mergesort")
+        at = first
+        for k in range(len(order)):
+            r = own[order[k]]
+            if k == 0 or edge[r] != edge[own[order[k - 1]]]:
+                dot = normals[r, 0] * mean[p, 0] + normals[r, 1] * mean[p, 1] + normals[r, 2] * mean[p, 2]
+                if dot >= opposed or patch_of_row[r] == p:
+                    to[at] = p
+                    rows[at] = r
+                    at += 1
+    return to[:at], rows[:at]
+
+
+@kernel
+def degenerate(X, faces):
+    """``dual._degenerate``: a repeated vertex, or area² ≤ 1e-9 · (largest coordinate step)²."""
+    out = np.zeros(len(faces), np.bool_)
+    for f in range(len(faces)):
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        if a == b or b == c or a == c:
+            out[f] = True
+            continue
+        p0, p1, p2 = X[b, 0] - X[a, 0], X[b, 1] - X[a, 1], X[b, 2] - X[a, 2]
+        q0, q1, q2 = X[c, 0] - X[a, 0], X[c, 1] - X[a, 1], X[c, 2] - X[a, 2]
+        c0, c1, c2 = p1 * q2 - p2 * q1, p2 * q0 - p0 * q2, p0 * q1 - p1 * q0
+        area2 = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        largest = max(abs(p0), abs(p1), abs(p2), abs(q0), abs(q1), abs(q2))
+        out[f] = area2 <= 1e-9 * (largest * largest)
+    return out
