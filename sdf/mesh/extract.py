@@ -216,9 +216,10 @@ def join(parts: list[tuple[BlockSurface, np.ndarray]],
     def fill(i: int) -> None:
         s, lo, hi, v = parts[i][0], offsets[i], offsets[i + 1], slice(vertices[i], vertices[i + 1])
         if ENABLED:
-            kernels.fill_part(index, kept, lo, s.faces, s.positions, s.normals if with_normals else s.positions,
-                              with_normals, faces, positions, normals if with_normals else positions,
-                              rows[i], vertices[i])
+            vertex = np.ascontiguousarray(s.positions)
+            normal = np.ascontiguousarray(s.normals, dtype=np.float64) if with_normals else vertex
+            kernels.fill_part(index, kept, lo, np.ascontiguousarray(s.faces), vertex, normal, with_normals,
+                              faces, positions, normals if with_normals else positions, rows[i], vertices[i])
             return
         np.take(index[lo:hi], s.faces, out=faces[rows[i] : rows[i + 1]])
         np.compress(kept[lo:hi], s.positions, axis=0, out=positions[v])

@@ -193,7 +193,7 @@ def _sample_compiled(groups, grid, dtype, stats, leaves, first, axes_ext, flat) 
                                               _FAR_ALL, _FAR_START, *axes_ext, b)
         stats.samples += len(points)
         stats.primitive_evaluations += len(points) * primitive_count(tree)
-        result = evaluate(tree, points, dtype=dtype)
+        result = np.ascontiguousarray(evaluate(tree, points, dtype=dtype))  # one kernel signature
         band = result.dtype.type(ZERO_BAND * grid.step)  # nudge_zeros' band, in the result's dtype
         kernels.store(flat, result, first[g], first[g + 1], target, b, band)
     kernels.copy_far(flat, near, _UPPER_AT, _FAR_ALL, _FAR_START, _SHIFT_ALL, (b + 1) ** 3)
