@@ -18,13 +18,21 @@ from sdf.scene import load
 
 SCENE = {"type": "difference", "children": [
     {"type": "box", "size": [1.2, 1.0, 0.8]},
-    {"type": "union", "smooth": 0.1, "children": [
+    {"type": "union", "smooth": 0.1, "children": [  # all spheres: the fused union
         {"type": "sphere", "radius": 0.45, "center": [0.3, 0.1, 0.0]},
-        {"type": "capsule", "a": [-0.5, -0.2, 0.0], "b": [0.5, 0.3, 0.1], "radius": 0.15}]},
-    {"type": "blend", "children": [
-        {"type": "skeleton", "shape": "catmull_rom", "points": [[0.0, 0.0, -0.3], [0.2, 0.1, 0.0], [0.0, 0.3, 0.3]], "radius": 0.1},
+        {"type": "sphere", "radius": 0.2, "center": [0.5, 0.3, 0.2]}]},
+    {"type": "union", "children": [  # all capsules
+        {"type": "capsule", "a": [-0.5, -0.2, 0.0], "b": [0.5, 0.3, 0.1], "radius": 0.15},
+        {"type": "capsule", "a": [-0.5, 0.2, 0.0], "b": [0.5, -0.3, 0.1], "radius": 0.1}]},
+    {"type": "blend", "children": [  # a long curve (its segment index) and a lattice
+        {"type": "skeleton", "shape": "catmull_rom", "radius": 0.1,
+         "points": [[0.0, 0.0, -0.3], [0.2, 0.1, 0.0], [0.0, 0.3, 0.3], [-0.2, 0.1, 0.35]]},
         {"type": "gyroid", "period": 0.5, "thickness": 0.05},
-        {"type": "skeleton", "shape": "point", "points": [[-0.3, 0.0, 0.0]], "radius": 0.12}]}]}
+        {"type": "skeleton", "shape": "point", "points": [[-0.3, 0.0, 0.0]], "radius": 0.12}]},
+    {"type": "blend", "children": [  # short skeletons only: the fused blend
+        {"type": "skeleton", "shape": "point", "points": [[0.0, -0.4, 0.0]], "radius": 0.1},
+        {"type": "skeleton", "shape": "segment", "points": [[0.0, -0.4, 0.0], [0.2, -0.4, 0.2]],
+         "radius": 0.08}]}]}
 RESOLUTION = 12
 
 

@@ -23,6 +23,15 @@ collect_ignore = ["peers"]
 collect_ignore_glob = ["bench_*.py", "service/bench_*.py"]
 
 
+def pytest_sessionstart(session):
+    """Compile (or load) every kernel once before any test: on a fresh clone that is ~25 s of
+    numba, paid here once and cached on disk, rather than inside the first test that meshes or
+    the first test server's fork server (sdf.warm), where it would count against their timeouts."""
+    from sdf.warm import warm
+
+    warm()
+
+
 @pytest.fixture
 def volume_report(request) -> list:
     """Rows (name, exact, measured, relative error, euler, expected euler) for the run's summary."""
