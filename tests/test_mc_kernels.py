@@ -16,12 +16,12 @@ from trees import bounded_trees, property_settings
 import sdf
 from sdf.bench import DEFAULT_SCENES
 from sdf.jit import ENABLED
-from sdf.mesh import cubes, extract, leaves, sparse
+from sdf.mesh import cubes, dense, extract, leaves, sparse
 from sdf.mesh.grid import Grid
 
 pytestmark = pytest.mark.skipif(not ENABLED, reason="numba is off (SDF_JIT=0) or not installed")
 SCENES = sorted(DEFAULT_SCENES.glob("*.json"))
-MODULES = (cubes, extract, leaves, sparse)  # the modules that choose between kernels and numpy
+MODULES = (cubes, dense, extract, leaves, sparse)  # the modules that choose between kernels and numpy
 
 
 def _numpy(monkeypatch):

@@ -6,7 +6,9 @@ import numpy as np
 
 from sdf import nodes as n
 from sdf.eval.point import evaluate
-from sdf.mesh.extract import extract_blocks, mirror_pad, nudge_zeros, weld
+from sdf.jit import ENABLED
+from sdf.mesh import dense_kernels as kernels
+from sdf.mesh.extract import ZERO_BAND, extract_blocks, mirror_pad, nudge_zeros, weld
 from sdf.mesh.grid import Grid
 
 SLAB_POINTS = 1 << 20  # samples evaluated per call (bounded memory for the points array)
@@ -18,6 +20,8 @@ def sample_grid(node: n.Node, grid: Grid, dtype=np.float64, progress=None) -> np
     axes = grid.axes()
     values = np.full(grid.padded_shape, grid.pad_value, dtype=dtype)
     nx, ny, nz = grid.samples
+    if ENABLED:
+        return _sample_compiled(node, grid, dtype, progress, axes, values)
     xs, ys = np.meshgrid(axes[0][1:-1], axes[1][1:-1], indexing="ij")
     plane = np.stack([xs.ravel(), ys.ravel()], axis=1)
     per_slab = max(1, SLAB_POINTS // (nx * ny))
@@ -32,6 +36,23 @@ def sample_grid(node: n.Node, grid: Grid, dtype=np.float64, progress=None) -> np
         if progress:
             progress(0.8 * k1 / nz)
     nudge_zeros(values, grid)
+    return mirror_pad(values, grid, [True] * 3, [True] * 3)
+
+
+def _sample_compiled(node, grid, dtype, progress, axes, values):
+    """``sample_grid`` with its slab points and stores in kernels (the same values): each slab
+    nudged as it is stored (the pad, one cell outside, is never nudged)."""
+    nx, ny, nz = grid.samples
+    band = values.dtype.type(ZERO_BAND * grid.step)
+    per_slab = max(1, SLAB_POINTS // (nx * ny))
+    for k0 in range(0, nz, per_slab):
+        k1 = min(nz, k0 + per_slab)
+        points = np.empty((nx * ny * (k1 - k0), 3), dtype=dtype)
+        kernels.slab_points(points, axes[0], axes[1], axes[2][1 + k0 : 1 + k1])
+        slab = np.ascontiguousarray(evaluate(node, points, dtype=dtype).reshape(-1))
+        kernels.store_slab(values, slab, k0, band)
+        if progress:
+            progress(0.8 * k1 / nz)
     return mirror_pad(values, grid, [True] * 3, [True] * 3)
 
 
