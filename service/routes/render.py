@@ -54,11 +54,12 @@ async def render(request: Request, svc: ServicesDep, if_none_match: str | None =
     body = await read_model(request, RenderRequest, svc.settings.max_body_bytes)
     _check_size(body, svc.settings.max_image_size)
     timings.lap("parse")
+    tracing = body.method == "trace"
+    extraction = {} if tracing else {"extractor": body.extractor, "simplify": body.simplify}  # a trace has no mesh
     mesh_body = MeshRequest(scene=body.scene, resolution=body.resolution, bounds=body.bounds,
-                            booleans=body.booleans, extractor=body.extractor, simplify=body.simplify)
+                            booleans=body.booleans, **extraction)
     plan = await plan_mesh(mesh_body, svc.settings, svc.assets)
     view = body.view()
-    tracing = body.method == "trace"
     if tracing and not math.isfinite(lipschitz(plan.scene.node)):
         raise invalid([{"pointer": "/method", "kind": "no_slope_bound", "message": "the scene has no slope "
                         "bound (a superellipsoid with an exponent over 2), so sphere tracing cannot bound its "

@@ -153,3 +153,11 @@ def test_the_memory_estimate_counts_dual_and_holds_with_a_cluster():
     with pytest.raises(Problem) as refused:
         asyncio.run(plan_mesh(MeshRequest(scene=BOX, resolution=64, extractor="dual"), settings))
     assert refused.value.status == 413
+
+
+def test_a_traced_picture_does_not_depend_on_the_extractor(client):
+    body = {**RENDER, "method": "trace", "width": 32, "height": 24}
+    plain = client.post("/v1/render", json=body)
+    dual = client.post("/v1/render", json={**body, "extractor": "dual"})
+    assert plain.status_code == dual.status_code == 200
+    assert plain.headers["etag"] == dual.headers["etag"] and dual.headers["x-cache"] == "hit"
