@@ -148,6 +148,10 @@ def pairs_intersect(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray) 
             apart |= (in2.sum(axis=1) < 2) & (np.all(positive, axis=1) | np.all(negative, axis=1))
     out = np.zeros(len(pairs), dtype=bool)
     near = np.flatnonzero(~apart)
+    if ENABLED:  # the pairs the floating-point filter decides, then the rest exactly
+        decided = dual_kernels.meet(X, faces, pairs[near])
+        out[near] = decided == 1
+        near = near[decided < 0]
     out[near] = _meet(X, faces, pairs[near])
     return out
 

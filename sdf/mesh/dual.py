@@ -440,6 +440,8 @@ def _face_cells(use_fan, flip_ok, tri_patch, side_patch, s1, s2, q1, q2, patch_c
 
 
 def _present(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    if not len(sorted_keys):
+        return np.zeros(len(keys), dtype=bool)
     at = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
     return sorted_keys[at] == keys
 
@@ -466,7 +468,7 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
     order = np.argsort(corner_vertex, kind="stable")
     corner_face, corner_vertex = corner_face[order] // 3, corner_vertex[order]
     bounds = np.flatnonzero(np.r_[True, corner_vertex[1:] != corner_vertex[:-1], True])
-    pairs = [_group_pairs(corner_face, bounds[:-1], bounds[1:], changed)]
+    pairs = [_group_pairs(corner_face, bounds[:-1], bounds[1:], changed, changed, np.zeros(len(bounds) - 1, bool))]
     two = face_cells[:, 1] >= 0
     keys = [linear[face_cells[:, 0]], linear[face_cells[two, 1]]]
     members = [np.arange(len(faces)), np.flatnonzero(two)]
@@ -486,19 +488,27 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
             members.append(reach[ok])
             hot.append(cell_key)
     hot = np.unique(np.concatenate(hot))
+    key, face = np.concatenate(keys), np.concatenate(members)
+    if len(hot) and not changed.all():  # only cells that hold a changed face
+        hot = hot[_present(np.unique(key[changed[face]]), hot)]
     if len(hot):  # the faces registered in hot cells, by cell
-        key, face = np.concatenate(keys), np.concatenate(members)
         keep = np.flatnonzero(_present(hot, key))
         key, face = key[keep], face[keep]
         order = np.argsort(key, kind="stable")
         key, face = key[order], face[order]
         start, stop = np.searchsorted(key, hot), np.searchsorted(key, hot, side="right")
-        pairs.append(_group_pairs(face, start, stop, changed))
+        # in a cell with one fanned patch all its own faces hold the patch's vertex (settled by
+        # its star): there only pairs with a face that reached in from a moved vertex are new
+        reaching = np.zeros(len(faces), dtype=bool)
+        reaching[reach] = True
+        proven_cell = ~_present(np.sort(linear[unproven]), hot)
+        pairs.append(_group_pairs(face, start, stop, changed, reaching, proven_cell))
     pairs = np.concatenate(pairs)
     if not len(pairs):
         return pairs.reshape(0, 2)
     pairs = np.sort(pairs, axis=1)
-    key = np.unique(pairs[:, 0] * len(faces) + pairs[:, 1])
+    key = np.sort(pairs[:, 0] * len(faces) + pairs[:, 1])
+    key = key[np.r_[True, key[1:] != key[:-1]]]  # (a sort, not np.unique's hash: faster here)
     pairs = np.stack([key // len(faces), key % len(faces)], axis=1)
     f1, f2 = faces[pairs[:, 0]], faces[pairs[:, 1]]
     shares = (f1[:, :, None] == f2[:, None, :]).any(axis=(1, 2))
@@ -507,19 +517,20 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
     return pairs[pairs_intersect(vertices, faces, pairs)]
 
 
-def _group_pairs(member, start, stop, changed) -> np.ndarray:
+def _group_pairs(member, start, stop, changed, required, only_required) -> np.ndarray:
     """Every pair (i < j) of the distinct faces ``member[start[g]:stop[g]]`` of each group g
-    with at least one ``changed`` face."""
+    with at least one ``changed`` face, and, in groups ``only_required``, one ``required`` face."""
     if ENABLED:
-        return dual_kernels.group_pairs(member, start, stop, changed)
+        return dual_kernels.group_pairs(member, start, stop, changed, required, only_required)
     pairs = [np.zeros((0, 2), dtype=np.int64)]
-    for lo, hi in zip(start, stop):
+    for g, (lo, hi) in enumerate(zip(start, stop)):
         if changed[member[lo:hi]].any():
             own = np.unique(member[lo:hi])
             i, j = np.triu_indices(len(own), 1)
-            pairs.append(np.stack([own[i], own[j]], axis=1))
-    pairs = np.concatenate(pairs)
-    return pairs[changed[pairs].any(axis=1)]
+            i, j = own[i], own[j]
+            keep = (changed[i] | changed[j]) & (~only_required[g] | required[i] | required[j])
+            pairs.append(np.stack([i[keep], j[keep]], axis=1))
+    return np.concatenate(pairs)
 
 
 def _degenerate(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

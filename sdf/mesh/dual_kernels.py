@@ -107,23 +107,25 @@ def star_proven(X, faces, wanted):
 
 
 @kernel
-def group_pairs(member, start, stop, changed):
+def group_pairs(member, start, stop, changed, required, only_required):
     """Every pair (i < j) of the distinct faces ``member[start[g]:stop[g]]`` of each group g
-    with at least one ``changed`` face, group by group."""
+    with at least one ``changed`` face, and, in groups ``only_required``, one ``required`` face."""
     total = 0
     for g in range(len(start)):
         own = np.unique(member[start[g] : stop[g]])
         for i in range(len(own)):
             for j in range(i + 1, len(own)):
-                total += changed[own[i]] or changed[own[j]]
+                a, b = own[i], own[j]
+                total += (changed[a] or changed[b]) and (not only_required[g] or required[a] or required[b])
     out = np.empty((total, 2), np.int64)
     at = 0
     for g in range(len(start)):
         own = np.unique(member[start[g] : stop[g]])
         for i in range(len(own)):
             for j in range(i + 1, len(own)):
-                if changed[own[i]] or changed[own[j]]:
-                    out[at, 0], out[at, 1] = own[i], own[j]
+                a, b = own[i], own[j]
+                if (changed[a] or changed[b]) and (not only_required[g] or required[a] or required[b]):
+                    out[at, 0], out[at, 1] = a, b
                     at += 1
     return out
 
@@ -280,4 +282,79 @@ def degenerate(X, faces):
         area2 = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
         largest = max(abs(p0), abs(p1), abs(p2), abs(q0), abs(q1), abs(q2))
         out[f] = area2 <= 1e-9 * (largest * largest)
+    return out
+
+
+@kernel
+def _orient(X, a, b, c, d):
+    """Sign of det[a − d, b − d, c − d] (vertex indices) by the floating-point filter: 0 where
+    it cannot decide (an exact zero included)."""
+    a0, a1, a2 = X[a, 0] - X[d, 0], X[a, 1] - X[d, 1], X[a, 2] - X[d, 2]
+    b0, b1, b2 = X[b, 0] - X[d, 0], X[b, 1] - X[d, 1], X[b, 2] - X[d, 2]
+    c0, c1, c2 = X[c, 0] - X[d, 0], X[c, 1] - X[d, 1], X[c, 2] - X[d, 2]
+    m1 = b1 * c2 - b2 * c1
+    m2 = b0 * c2 - b2 * c0
+    m3 = b0 * c1 - b1 * c0
+    det = a0 * m1 - a1 * m2 + a2 * m3
+    perm = (abs(a0) * (abs(b1 * c2) + abs(b2 * c1)) + abs(a1) * (abs(b0 * c2) + abs(b2 * c0))
+            + abs(a2) * (abs(b0 * c1) + abs(b1 * c0)))
+    if abs(det) <= O3_BOUND * perm:
+        return 0
+    return 1 if det > 0 else -1
+
+
+@kernel
+def _segment_meets(X, p, q, a, b, c):
+    """``crossing.segment_meets_triangle`` where the filter decides every sign: 1 or 0; −1
+    where it does not (touching, coplanar or too close to call: the exact path decides)."""
+    sp, sq = _orient(X, a, b, c, p), _orient(X, a, b, c, q)
+    if sp == 0 or sq == 0:
+        return -1
+    if sp == sq:
+        return 0
+    s1, s2, s3 = _orient(X, p, q, a, b), _orient(X, p, q, b, c), _orient(X, p, q, c, a)
+    if s1 == 0 or s2 == 0 or s3 == 0:
+        return -1
+    return 1 if s1 == s2 and s2 == s3 else 0
+
+
+@kernel
+def meet(X, faces, pairs):
+    """``crossing._meet`` per pair where the floating-point filter decides it: 1 (they meet
+    beyond what they share), 0, or −1 (left to the exact numpy path)."""
+    out = np.empty(len(pairs), np.int8)
+    in1 = np.zeros(3, np.bool_)
+    in2 = np.zeros(3, np.bool_)
+    for r in range(len(pairs)):
+        f1, f2 = faces[pairs[r, 0]], faces[pairs[r, 1]]
+        for k in range(3):
+            in2[k] = f1[k] == f2[0] or f1[k] == f2[1] or f1[k] == f2[2]
+            in1[k] = f2[k] == f1[0] or f2[k] == f1[1] or f2[k] == f1[2]
+        shared = int(in2[0]) + int(in2[1]) + int(in2[2])
+        result = 0
+        if shared == 3:
+            result = 1
+        elif shared == 0:
+            for s, t in ((f1, f2), (f2, f1)):
+                for k in range(3):
+                    hit = _segment_meets(X, s[k], s[(k + 1) % 3], t[0], t[1], t[2])
+                    if hit == 1:
+                        result = 1
+                    elif hit == -1 and result == 0:
+                        result = -1
+        elif shared == 1:
+            k1 = 0 if in2[0] else (1 if in2[1] else 2)
+            k2 = 0 if in1[0] else (1 if in1[1] else 2)
+            for hit in (_segment_meets(X, f1[(k1 + 1) % 3], f1[(k1 + 2) % 3], f2[0], f2[1], f2[2]),
+                        _segment_meets(X, f2[(k2 + 1) % 3], f2[(k2 + 2) % 3], f1[0], f1[1], f1[2])):
+                if hit == 1:
+                    result = 1
+                elif hit == -1 and result == 0:
+                    result = -1
+        else:  # an edge shared: only a coplanar fold meets beyond it
+            ka = 0 if not in2[0] else (1 if not in2[1] else 2)
+            kc = 0 if not in1[0] else (1 if not in1[1] else 2)
+            if _orient(X, f1[(ka + 1) % 3], f1[(ka + 2) % 3], f1[ka], f2[kc]) == 0:
+                result = -1
+        out[r] = result
     return out
