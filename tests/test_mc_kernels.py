@@ -106,6 +106,25 @@ def test_shared_masks_kernel_equals_numpy(monkeypatch, leaves_a_side):
     assert_identical(reference, compiled)
 
 
+@pytest.mark.parametrize("probes", [True, False])
+def test_block_bookkeeping_kernels_equal_numpy(monkeypatch, probes):
+    rng = np.random.default_rng(int(probes))
+    grid = Grid(origin=(-1.1, 0.3, -0.7), step=0.0171, samples=(130, 97, 64))
+    starts = rng.integers(0, 33, size=(700, 3)) * leaves.LEAF_CELLS
+    limit = np.asarray(grid.padded_shape) - 1
+    group = rng.integers(0, 5, size=3000)
+
+    def run():
+        order = sparse.kernels.by_group(group, 5) if sparse.ENABLED else None
+        return sparse._box_of(starts, 8, grid, probes) + (sparse._children(starts, 4, limit),), order
+
+    (reference, _), (compiled, (order, cut)) = _both(monkeypatch, run)
+    assert_identical(reference, compiled)
+    stable = np.argsort(group, kind="stable")
+    assert_identical(stable, order)
+    assert_identical(np.searchsorted(group[stable], np.arange(6)), cut)
+
+
 def _mesh(node, resolution, bounds=None, method="sparse", dtype=np.float64):
     return lambda: sdf.mesh(node, resolution, bounds, method=method, dtype=dtype)
 
@@ -117,7 +136,14 @@ def _mesh(node, resolution, bounds=None, method="sparse", dtype=np.float64):
 def test_benchmark_meshes_identical(monkeypatch, path, resolution, dtype, method):
     request = json.loads(path.read_text())
     node = sdf.load(request["scene"])
-    assert_identical(*_both(monkeypatch, _mesh(node, resolution, request["bounds"], method, dtype)))
+    stats = []
+
+    def make():
+        stats.append(sparse.SparseStats())
+        return sdf.mesh(node, resolution, request["bounds"], method=method, dtype=dtype, stats=stats[-1])
+
+    assert_identical(*_both(monkeypatch, make))
+    assert stats[0] == stats[1]  # the same boxes, leaves and samples
 
 
 @pytest.mark.parametrize("name, resolution", [("THIN_CHAIN", 64), ("FINE_GYROID", 24), ("FINE_GYROID", 41)])

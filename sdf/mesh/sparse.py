@@ -34,6 +34,7 @@ from sdf.eval.point import evaluate, widest
 from sdf.eval.prune import MARGIN, assess, flatten, primitive_count, prune_masks, restrict
 from sdf.jit import ENABLED
 from sdf.mesh import leaves_kernels as leaf_kernels
+from sdf.mesh import sparse_kernels as kernels
 from sdf.mesh.extract import ZERO_BAND, extract_blocks, join, on_faces
 from sdf.mesh.grid import Grid
 from sdf.mesh.leaves import LEAF_CELLS, sample_leaves
@@ -59,6 +60,10 @@ def _box_of(starts: np.ndarray, size: int, grid: Grid,
     beyond it, so the tree pruned for it also gives the dense mesher's values at every normal
     probe of its vertices; whether a block holds surface needs only its samples. (Sample k of an
     axis lies at origin + step·(k − 1), as ``Grid.axes`` places it.)"""
+    if ENABLED:
+        return kernels.box_of(np.ascontiguousarray(starts, dtype=np.int64), size,
+                              np.asarray(grid.origin, dtype=np.float64), float(grid.step),
+                              np.asarray(grid.samples, dtype=np.int64), grid.normal_eps if probes else 0.0)
     n_real = np.asarray(grid.samples)
     last = np.minimum(starts + size, n_real + 1)
     origin = np.asarray(grid.origin)
@@ -78,6 +83,9 @@ def _may_cross(lo: np.ndarray, hi: np.ndarray, touches_pad: np.ndarray, band: fl
 
 def _children(starts: np.ndarray, size: int, limit: np.ndarray) -> np.ndarray:
     """The eight sub-blocks of ``size`` cells of each block of twice that size."""
+    if ENABLED:
+        return kernels.children(np.ascontiguousarray(starts, dtype=np.int64), size,
+                                np.asarray(limit, dtype=np.int64))
     offsets = np.array([[i, j, k] for i in (0, size) for j in (0, size) for k in (0, size)])
     kids = (starts[:, None, :] + offsets[None, :, :]).reshape(-1, 3)
     return kids[np.all(kids < limit, axis=1)]
@@ -206,8 +214,11 @@ def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
         surface.normals = field_normals(groups[0][0], surface.positions, grid.normal_eps)
     else:  # each group's vertices, ascending (a stable sort by group)
         vertex_group = group_of[leaf_of]
-        order = np.argsort(vertex_group, kind="stable")
-        cut = np.searchsorted(vertex_group[order], np.arange(len(groups) + 1))
+        if ENABLED:
+            order, cut = kernels.by_group(vertex_group, len(groups))
+        else:
+            order = np.argsort(vertex_group, kind="stable")
+            cut = np.searchsorted(vertex_group[order], np.arange(len(groups) + 1))
         surface.normals = np.empty_like(surface.positions)
         for g, (tree, _) in enumerate(groups):
             mine = order[cut[g] : cut[g + 1]]
