@@ -181,6 +181,11 @@ def qef_points(points: np.ndarray, normals: np.ndarray, group: np.ndarray, group
         offset = normals[:, 0] * d[:, 0] + normals[:, 1] * d[:, 1] + normals[:, 2] * d[:, 2]
         atb = np.zeros((groups, 3))
         np.add.at(atb, group, normals * offset[:, None])
+    return qef_solve(mass, ata, atb, low, high)
+
+
+def qef_solve(mass: np.ndarray, ata: np.ndarray, atb: np.ndarray, low, high) -> np.ndarray:
+    """``qef_points`` from its sums: per group the mass point, AᵀA and Aᵀb about it."""
     w, v = np.linalg.eigh(ata)  # ascending eigenvalues of AᵀA: squared singular values
     keep = w > (SINGULAR_CUTOFF ** 2) * w[:, -1:]
     inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
@@ -235,19 +240,21 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     axes = grid.axes()
     step = grid.step
 
-    def edge_key(cell_index, edge):
-        g = cells[cell_index] + cubes.EDGE_LOW[edge]
-        return ((cubes.EDGE_AXIS[edge] * shape[0] + g[:, 0]) * shape[1] + g[:, 1]) * shape[2] + g[:, 2]
+    # A grid edge's key, as extract keys it: axis · N + the linear index of its lower sample.
+    strides = np.array([shape[1] * shape[2], shape[2], 1])
+    edge_offset = cubes.EDGE_AXIS * total + cubes.EDGE_LOW @ strides  # per cell edge 0–11
 
-    def edge_id(cell_index, edge):  # the crossing grid edge's index in edge_keys
-        return np.searchsorted(edge_keys, edge_key(cell_index, edge))
+    # Every crossing grid edge (sorted by key) and, per cell, the index of each of its edges.
+    real = np.flatnonzero(edges.ravel() != cubes.CENTRE)  # marching cubes' corners on edges
+    corner_cell, corner_edge = cell_of[real // 3], edges.ravel()[real]
+    edge_keys, pick, corner_id = np.unique(linear[corner_cell] + edge_offset[corner_edge], return_index=True,
+                                           return_inverse=True)
+    cell_edge = np.full((len(cells), 12), -1, dtype=np.int64)
+    cell_edge[corner_cell, corner_edge] = corner_id.ravel()
 
     # Every crossing grid edge's zero, found on the field itself (Illinois' regula falsi from the
     # linear guess): Hermite data on the surface, where the gradient is the surface's normal.
-    all_keys = edge_key(cell_of.repeat(3), np.where(edges.ravel() == cubes.CENTRE, 0, edges.ravel()))
-    edge_keys, pick = np.unique(all_keys[edges.ravel() != cubes.CENTRE], return_index=True)
-    sel_cell = cell_of.repeat(3)[edges.ravel() != cubes.CENTRE][pick]
-    sel_edge = edges.ravel()[edges.ravel() != cubes.CENTRE][pick]
+    sel_cell, sel_edge = corner_cell[pick], corner_edge[pick]
     g = cells[sel_cell] + cubes.EDGE_LOW[sel_edge]
     edge_pos = np.stack([axes[a][g[:, a]] for a in range(3)], axis=1)
     refined = _zeros_on_edges(node, sel_cell, sel_edge, corners, edge_pos, step)
@@ -265,18 +272,14 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
         centre_pos[centre_at % 3 == k] = base + offs * step
     centre_cells, first_centre = np.unique(tri_cell[centre_at // 3], return_index=True)
     centre_pos = centre_pos[first_centre]
-    mc_faces = np.empty(edges.shape, dtype=np.int64)
-    for k in range(3):
-        e = edges[:, k]
-        centre = e == cubes.CENTRE
-        mc_faces[~centre, k] = edge_id(tri_cell[~centre], e[~centre])
-        mc_faces[centre, k] = len(edge_keys) + np.searchsorted(centre_cells, tri_cell[centre])
-
-    side_a = edge_key(side_cell, sides[:, 1])
-    side_b = edge_key(side_cell, sides[:, 2])
+    mc_faces = np.empty(edges.size, dtype=np.int64)
+    mc_faces[real] = corner_id.ravel()
+    mc_faces[centre_at] = len(edge_keys) + np.searchsorted(centre_cells, tri_cell[centre_at // 3])
+    mc_faces = mc_faces.reshape(edges.shape)
+    a_id, b_id = cell_edge[side_cell, sides[:, 1]], cell_edge[side_cell, sides[:, 2]]
 
     # Flips: a side shared by two fanned patches (its undirected key appears twice).
-    und = np.minimum(side_a, side_b) * (4 * total) + np.maximum(side_a, side_b)
+    und = np.minimum(a_id, b_id) * len(edge_keys) + np.maximum(a_id, b_id)
     s_order = np.argsort(und, kind="stable")
     und_sorted = und[s_order]
     pair_start = np.flatnonzero(np.r_[True, und_sorted[1:] != und_sorted[:-1]])
@@ -289,11 +292,11 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     # Patch vertices: the QEF of each disk patch's crossings and its neighbours' (the patches
     # across its sides), so a corner near a cell face is seen from the cell that holds it.
     p_rows, e_cols = np.nonzero(members)  # sorted by patch
-    crossing_edge = edge_id(patch_cell[p_rows], e_cols)
+    crossing_edge = cell_edge[patch_cell[p_rows], e_cols]
     _, edge_normals = value_gradient(node, edge_pos, grid.normal_eps)  # once per grid edge
     length = np.linalg.norm(edge_normals, axis=1, keepdims=True)
     edge_normals = np.where(length > 0, edge_normals / np.where(length > 0, length, 1.0), 0.0)
-    crossing, normals = edge_pos[crossing_edge], edge_normals[crossing_edge]
+    normals = edge_normals[crossing_edge]
     row_start = np.searchsorted(p_rows, np.arange(patches + 1))
     # not the far side of a thin wall: a neighbour's normal must not face against the patch's own
     mean = np.stack([np.bincount(p_rows, normals[:, a], patches) for a in range(3)], axis=1)
@@ -314,13 +317,16 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     cell_origin = np.stack([axes[a][cells[patch_cell, a]] for a in range(3)], axis=1)
     # A vertex may leave its cell into a face neighbour that has no crossing: a sharp edge or
     # corner that passes through such a cell has no patch of its own to carry it.
-    strides = np.array([shape[1] * shape[2], shape[2], 1])
     low, high = np.full((len(cells), 3), INSIDE), np.full((len(cells), 3), 1 - INSIDE)
     for a in range(3):
         low[(cells[:, a] > 0) & ~_present(linear, linear - strides[a]), a] = INSIDE - 1
         high[(cells[:, a] < shape[a] - 2) & ~_present(linear, linear + strides[a]), a] = 2 - INSIDE
-    inside = qef_points((crossing[rows] - cell_origin[to]) / step, normals[rows], to, patches,
-                        low[patch_cell], high[patch_cell])
+    if ENABLED:  # the same sums, without the (rows, 3) arrays
+        sums = dual_kernels.qef_sums_at(edge_pos, edge_normals, crossing_edge, rows, to, cell_origin, step, patches)
+        inside = qef_solve(*sums, low[patch_cell], high[patch_cell])
+    else:
+        inside = qef_points((edge_pos[crossing_edge[rows]] - cell_origin[to]) / step, normals[rows], to, patches,
+                            low[patch_cell], high[patch_cell])
     moved = np.any((inside < INSIDE) | (inside > 1 - INSIDE), axis=1)  # per patch
     held = cell_origin + np.clip(inside, INSIDE, 1 - INSIDE) * step  # where a moved vertex goes back
     patch_position = cell_origin + inside * step
@@ -330,7 +336,6 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     vertices = np.concatenate([edge_pos, centre_pos, patch_position])
     if bounds is not None:
         snap_to_bounds(vertices, *bounds, step)
-    a_id, b_id = np.searchsorted(edge_keys, side_a), np.searchsorted(edge_keys, side_b)
     p_id = len(edge_keys) + len(centre_cells) + np.arange(patches)
 
     use_fan = disk.copy()  # per patch

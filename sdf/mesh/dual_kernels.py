@@ -202,6 +202,35 @@ def qef_sums(points, normals, group, groups):
 
 
 @kernel
+def qef_sums_at(edge_pos, edge_normals, edge_of, rows, group, origin, step, groups):
+    """``qef_sums`` of the points (edge_pos[e] − origin[group]) / step and normals edge_normals[e],
+    e = edge_of[rows], row by row in the same order, without gathering them first."""
+    count = np.zeros(groups)
+    mass = np.zeros((groups, 3))
+    for i in range(len(rows)):
+        e, g = edge_of[rows[i]], group[i]
+        count[g] += 1.0
+        for a in range(3):
+            mass[g, a] += (edge_pos[e, a] - origin[g, a]) / step
+    for g in range(groups):
+        for a in range(3):
+            mass[g, a] = mass[g, a] / count[g]
+    ata = np.zeros((groups, 3, 3))
+    atb = np.zeros((groups, 3))
+    for i in range(len(rows)):
+        e, g = edge_of[rows[i]], group[i]
+        n0, n1, n2 = edge_normals[e, 0], edge_normals[e, 1], edge_normals[e, 2]
+        offset = (n0 * ((edge_pos[e, 0] - origin[g, 0]) / step - mass[g, 0])
+                  + n1 * ((edge_pos[e, 1] - origin[g, 1]) / step - mass[g, 1])
+                  + n2 * ((edge_pos[e, 2] - origin[g, 2]) / step - mass[g, 2]))
+        for a in range(3):
+            for b in range(3):
+                ata[g, a, b] += edge_normals[e, a] * edge_normals[e, b]
+            atb[g, a] += edge_normals[e, a] * offset
+    return mass, ata, atb
+
+
+@kernel
 def qef_descent(h, c, y, lo, hi, sweeps):
     """Coordinate descent of ½yᵀhy − cᵀy over the box [lo, hi], in place on ``y``."""
     for g in range(len(y)):
