@@ -50,21 +50,36 @@ def star_proven(X, faces, wanted):
     nv = X.shape[0]
     start, face, corner = _corners_of(faces, wanted, nv)
     ok = np.ones(nv, np.bool_)
+    most = 0
+    for v in range(nv):
+        most = max(most, start[v + 1] - start[v])
+    far_u = np.empty(most, np.int64)  # the star's far edges u → w
+    far_w = np.empty(most, np.int64)
     for v in range(nv):
         if not wanted[v]:
             continue
         lo, hi = start[v], start[v + 1]
         nx = ny = nz = 0.0
         for s in range(lo, hi):
-            f = face[s]
+            f, k = face[s], corner[s]
+            far_u[s - lo], far_w[s - lo] = faces[f, (k + 1) % 3], faces[f, (k + 2) % 3]
             a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
             p0, p1, p2 = X[b, 0] - X[a, 0], X[b, 1] - X[a, 1], X[b, 2] - X[a, 2]
             q0, q1, q2 = X[c, 0] - X[a, 0], X[c, 1] - X[a, 1], X[c, 2] - X[a, 2]
             nx += p1 * q2 - p2 * q1
             ny += p2 * q0 - p0 * q2
             nz += p0 * q1 - p1 * q0
+        count = hi - lo
+        good = True
+        for i in range(count):  # the far edges close one cycle: u's distinct, w's distinct, w's = u's
+            seen = False
+            for j in range(count):
+                if j != i and (far_u[j] == far_u[i] or far_w[j] == far_w[i]):
+                    good = False
+                seen |= far_u[j] == far_w[i]
+            good &= seen
         length = math.sqrt(nx * nx + ny * ny + nz * nz)
-        if not length > 0:
+        if not good or not length > 0:
             ok[v] = False
             continue
         nx, ny, nz = nx / length, ny / length, nz / length
@@ -74,10 +89,8 @@ def star_proven(X, faces, wanted):
         e1x, e1y, e1z = e1x / size, e1y / size, e1z / size
         e2x, e2y, e2z = ny * e1z - nz * e1y, nz * e1x - nx * e1z, nx * e1y - ny * e1x
         turn = 0.0
-        good = True
-        for s in range(lo, hi):
-            f, k = face[s], corner[s]
-            u, w = faces[f, (k + 1) % 3], faces[f, (k + 2) % 3]
+        for i in range(count):
+            u, w = far_u[i], far_w[i]
             d0, d1, d2 = X[u, 0] - X[v, 0], X[u, 1] - X[v, 1], X[u, 2] - X[v, 2]
             g0, g1, g2 = X[w, 0] - X[v, 0], X[w, 1] - X[v, 1], X[w, 2] - X[v, 2]
             u0, u1 = d0 * e1x + d1 * e1y + d2 * e1z, d0 * e2x + d1 * e2y + d2 * e2z
@@ -86,23 +99,9 @@ def star_proven(X, faces, wanted):
             scale = math.sqrt(u0 * u0 + u1 * u1) * math.sqrt(w0 * w0 + w1 * w1)
             if not cross > STAR_MARGIN * scale:
                 good = False
+                break
             turn += math.atan2(cross, u0 * w0 + u1 * w1)
-        if not good or not abs(turn - 2 * math.pi) < STAR_TURN_TOLERANCE:
-            ok[v] = False
-            continue
-        for s in range(lo, hi):  # the far edges u → w close one cycle: u's distinct, w's = u's
-            f, k = face[s], corner[s]
-            u, w = faces[f, (k + 1) % 3], faces[f, (k + 2) % 3]
-            seen_w = False
-            for r in range(lo, hi):
-                if r != s and faces[face[r], (corner[r] + 1) % 3] == u:
-                    good = False
-                if r != s and faces[face[r], (corner[r] + 2) % 3] == w:
-                    good = False
-                if faces[face[r], (corner[r] + 1) % 3] == w:
-                    seen_w = True
-            good &= seen_w
-        ok[v] = good
+        ok[v] = good and abs(turn - 2 * math.pi) < STAR_TURN_TOLERANCE
     return ok
 
 
