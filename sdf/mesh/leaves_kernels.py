@@ -90,7 +90,8 @@ def canonical(slots, near, offset, slot, count, m3):
     out = np.empty_like(slots)
     width = 4 * m3
     for s in range(len(slots)):
-        leaf, local = slots[s] // width, slots[s] % width
+        leaf = slots[s] // width
+        local = slots[s] - leaf * width
         out[s] = slots[s]
         if count[local] == 0:
             continue
