@@ -342,9 +342,13 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     flip_ok = dual_count[inverse] == 1  # per side pair
     last = None  # the previous round's faces: what stays unchanged is not tested again
     for _ in range(32):
-        fan_side, faces, flip_of, origin = _assemble(use_fan, flip_ok, tri_patch, mc_faces, side_patch,
-                                                     a_id, b_id, p_id, s1, s2, q1, q2)
-        face_cells = _face_cells(use_fan, flip_ok, tri_patch, side_patch, s1, s2, q1, q2, patch_cell)
+        if ENABLED:
+            fan_side, faces, flip_of, origin, face_cells = dual_kernels.assemble(
+                use_fan, flip_ok, tri_patch, mc_faces, side_patch, a_id, b_id, p_id, s1, s2, q1, q2, patch_cell)
+        else:
+            fan_side, faces, flip_of, origin = _assemble(use_fan, flip_ok, tri_patch, mc_faces, side_patch,
+                                                         a_id, b_id, p_id, s1, s2, q1, q2)
+            face_cells = _face_cells(use_fan, flip_ok, tri_patch, side_patch, s1, s2, q1, q2, patch_cell)
         changed, degenerate, kept_pairs = _changes(last, vertices, faces, origin)
         degenerate[changed] = _degenerate(vertices, faces[changed])
         proven = (counts == 1) & (np.bincount(patch_cell, ~use_fan, len(cells)) == 0)  # one fanned patch
@@ -416,6 +420,8 @@ def _changes(last, vertices, faces, origin):
     flags and the crossing pairs of the unchanged ones (the same triangles as before)."""
     if last is None:
         return np.ones(len(faces), dtype=bool), np.zeros(len(faces), dtype=bool), np.zeros((0, 2), np.int64)
+    if ENABLED:
+        return dual_kernels.changes(*last, vertices, faces, origin)
     old_vertices, old_origin, old_degenerate, old_pairs = last
     size = int(max(origin.max(initial=-1), old_origin.max(initial=-1))) + 1
     old_face = np.full(size, -1, dtype=np.int64)
@@ -474,11 +480,42 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
     corner_face, corner_vertex = corner_face[order] // 3, corner_vertex[order]
     bounds = np.flatnonzero(np.r_[True, corner_vertex[1:] != corner_vertex[:-1], True])
     pairs = [_group_pairs(corner_face, bounds[:-1], bounds[1:], changed, changed, np.zeros(len(bounds) - 1, bool))]
+    reaching = np.zeros(len(faces), dtype=bool)  # faces with a vertex moved out of its cell
+    reaching[moved_vertex[faces].any(axis=1)] = True
+    # in a cell with one fanned patch all its own faces hold the patch's vertex (settled by its
+    # star): there only pairs with a face that reached in from a moved vertex are new
+    if ENABLED:
+        shape = np.asarray(grid.padded_shape, dtype=np.int64)
+        origin = np.array([ax[0] for ax in grid.axes()])
+        hot, start, stop, face, proven_cell = dual_kernels.hot_registry(
+            faces, face_cells, linear, unproven, reaching, vertices, origin, grid.step, shape, changed,
+            not changed.all())
+        pairs.append(_group_pairs(face, start, stop, changed, reaching, proven_cell))
+    else:
+        pairs.append(_hot_pairs(vertices, faces, face_cells, linear, unproven, reaching, grid, changed))
+    pairs = np.concatenate(pairs)
+    if not len(pairs):
+        return pairs.reshape(0, 2)
+    key = np.sort(np.minimum(pairs[:, 0], pairs[:, 1]) * len(faces) + np.maximum(pairs[:, 0], pairs[:, 1]))
+    if ENABLED:
+        pairs = dual_kernels.pairs_to_test(key, len(faces), faces, stars)
+    else:
+        key = key[np.r_[True, key[1:] != key[:-1]]]  # (a sort, not np.unique's hash: faster here)
+        pairs = np.stack([key // len(faces), key % len(faces)], axis=1)
+        f1, f2 = faces[pairs[:, 0]], faces[pairs[:, 1]]
+        shares = (f1[:, :, None] == f2[:, None, :]).any(axis=(1, 2))
+        unproven_star = ~stars[faces].all(axis=1)
+        pairs = pairs[~shares | unproven_star[pairs[:, 0]] | unproven_star[pairs[:, 1]]]
+    return pairs[pairs_intersect(vertices, faces, pairs)]
+
+
+def _hot_pairs(vertices, faces, face_cells, linear, unproven, reaching, grid, changed) -> np.ndarray:
+    """``_crossings``' pairs within hot cells (the numpy reference of ``dual_kernels.hot_registry``)."""
     two = face_cells[:, 1] >= 0
     keys = [linear[face_cells[:, 0]], linear[face_cells[two, 1]]]
     members = [np.arange(len(faces)), np.flatnonzero(two)]
     hot = [linear[unproven]]
-    reach = np.flatnonzero(moved_vertex[faces].any(axis=1))
+    reach = np.flatnonzero(reaching)
     if len(reach):  # such a face is registered in every cell its bounding box meets
         shape = np.asarray(grid.padded_shape, dtype=np.int64)
         origin = np.array([ax[0] for ax in grid.axes()])
@@ -494,32 +531,21 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
             hot.append(cell_key)
     hot = np.unique(np.concatenate(hot))
     key, face = np.concatenate(keys), np.concatenate(members)
+    mark = np.zeros(int(np.prod(grid.padded_shape)), dtype=bool)  # per grid cell (linear index)
     if len(hot) and not changed.all():  # only cells that hold a changed face
-        hot = hot[_present(np.unique(key[changed[face]]), hot)]
+        mark[key[changed[face]]] = True
+        hot = hot[mark[hot]]
+        mark[:] = False
     if len(hot):  # the faces registered in hot cells, by cell
-        keep = np.flatnonzero(_present(hot, key))
+        mark[hot] = True
+        keep = np.flatnonzero(mark[key])
         key, face = key[keep], face[keep]
         order = np.argsort(key, kind="stable")
         key, face = key[order], face[order]
         start, stop = np.searchsorted(key, hot), np.searchsorted(key, hot, side="right")
-        # in a cell with one fanned patch all its own faces hold the patch's vertex (settled by
-        # its star): there only pairs with a face that reached in from a moved vertex are new
-        reaching = np.zeros(len(faces), dtype=bool)
-        reaching[reach] = True
         proven_cell = ~_present(np.sort(linear[unproven]), hot)
-        pairs.append(_group_pairs(face, start, stop, changed, reaching, proven_cell))
-    pairs = np.concatenate(pairs)
-    if not len(pairs):
-        return pairs.reshape(0, 2)
-    pairs = np.sort(pairs, axis=1)
-    key = np.sort(pairs[:, 0] * len(faces) + pairs[:, 1])
-    key = key[np.r_[True, key[1:] != key[:-1]]]  # (a sort, not np.unique's hash: faster here)
-    pairs = np.stack([key // len(faces), key % len(faces)], axis=1)
-    f1, f2 = faces[pairs[:, 0]], faces[pairs[:, 1]]
-    shares = (f1[:, :, None] == f2[:, None, :]).any(axis=(1, 2))
-    unproven_star = ~stars[faces].all(axis=1)
-    pairs = pairs[~shares | unproven_star[pairs[:, 0]] | unproven_star[pairs[:, 1]]]
-    return pairs[pairs_intersect(vertices, faces, pairs)]
+        return _group_pairs(face, start, stop, changed, reaching, proven_cell)
+    return np.zeros((0, 2), dtype=np.int64)
 
 
 def _group_pairs(member, start, stop, changed, required, only_required) -> np.ndarray:

@@ -386,3 +386,201 @@ def meet(X, faces, pairs):
                 result = -1
         out[r] = result
     return out
+
+
+@kernel
+def assemble(use_fan, flip_ok, tri_patch, mc_faces, side_patch, a_id, b_id, p_id, s1, s2, q1, q2, patch_cell):
+    """``dual._assemble`` and ``dual._face_cells`` in one pass, in their order: (fan side, faces,
+    flip, origin, face cells) per face."""
+    flip = np.empty(len(q1), np.bool_)
+    flipped_side = np.zeros(len(side_patch), np.bool_)
+    n_mc = n_fan = n_flip = 0
+    for i in range(len(q1)):
+        flip[i] = flip_ok[i] and use_fan[q1[i]] and use_fan[q2[i]]
+        if flip[i]:
+            flipped_side[s1[i]] = True
+            flipped_side[s2[i]] = True
+            n_flip += 1
+    for t in range(len(tri_patch)):
+        n_mc += not use_fan[tri_patch[t]]
+    for s in range(len(side_patch)):
+        n_fan += use_fan[side_patch[s]] and not flipped_side[s]
+    total = n_mc + n_fan + 2 * n_flip
+    faces = np.empty((total, 3), np.int64)
+    fan_side = np.full(total, -1, np.int64)
+    flip_of = np.full(total, -1, np.int64)
+    origin = np.empty(total, np.int64)
+    face_cells = np.full((total, 2), -1, np.int64)
+    at = 0
+    for t in range(len(tri_patch)):
+        if not use_fan[tri_patch[t]]:
+            faces[at] = mc_faces[t]
+            origin[at] = t
+            face_cells[at, 0] = patch_cell[tri_patch[t]]
+            at += 1
+    for s in range(len(side_patch)):
+        if use_fan[side_patch[s]] and not flipped_side[s]:
+            faces[at, 0], faces[at, 1], faces[at, 2] = a_id[s], b_id[s], p_id[side_patch[s]]
+            fan_side[at] = s
+            origin[at] = len(tri_patch) + s
+            face_cells[at, 0] = patch_cell[side_patch[s]]
+            at += 1
+    second = at + n_flip
+    for i in range(len(q1)):
+        if flip[i]:
+            a, b, p, q = a_id[s1[i]], b_id[s1[i]], p_id[q1[i]], p_id[q2[i]]
+            faces[at, 0], faces[at, 1], faces[at, 2] = a, q, p
+            faces[second, 0], faces[second, 1], faces[second, 2] = q, b, p
+            for r in (at, second):
+                flip_of[r] = i
+                face_cells[r, 0], face_cells[r, 1] = patch_cell[q1[i]], patch_cell[q2[i]]
+            origin[at] = len(tri_patch) + len(side_patch) + i
+            origin[second] = len(tri_patch) + len(side_patch) + len(q1) + i
+            at += 1
+            second += 1
+    return fan_side, faces, flip_of, origin, face_cells
+
+
+@kernel
+def changes(old_vertices, old_origin, old_degenerate, old_pairs, vertices, faces, origin):
+    """``dual._changes`` for a previous round: (changed, degenerate, kept pairs)."""
+    size = 0
+    for f in range(len(origin)):
+        size = max(size, origin[f] + 1)
+    for f in range(len(old_origin)):
+        size = max(size, old_origin[f] + 1)
+    old_face = np.full(size, -1, np.int64)
+    for f in range(len(old_origin)):
+        old_face[old_origin[f]] = f
+    moved = np.zeros(len(vertices), np.bool_)
+    for v in range(len(vertices)):
+        moved[v] = (vertices[v, 0] != old_vertices[v, 0] or vertices[v, 1] != old_vertices[v, 1]
+                    or vertices[v, 2] != old_vertices[v, 2])
+    changed = np.empty(len(faces), np.bool_)
+    degenerate = np.zeros(len(faces), np.bool_)
+    now = np.full(len(old_origin), -1, np.int64)
+    for f in range(len(faces)):
+        before = old_face[origin[f]]
+        changed[f] = before < 0 or moved[faces[f, 0]] or moved[faces[f, 1]] or moved[faces[f, 2]]
+        if not changed[f]:
+            degenerate[f] = old_degenerate[before]
+            now[before] = f
+    kept = 0
+    for r in range(len(old_pairs)):
+        kept += now[old_pairs[r, 0]] >= 0 and now[old_pairs[r, 1]] >= 0
+    pairs = np.empty((kept, 2), np.int64)
+    at = 0
+    for r in range(len(old_pairs)):
+        i, j = now[old_pairs[r, 0]], now[old_pairs[r, 1]]
+        if i >= 0 and j >= 0:
+            pairs[at, 0], pairs[at, 1] = i, j
+            at += 1
+    return changed, degenerate, pairs
+
+
+@kernel
+def pairs_to_test(key, n_faces, faces, stars):
+    """From sorted pair keys (i · n_faces + j, i < j, repeats allowed): each pair once, but for
+    pairs that share a vertex where every vertex of both faces has a proven star."""
+    out = np.empty((len(key), 2), np.int64)
+    at = 0
+    for r in range(len(key)):
+        if r and key[r] == key[r - 1]:
+            continue
+        i, j = key[r] // n_faces, key[r] % n_faces
+        shares = False
+        for a in range(3):
+            for b in range(3):
+                shares |= faces[i, a] == faces[j, b]
+        proven = True
+        for a in range(3):
+            proven &= stars[faces[i, a]] and stars[faces[j, a]]
+        if not shares or not proven:
+            out[at, 0], out[at, 1] = i, j
+            at += 1
+    return out[:at]
+
+
+@kernel
+def _box(X, face, origin, step, shape, lo, hi):
+    """The cells (padded index) that a face's bounding box meets, as ``dual._crossings`` finds
+    them (at most 4 per axis); False where the face meets none inside the grid."""
+    for a in range(3):
+        c0 = (X[face[0], a] - origin[a]) / step
+        c1 = (X[face[1], a] - origin[a]) / step
+        c2 = (X[face[2], a] - origin[a]) / step
+        lo[a] = int(math.floor(min(c0, c1, c2) - 1e-6))
+        hi[a] = min(int(math.floor(max(c0, c1, c2) + 1e-6)), lo[a] + 3, shape[a] - 2)
+        lo[a] = max(lo[a], 0)
+        if lo[a] > hi[a]:
+            return False
+    return True
+
+
+@kernel
+def hot_registry(faces, face_cells, linear, unproven, reaching, X, origin, step, shape, changed, restrict):
+    """``dual._crossings``' hot cells and their faces: the cells of ``unproven`` crossing cells
+    and those that a ``reaching`` face's box meets (if ``restrict``, only those holding a
+    ``changed`` face). Returns (hot cell keys ascending, start, stop, member faces, proven)."""
+    total = shape[0] * shape[1] * shape[2]
+    mark = np.zeros(total, np.uint8)  # 1: unproven crossing cell, 2: a box meets it, 4: a changed face
+    lo = np.empty(3, np.int64)
+    hi = np.empty(3, np.int64)
+    for c in range(len(linear)):
+        if unproven[c]:
+            mark[linear[c]] |= 1
+    for f in range(len(faces)):
+        if reaching[f] and _box(X, faces[f], origin, step, shape, lo, hi):
+            for i in range(lo[0], hi[0] + 1):
+                for j in range(lo[1], hi[1] + 1):
+                    for k in range(lo[2], hi[2] + 1):
+                        mark[(i * shape[1] + j) * shape[2] + k] |= 2 | (4 if changed[f] else 0)
+        if changed[f]:
+            mark[linear[face_cells[f, 0]]] |= 4
+            if face_cells[f, 1] >= 0:
+                mark[linear[face_cells[f, 1]]] |= 4
+    n_hot = 0
+    for key in range(total):
+        if (mark[key] & 3) and (not restrict or mark[key] & 4):
+            n_hot += 1
+    hot = np.empty(n_hot, np.int64)
+    proven = np.empty(n_hot, np.bool_)
+    at = 0
+    for key in range(total):
+        if (mark[key] & 3) and (not restrict or mark[key] & 4):
+            hot[at] = key
+            proven[at] = not (mark[key] & 1)
+            at += 1
+    count = np.zeros(n_hot + 1, np.int64)
+    for sweep in range(2):  # count, then fill
+        if sweep:
+            for h in range(n_hot):
+                count[h + 1] += count[h]
+            fill = count[:-1].copy()
+            member = np.empty(count[n_hot], np.int64)
+        for f in range(len(faces)):
+            for side in range(2):
+                cell = face_cells[f, side]
+                if cell < 0:
+                    continue
+                key = linear[cell]
+                if (mark[key] & 3) and (not restrict or mark[key] & 4):
+                    h = np.searchsorted(hot, key)
+                    if sweep:
+                        member[fill[h]] = f
+                        fill[h] += 1
+                    else:
+                        count[h + 1] += 1
+            if reaching[f] and _box(X, faces[f], origin, step, shape, lo, hi):
+                for i in range(lo[0], hi[0] + 1):
+                    for j in range(lo[1], hi[1] + 1):
+                        for k in range(lo[2], hi[2] + 1):
+                            key = (i * shape[1] + j) * shape[2] + k
+                            if (mark[key] & 3) and (not restrict or mark[key] & 4):
+                                h = np.searchsorted(hot, key)
+                                if sweep:
+                                    member[fill[h]] = f
+                                    fill[h] += 1
+                                else:
+                                    count[h + 1] += 1
+    return hot, count[:-1], count[1:], member, proven
