@@ -140,7 +140,8 @@ def renumber(chosen, faces, nslots):
 @kernel(error_model="numpy")
 def place(used, flat, origins, ax0, ax1, ax2, m0, m1, m2, step, shape):
     """Keys, float64 positions (edge vertices interpolated, centres at their cell's corner),
-    padded sample indices and blocks of the vertices at slots ``used``, and which are centres."""
+    padded sample indices and blocks of the vertices at slots ``used`` (ascending: the block
+    is tracked, not divided out; small blocks decode a sample by table), and which are centres."""
     s0, s1 = m1 * m2, m2
     size = m0 * s0
     strides = np.array([s0, s1, 1], dtype=np.int64)
@@ -150,15 +151,25 @@ def place(used, flat, origins, ax0, ax1, ax2, m0, m1, m2, step, shape):
     g = np.empty((count, 3), dtype=np.int64)
     blk = np.empty(count, dtype=np.int64)
     centres = np.empty(count, dtype=np.int64)
+    table = size <= 4096
+    local = np.empty((size if table else 0, 3), dtype=np.int64)
+    if table:
+        for rest in range(size):
+            local[rest, 0], local[rest, 1], local[rest, 2] = rest // s0, (rest % s0) // s1, rest % s1
     nc = 0
+    b, start = 0, 0
     for v in range(count):
         sample, axis = used[v] >> 2, used[v] & 3
-        b = sample // size
-        rest = sample - b * size
-        i = rest // s0
-        rest -= i * s0
-        j = rest // s1
-        k = rest - j * s1
+        while sample >= start + size:
+            b += 1
+            start += size
+        rest = sample - start
+        if table:
+            i, j, k = local[rest, 0], local[rest, 1], local[rest, 2]
+        else:
+            i = rest // s0
+            j = (rest - i * s0) // s1
+            k = rest - i * s0 - j * s1
         g0, g1, g2 = origins[b, 0] + i, origins[b, 1] + j, origins[b, 2] + k
         g[v, 0], g[v, 1], g[v, 2], blk[v] = g0, g1, g2, b
         positions[v, 0], positions[v, 1], positions[v, 2] = ax0[g0], ax1[g1], ax2[g2]
