@@ -134,8 +134,9 @@ def pairs_intersect(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray) 
     X = vertices
     # Most pairs have one triangle strictly on one side of the other's plane (but for shared
     # vertices, which lie on both planes): those cannot meet beyond what they share.
-    if ENABLED:
-        apart = dual_kernels.apart(X, faces, pairs)
+    if ENABLED:  # on threads: each chunk of pairs writes its own rows
+        apart = np.zeros(len(pairs), dtype=bool)
+        dual_kernels.in_parallel(dual_kernels.apart_in_range, len(pairs), X, faces, pairs, apart)
     else:
         apart = np.zeros(len(pairs), dtype=bool)
         f1, f2 = faces[pairs[:, 0]], faces[pairs[:, 1]]
@@ -149,7 +150,8 @@ def pairs_intersect(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray) 
     out = np.zeros(len(pairs), dtype=bool)
     near = np.flatnonzero(~apart)
     if ENABLED:  # the pairs the floating-point filter decides, then the rest exactly
-        decided = dual_kernels.meet(X, faces, pairs[near])
+        decided = np.empty(len(near), dtype=np.int8)
+        dual_kernels.in_parallel(dual_kernels.meet_in_range, len(near), X, faces, pairs[near], decided)
         out[near] = decided == 1
         near = near[decided < 0]
     out[near] = _meet(X, faces, pairs[near])

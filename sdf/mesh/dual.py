@@ -247,8 +247,7 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     # Every crossing grid edge (sorted by key) and, per cell, the index of each of its edges.
     real = np.flatnonzero(edges.ravel() != cubes.CENTRE)  # marching cubes' corners on edges
     corner_cell, corner_edge = cell_of[real // 3], edges.ravel()[real]
-    edge_keys, pick, corner_id = np.unique(linear[corner_cell] + edge_offset[corner_edge], return_index=True,
-                                           return_inverse=True)
+    edge_keys, pick, corner_id = _unique_first(linear[corner_cell] + edge_offset[corner_edge])
     cell_edge = np.full((len(cells), 12), -1, dtype=np.int64)
     cell_edge[corner_cell, corner_edge] = corner_id.ravel()
 
@@ -450,6 +449,20 @@ def _face_cells(use_fan, flip_ok, tri_patch, side_patch, s1, s2, q1, q2, patch_c
     return np.concatenate([np.stack([single, np.full(len(single), -1)], axis=1), two, two])
 
 
+def _unique_first(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``np.unique(keys, return_index=True, return_inverse=True)`` for keys ≥ 0 with
+    max(keys) · len(keys) < 2⁶³: one plain sort of key · n + position (no stable argsort)."""
+    n = len(keys)
+    if not n or int(keys.max()) >= np.iinfo(np.int64).max // max(n, 1):
+        return np.unique(keys, return_index=True, return_inverse=True)
+    both = np.sort(keys * n + np.arange(n))
+    sorted_keys, position = both // n, both % n
+    new = np.r_[True, sorted_keys[1:] != sorted_keys[:-1]]
+    inverse = np.empty(n, dtype=np.int64)
+    inverse[position] = np.cumsum(new) - 1
+    return sorted_keys[new], position[new], inverse
+
+
 def _present(sorted_keys: np.ndarray, keys: np.ndarray) -> np.ndarray:
     if not len(sorted_keys):
         return np.zeros(len(keys), dtype=bool)
@@ -470,8 +483,10 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
     touched = np.zeros(len(vertices), dtype=bool)
     touched[faces[changed]] = True
     stars = np.ones(len(vertices), dtype=bool)  # only the stars of touched vertices matter
-    if ENABLED:
-        stars = dual_kernels.star_proven(vertices, faces, touched)
+    if ENABLED:  # on threads: each chunk of vertices writes its own flags
+        start, face, corner = dual_kernels._corners_of(faces, touched, len(vertices))
+        dual_kernels.in_parallel(dual_kernels.stars_in_range, len(vertices), vertices, faces, touched, start, face,
+                                 corner, stars)
     else:
         stars[touched] = embedded_stars(vertices, faces[touched[faces].any(axis=1)])[touched]
     corner_face = np.flatnonzero((~stars)[faces.ravel()])  # corners at unproven vertices

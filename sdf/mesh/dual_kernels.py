@@ -11,10 +11,30 @@ rounding difference could only send a pair to the exact test, never change a res
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
 from sdf.jit import kernel
+
+THREADS = max(1, min(os.cpu_count() or 1, 8))
+_POOL = []
+
+
+def in_parallel(fn, n: int, *args, least: int = 50_000) -> None:
+    """``fn(*args, first, last)`` over chunks of range(n) on threads (the kernels release the
+    GIL); each chunk writes its own rows, so the result does not depend on the split."""
+    chunks = min(THREADS, max(1, n // least))
+    cuts = [n * i // chunks for i in range(chunks + 1)]
+    if chunks == 1:
+        fn(*args, 0, n)
+        return
+    if not _POOL:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL.append(ThreadPoolExecutor(THREADS, thread_name_prefix="sdf-dual"))
+    for future in [_POOL[0].submit(fn, *args, lo, hi) for lo, hi in zip(cuts[:-1], cuts[1:])]:
+        future.result()
 
 STAR_MARGIN = 1e-9  # as crossing.STAR_MARGIN
 STAR_TURN_TOLERANCE = 1e-6  # as crossing.STAR_TURN_TOLERANCE
@@ -47,15 +67,21 @@ def _corners_of(faces, wanted, nv):
 @kernel
 def star_proven(X, faces, wanted):
     """Per vertex, ``embedded_stars``' proof for the ``wanted`` ones (True for the others)."""
-    nv = X.shape[0]
-    start, face, corner = _corners_of(faces, wanted, nv)
-    ok = np.ones(nv, np.bool_)
+    start, face, corner = _corners_of(faces, wanted, X.shape[0])
+    ok = np.ones(X.shape[0], np.bool_)
+    stars_in_range(X, faces, wanted, start, face, corner, ok, 0, X.shape[0])
+    return ok
+
+
+@kernel
+def stars_in_range(X, faces, wanted, start, face, corner, ok, first, last):
+    """``star_proven`` for the vertices first … last − 1 (``_corners_of``' CSR given), into ``ok``."""
     most = 0
-    for v in range(nv):
+    for v in range(first, last):
         most = max(most, start[v + 1] - start[v])
     far_u = np.empty(most, np.int64)  # the star's far edges u → w
     far_w = np.empty(most, np.int64)
-    for v in range(nv):
+    for v in range(first, last):
         if not wanted[v]:
             continue
         lo, hi = start[v], start[v + 1]
@@ -102,7 +128,6 @@ def star_proven(X, faces, wanted):
                 break
             turn += math.atan2(cross, u0 * w0 + u1 * w1)
         ok[v] = good and abs(turn - 2 * math.pi) < STAR_TURN_TOLERANCE
-    return ok
 
 
 @kernel
@@ -151,7 +176,14 @@ def apart(X, faces, pairs):
     """Per pair, sharing fewer than two vertices and one triangle strictly on one side of the
     other's plane (but for shared vertices): they cannot meet beyond what they share."""
     out = np.zeros(len(pairs), np.bool_)
-    for r in range(len(pairs)):
+    apart_in_range(X, faces, pairs, out, 0, len(pairs))
+    return out
+
+
+@kernel
+def apart_in_range(X, faces, pairs, out, first, last):
+    """``apart`` for the pairs first … last − 1, into ``out``."""
+    for r in range(first, last):
         f1, f2 = faces[pairs[r, 0]], faces[pairs[r, 1]]
         shared = 0
         for i in range(3):
@@ -171,7 +203,6 @@ def apart(X, faces, pairs):
                 negative &= side < 0
             if positive or negative:
                 out[r] = True
-    return out
 
 
 @kernel
@@ -351,9 +382,16 @@ def meet(X, faces, pairs):
     """``crossing._meet`` per pair where the floating-point filter decides it: 1 (they meet
     beyond what they share), 0, or −1 (left to the exact numpy path)."""
     out = np.empty(len(pairs), np.int8)
+    meet_in_range(X, faces, pairs, out, 0, len(pairs))
+    return out
+
+
+@kernel
+def meet_in_range(X, faces, pairs, out, first, last):
+    """``meet`` for the pairs first … last − 1, into ``out``."""
     in1 = np.zeros(3, np.bool_)
     in2 = np.zeros(3, np.bool_)
-    for r in range(len(pairs)):
+    for r in range(first, last):
         f1, f2 = faces[pairs[r, 0]], faces[pairs[r, 1]]
         for k in range(3):
             in2[k] = f1[k] == f2[0] or f1[k] == f2[1] or f1[k] == f2[2]
@@ -385,7 +423,6 @@ def meet(X, faces, pairs):
             if _orient(X, f1[(ka + 1) % 3], f1[(ka + 2) % 3], f1[ka], f2[kc]) == 0:
                 result = -1
         out[r] = result
-    return out
 
 
 @kernel
