@@ -230,12 +230,18 @@ def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
     return surface, seam, stats
 
 
-PROCESS_MIN_SAMPLES = 96**3  # grids below this run on threads: forking costs more than it saves
-THREAD_MAX_PRIMITIVES = 4  # trees this small run on threads at any size: their blocks are a few
-                           # big numpy calls that release the GIL (256³, 2 cores: S1 0.27 → 0.21 s,
-                           # S4 0.95 → 0.82 s); bigger trees spend their time in many small calls
-                           # that hold it (S2 0.39 s on processes against 0.50 on threads, S5 1.5
-                           # against 2.8)
+PROCESS_MIN_SAMPLES = 200**3  # grids below this run on threads: forking and shipping the blocks
+                              # back cost more than the GIL does, now that extraction and sampling
+                              # are nogil kernels (2 shared cores, medians of 7, threads against
+                              # processes: 128³ S2 0.125/0.176 s, S3 0.137/0.220, S5 0.164/0.237;
+                              # 192³ S2 0.28/0.36, S3 0.31/0.58, S5 0.26/0.47; 256³ mixed: S2
+                              # 0.33/0.24 and S3 0.53/0.45 with a core free, 0.28/0.37 and
+                              # 0.49/0.59 with none; was 96³ before the kernels)
+THREAD_MAX_PRIMITIVES = 4  # trees this small run on threads at any size: their blocks are mostly
+                           # nogil kernels and big numpy calls (256³, 2 shared cores, serial →
+                           # 2 threads: S1 0.112 → 0.078 s, S4 0.665 → 0.421 s; processes 0.185,
+                           # 0.582); bigger trees spend more time in many small evaluation calls
+                           # that hold the GIL, and at 256³ can gain from processes
 
 
 def worker_count() -> int:
