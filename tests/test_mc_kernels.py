@@ -80,6 +80,26 @@ def test_triangulate_kernel_equals_numpy(kind, seed, dtype):
     assert len(np.unique(cubes.CASE_OF[index])) == 15 or kind != "signs"
 
 
+@pytest.mark.parametrize("kind", ["signs", "ties", "normal"])
+@pytest.mark.parametrize("shape", [(300, 5, 5, 5), (3, 6, 5, 4), (7, 3, 4, 6), (2, 2, 2, 2), (2, 9, 8, 7),
+                                   (1, 4, 3, 66)])
+def test_crossing_cells_kernel_equals_each_cells_own_index(shape, kind):
+    """Both kernels (row masks for short rows, corner by corner otherwise) against every cell's
+    own eight corners, in (block, i, j, k) order."""
+    from sdf.mesh import extract_kernels
+
+    values = _volume(sum(shape), shape, kind, np.float64)
+    base, index, step = extract_kernels.crossing_cells(values.reshape(-1), *shape)
+    ranges = [np.arange(shape[0])] + [np.arange(s - 1) for s in shape[1:]]
+    cells = np.stack(np.meshgrid(*ranges, indexing="ij"), -1).reshape(-1, 4)
+    corners = values[(cells[:, None, 0],) + tuple((cells[:, None, 1:] + cubes.CORNERS[None]).transpose(2, 0, 1))]
+    code = cubes.cube_index(corners)
+    crossing = (code != 0) & (code != 255)
+    flat_base = np.ravel_multi_index(tuple(cells[crossing].T), shape)
+    assert_identical(flat_base.astype(np.int64), base)
+    assert_identical(code[crossing].astype(np.uint8), index)
+
+
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 @pytest.mark.parametrize("shape", [(1, 9, 8, 7), (6, 5, 5, 5), (1, 66, 3, 65), (2, 2, 2, 2)])
 def test_extract_blocks_kernel_equals_numpy(monkeypatch, shape, dtype):

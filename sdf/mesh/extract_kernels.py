@@ -41,6 +41,8 @@ def crossing_cells(flat, blocks, m0, m1, m2):
         step[c] = CORNERS[c, 0] * s0 + CORNERS[c, 1] * s1 + CORNERS[c, 2]
     base = np.empty(blocks * (m0 - 1) * (m1 - 1) * (m2 - 1), dtype=np.int64)
     index = np.empty(len(base), dtype=np.uint8)
+    if m2 <= 6:  # rows as bit masks, cell codes by table (the sparse mesher's leaves)
+        return _small_crossing_cells(flat, blocks, m0, m1, m2, base, index, step)
     above = np.empty(size, dtype=np.int64)
     n = 0
     for b in range(blocks):
@@ -57,6 +59,53 @@ def crossing_cells(flat, blocks, m0, m1, m2):
                             | above[s + step[7]] << 7)
                     if code != 0 and code != 255:
                         base[n] = first + s
+                        index[n] = code
+                        n += 1
+    return base[:n], index[:n], step
+
+
+@kernel
+def _small_crossing_cells(flat, blocks, m0, m1, m2, base, index, step):
+    """``crossing_cells`` for rows of at most 6 samples: each row of samples along z as a bit
+    mask, and per pair of rows (y, y + 1) a table entry holding the low four bits of all its
+    cells' codes, cell k in byte k (as ``cubes._row_pair_table``)."""
+    s0, s1 = m1 * m2, m2
+    size = m0 * s0
+    mask = np.uint64(255)
+    pair = np.zeros(1 << (2 * m2), dtype=np.uint64)
+    for near in range(1 << m2):
+        for far in range(1 << m2):
+            code = 0
+            for k in range(m2 - 1):
+                c = ((near >> k) & 1) | ((near >> (k + 1)) & 1) << 1
+                c |= ((far >> (k + 1)) & 1) << 2 | ((far >> k) & 1) << 3
+                code |= c << (8 * k)
+            pair[(near << m2) | far] = np.uint64(code)
+    full = np.uint64(0)
+    for k in range(m2 - 1):
+        full |= mask << np.uint64(8 * k)
+    rows = np.empty(m0 * m1, dtype=np.int64)
+    n = 0
+    for b in range(blocks):
+        first = b * size
+        for r in range(m0 * m1):
+            bits = 0
+            for k in range(m2):
+                if flat[first + r * m2 + k] > 0:
+                    bits |= 1 << k
+            rows[r] = bits
+        for i in range(m0 - 1):
+            for j in range(m1 - 1):
+                low = pair[(rows[i * m1 + j] << m2) | rows[i * m1 + j + 1]]
+                high = pair[(rows[(i + 1) * m1 + j] << m2) | rows[(i + 1) * m1 + j + 1]]
+                cube = low | (high << np.uint64(4))
+                if cube == 0 or cube == full:
+                    continue
+                row = first + i * s0 + j * s1
+                for k in range(m2 - 1):
+                    code = (cube >> np.uint64(8 * k)) & mask
+                    if code != 0 and code != mask:
+                        base[n] = row + k
                         index[n] = code
                         n += 1
     return base[:n], index[:n], step
