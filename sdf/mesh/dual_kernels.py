@@ -305,19 +305,27 @@ def neighbour_rows(patches, q1, q2, row_start, edge, normals, mean, patch_of_row
             total += row_start[source[s] + 1] - row_start[source[s]]
     to = np.empty(total, np.int64)
     rows = np.empty(total, np.int64)
+    most = 0
+    for p in range(patches):
+        size = 0
+        for s in range(start[p], start[p + 1]):
+            size += row_start[source[s] + 1] - row_start[source[s]]
+        most = max(most, size)
+    own = np.empty(most, np.int64)
     at = 0
     for p in range(patches):
-        first = at
+        n_own = 0
         for s in range(start[p], start[p + 1]):
             for r in range(row_start[source[s]], row_start[source[s] + 1]):
-                rows[at] = r
-                at += 1
-        own = rows[first:at].copy()
-        order = np.argsort(edge[own], kind="mergesort")
-        at = first
-        for k in range(len(order)):
-            r = own[order[k]]
-            if k == 0 or edge[r] != edge[own[order[k - 1]]]:
+                k = n_own  # insertion sort by edge, stable: a later row goes after equal edges
+                while k > 0 and edge[own[k - 1]] > edge[r]:
+                    own[k] = own[k - 1]
+                    k -= 1
+                own[k] = r
+                n_own += 1
+        for k in range(n_own):
+            r = own[k]
+            if k == 0 or edge[r] != edge[own[k - 1]]:
                 dot = normals[r, 0] * mean[p, 0] + normals[r, 1] * mean[p, 1] + normals[r, 2] * mean[p, 2]
                 if dot >= opposed or patch_of_row[r] == p:
                     to[at] = p
