@@ -49,6 +49,7 @@ SINGULAR_CUTOFF = 0.1  # QEF singular values below this share of the largest are
 ZERO_STEPS = 4  # regula falsi steps refining each edge crossing on the field
 REGULARISE = 1e-3  # the box-constrained QEF's pull to the mass point, relative to its largest eigenvalue
 DESCENT_SWEEPS = 24  # coordinate-descent sweeps of the box-constrained QEF
+JACOBI_SWEEPS = 6  # cyclic Jacobi sweeps of the QEF's 3×3 eigenproblem (converged well before)
 OPPOSED = -0.5  # a neighbour's crossing whose normal is below this cosine to a patch's is left out
 INSIDE = 1e-3  # patch vertices are kept this far (in cells) inside their cell's faces
 MAX_PATCHES = 4  # a cell holds at most four patches (Lewiner's tables)
@@ -186,11 +187,16 @@ def qef_points(points: np.ndarray, normals: np.ndarray, group: np.ndarray, group
 
 def qef_solve(mass: np.ndarray, ata: np.ndarray, atb: np.ndarray, low, high) -> np.ndarray:
     """``qef_points`` from its sums: per group the mass point, AᵀA and Aᵀb about it."""
-    w, v = np.linalg.eigh(ata)  # ascending eigenvalues of AᵀA: squared singular values
+    low = np.ascontiguousarray(np.broadcast_to(low, mass.shape), dtype=np.float64)
+    high = np.ascontiguousarray(np.broadcast_to(high, mass.shape), dtype=np.float64)
+    if ENABLED:
+        return dual_kernels.qef_solve(mass, ata, atb, low, high, SINGULAR_CUTOFF ** 2, REGULARISE, JACOBI_SWEEPS,
+                                      DESCENT_SWEEPS)
+    w, v = eigen_sym3(ata)  # ascending eigenvalues of AᵀA: squared singular values
     keep = w > (SINGULAR_CUTOFF ** 2) * w[:, -1:]
     inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
-    free = mass + np.einsum("gij,gj->gi", v, np.einsum("gji,gj->gi", v, atb) * inv)
-    low, high = np.broadcast_to(low, free.shape), np.broadcast_to(high, free.shape)
+    z = (v[:, 0, :] * atb[:, :1] + v[:, 1, :] * atb[:, 1:2] + v[:, 2, :] * atb[:, 2:]) * inv  # Vᵀb / w
+    free = mass + (v[:, :, 0] * z[:, :1] + v[:, :, 1] * z[:, 1:2] + v[:, :, 2] * z[:, 2:])
     out = np.clip(free, low, high)
     outside = np.flatnonzero(np.any((free < low) | (free > high), axis=1))
     if len(outside):
@@ -198,15 +204,44 @@ def qef_solve(mass: np.ndarray, ata: np.ndarray, atb: np.ndarray, low, high) -> 
         c, m = atb[outside], mass[outside]
         y = out[outside] - m
         lo, hi = low[outside] - m, high[outside] - m
-        if ENABLED:
-            dual_kernels.qef_descent(h, c, y, lo, hi, DESCENT_SWEEPS)
-        else:
-            for _ in range(DESCENT_SWEEPS):
-                for i in range(3):
-                    rest = h[:, i, 0] * y[:, 0] + h[:, i, 1] * y[:, 1] + h[:, i, 2] * y[:, 2] - h[:, i, i] * y[:, i]
-                    y[:, i] = np.clip((c[:, i] - rest) / h[:, i, i], lo[:, i], hi[:, i])
+        for _ in range(DESCENT_SWEEPS):
+            for i in range(3):
+                rest = h[:, i, 0] * y[:, 0] + h[:, i, 1] * y[:, 1] + h[:, i, 2] * y[:, 2] - h[:, i, i] * y[:, i]
+                y[:, i] = np.clip((c[:, i] - rest) / h[:, i, i], lo[:, i], hi[:, i])
         out[outside] = m + y
     return out
+
+
+def eigen_sym3(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (ascending) and eigenvectors (columns) of symmetric 3×3 matrices (G, 3, 3) by
+    cyclic Jacobi rotations (Numerical Recipes 11.1), a fixed number of sweeps: elementwise
+    arithmetic that the compiled path repeats to the last bit (LAPACK's would not)."""
+    a = np.array(matrices, dtype=np.float64)
+    v = np.zeros_like(a)
+    v[:, 0, 0] = v[:, 1, 1] = v[:, 2, 2] = 1.0
+    for _ in range(JACOBI_SWEEPS):
+        for p, q in ((0, 1), (0, 2), (1, 2)):
+            r = 3 - p - q
+            apq, app, aqq, arp, arq = a[:, p, q].copy(), a[:, p, p].copy(), a[:, q, q].copy(), a[:, r, p].copy(), \
+                a[:, r, q].copy()
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                theta = (aqq - app) / (2 * apq)
+                t = np.where(theta >= 0, 1.0, -1.0) / (np.abs(theta) + np.sqrt(theta * theta + 1))
+            t = np.where(apq != 0, t, 0.0)
+            c = 1 / np.sqrt(t * t + 1)
+            s = t * c
+            a[:, p, p], a[:, q, q] = app - t * apq, aqq + t * apq
+            a[:, p, q] = a[:, q, p] = 0.0
+            a[:, r, p] = a[:, p, r] = c * arp - s * arq
+            a[:, r, q] = a[:, q, r] = s * arp + c * arq
+            vp, vq = v[:, :, p].copy(), v[:, :, q].copy()
+            v[:, :, p], v[:, :, q] = c[:, None] * vp - s[:, None] * vq, s[:, None] * vp + c[:, None] * vq
+    w = np.stack([a[:, 0, 0], a[:, 1, 1], a[:, 2, 2]], axis=1)
+    for i, j in ((0, 1), (1, 2), (0, 1)):  # a stable sort of three
+        swap = w[:, i] > w[:, j]
+        w[swap, i], w[swap, j] = w[swap, j], w[swap, i].copy()
+        v[swap, :, i], v[swap, :, j] = v[swap, :, j], v[swap, :, i].copy()
+    return w, v
 
 
 def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, bounds=None):

@@ -205,7 +205,7 @@ def apart_in_range(X, faces, pairs, out, first, last):
                 out[r] = True
 
 
-@kernel
+@kernel(error_model="numpy")  # a zero divisor gives inf/nan, as in numpy
 def qef_sums(points, normals, group, groups):
     """Per group: the mass point, AᵀA and Aᵀb about it (``dual.qef_points``' sums, in its order)."""
     count = np.zeros(groups)
@@ -231,7 +231,7 @@ def qef_sums(points, normals, group, groups):
     return mass, ata, atb
 
 
-@kernel
+@kernel(error_model="numpy")  # a zero divisor gives inf/nan, as in numpy
 def qef_sums_at(edge_pos, edge_normals, edge_of, rows, group, origin, step, groups):
     """``qef_sums`` of the points (edge_pos[e] − origin[group]) / step and normals edge_normals[e],
     e = edge_of[rows], row by row in the same order, without gathering them first."""
@@ -260,7 +260,7 @@ def qef_sums_at(edge_pos, edge_normals, edge_of, rows, group, origin, step, grou
     return mass, ata, atb
 
 
-@kernel
+@kernel(error_model="numpy")  # a zero divisor gives inf/nan, as in numpy
 def qef_descent(h, c, y, lo, hi, sweeps):
     """Coordinate descent of ½yᵀhy − cᵀy over the box [lo, hi], in place on ``y``."""
     for g in range(len(y)):
@@ -629,3 +629,80 @@ def hot_registry(faces, face_cells, linear, unproven, reaching, X, origin, step,
                                 else:
                                     count[h + 1] += 1
     return hot, count[:-1], count[1:], member, proven
+
+
+@kernel(error_model="numpy")  # a zero divisor gives inf/nan, as in numpy
+def qef_solve(mass, ata, atb, low, high, cutoff2, regularise, jacobi_sweeps, descent_sweeps):
+    """``dual.qef_solve`` per group, its numpy reference's arithmetic in its order: the Jacobi
+    eigenproblem (``dual.eigen_sym3``), the truncated solve from the mass point, the clip and,
+    where it clipped, the box-constrained descent."""
+    out = np.empty_like(mass)
+    a = np.empty((3, 3))
+    v = np.empty((3, 3))
+    w = np.empty(3)
+    inv = np.empty(3)
+    z = np.empty(3)
+    free = np.empty(3)
+    y = np.empty(3)
+    h = np.empty((3, 3))
+    for g in range(len(mass)):
+        for i in range(3):
+            for j in range(3):
+                a[i, j] = ata[g, i, j]
+                v[i, j] = 1.0 if i == j else 0.0
+        for _ in range(jacobi_sweeps):
+            for p, q in ((0, 1), (0, 2), (1, 2)):
+                r = 3 - p - q
+                apq, app, aqq, arp, arq = a[p, q], a[p, p], a[q, q], a[r, p], a[r, q]
+                t = 0.0
+                if apq != 0:
+                    theta = (aqq - app) / (2 * apq)
+                    t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + math.sqrt(theta * theta + 1))
+                c = 1 / math.sqrt(t * t + 1)
+                s = t * c
+                a[p, p], a[q, q] = app - t * apq, aqq + t * apq
+                a[p, q] = a[q, p] = 0.0
+                a[r, p] = a[p, r] = c * arp - s * arq
+                a[r, q] = a[q, r] = s * arp + c * arq
+                for k in range(3):
+                    vp, vq = v[k, p], v[k, q]
+                    v[k, p], v[k, q] = c * vp - s * vq, s * vp + c * vq
+        for i in range(3):
+            w[i] = a[i, i]
+        for i, j in ((0, 1), (1, 2), (0, 1)):  # a stable sort of three
+            if w[i] > w[j]:
+                w[i], w[j] = w[j], w[i]
+                for k in range(3):
+                    v[k, i], v[k, j] = v[k, j], v[k, i]
+        for j in range(3):
+            inv[j] = 1.0 / w[j] if w[j] > cutoff2 * w[2] else 0.0
+            z[j] = (v[0, j] * atb[g, 0] + v[1, j] * atb[g, 1] + v[2, j] * atb[g, 2]) * inv[j]
+        outside = False
+        for i in range(3):
+            free[i] = mass[g, i] + (v[i, 0] * z[0] + v[i, 1] * z[1] + v[i, 2] * z[2])
+            x = free[i]
+            if x < low[g, i]:
+                x = low[g, i]
+            if x > high[g, i]:
+                x = high[g, i]
+            out[g, i] = x
+            outside |= free[i] < low[g, i] or free[i] > high[g, i]
+        if not outside:
+            continue
+        for i in range(3):
+            for j in range(3):
+                h[i, j] = ata[g, i, j] + regularise * w[2] * (1.0 if i == j else 0.0)
+            y[i] = out[g, i] - mass[g, i]
+        for _ in range(descent_sweeps):
+            for i in range(3):
+                rest = h[i, 0] * y[0] + h[i, 1] * y[1] + h[i, 2] * y[2] - h[i, i] * y[i]
+                x = (atb[g, i] - rest) / h[i, i]
+                lo, hi = low[g, i] - mass[g, i], high[g, i] - mass[g, i]
+                if x < lo:
+                    x = lo
+                if x > hi:
+                    x = hi
+                y[i] = x
+        for i in range(3):
+            out[g, i] = mass[g, i] + y[i]
+    return out
