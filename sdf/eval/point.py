@@ -15,9 +15,10 @@ from itertools import product
 import numpy as np
 
 from sdf import nodes as n
-from sdf.eval import blend_kernels
+from sdf.eval import blend_kernels, lattice_kernels
 from sdf.eval.batch import batched_values, capsules, smallest_two, spheres
 from sdf.eval.kernels import kernel_value
+from sdf.eval.sampling import grid_axes
 from sdf.eval.segments import skeleton_minimum
 from sdf.jit import ENABLED as JIT
 from sdf.nodes.graded import is_graded
@@ -237,9 +238,45 @@ def _lattice(node: n.Lattice, p):
         return graded_lattice(node, p, *(parameter(k, p) for k in (node.period, node.thickness,
                                                                    node.offset)))
     w = TAU / node.period
+    axes = grid_axes() if JIT else None
+    if axes is not None and len(p) >= LATTICE_AXES_MIN_POINTS:
+        return _lattice_on_axes(node, p, w, axes)
+    return _uniform_lattice(node, p, w)
+
+
+def _uniform_lattice(node: n.Lattice, p, w: float):
     g = lattice_function(node, w * p[:, 0], w * p[:, 1], w * p[:, 2])
     f = (g - node.offset) / (LATTICE_GRADIENT[type(node)] * w)
     return np.abs(f) - node.thickness * 0.5 if node.thickness > 0 else f
+
+
+LATTICE_AXES_MIN_POINTS = 256  # fewer points: the axes' tables cost more than they save
+LATTICE_KINDS = {n.Gyroid: 0, n.SchwarzP: 1, n.Diamond: 2}
+
+
+def _lattice_on_axes(node: n.Lattice, p: np.ndarray, w: float, axes: list[np.ndarray]) -> np.ndarray:
+    """``_uniform_lattice``'s values, bit for bit, from the sines and cosines of the sampled grid's
+    axis values (sdf.eval.lattice_kernels); points off the grid are computed by numpy."""
+    p = np.ascontiguousarray(p)
+    ints = np.int64 if p.itemsize == 8 else np.int32
+    on_axes = [np.ascontiguousarray(axis, dtype=p.dtype) for axis in axes]
+    cosine_only = isinstance(node, n.SchwarzP)
+    tables = []
+    for axis in on_axes:
+        sin, cos = lattice_trig(w * axis, not cosine_only)
+        tables += [cos if cosine_only else sin, cos]
+    origin = np.array([axis[0] for axis in axes])
+    inverse = np.array([(len(axis) - 1) / (axis[-1] - axis[0]) if len(axis) > 1 else 0.0 for axis in axes])
+    scalar = p.dtype.type
+    out, missed = np.empty(len(p), dtype=p.dtype), np.empty(len(p), dtype=np.int64)
+    missing = lattice_kernels.on_axes(
+        LATTICE_KINDS[type(node)], p, p.view(ints), *(axis.view(ints) for axis in on_axes), origin, inverse,
+        *tables, scalar(node.offset), scalar(LATTICE_GRADIENT[type(node)] * w), scalar(node.thickness * 0.5),
+        node.thickness > 0, out, missed)
+    if missing:
+        rest = missed[:missing]
+        out[rest] = _uniform_lattice(node, p[rest], w)
+    return out
 
 
 # --- graded parameters (SPEC §6.2) ----------------------------------------------------------

@@ -6,6 +6,7 @@ import numpy as np
 
 from sdf import nodes as n
 from sdf.eval.point import evaluate
+from sdf.eval.sampling import sampling
 from sdf.jit import ENABLED
 from sdf.mesh import dense_kernels as kernels
 from sdf.mesh.extract import ZERO_BAND, extract_blocks, mirror_pad, nudge_zeros, weld
@@ -21,7 +22,8 @@ def sample_grid(node: n.Node, grid: Grid, dtype=np.float64, progress=None) -> np
     values = np.full(grid.padded_shape, grid.pad_value, dtype=dtype)
     nx, ny, nz = grid.samples
     if ENABLED:
-        return _sample_compiled(node, grid, dtype, progress, axes, values)
+        with sampling(axes):  # lattices look their samples' coordinates up on the axes
+            return _sample_compiled(node, grid, dtype, progress, axes, values)
     xs, ys = np.meshgrid(axes[0][1:-1], axes[1][1:-1], indexing="ij")
     plane = np.stack([xs.ravel(), ys.ravel()], axis=1)
     per_slab = max(1, SLAB_POINTS // (nx * ny))

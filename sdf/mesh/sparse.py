@@ -32,6 +32,7 @@ from sdf import nodes as n
 from sdf.eval.gradient import normals as field_normals
 from sdf.eval.point import evaluate, widest
 from sdf.eval.prune import MARGIN, assess, flatten, primitive_count, prune_masks, restrict
+from sdf.eval.sampling import sampling
 from sdf.jit import ENABLED
 from sdf.mesh import leaves_kernels as leaf_kernels
 from sdf.mesh import sparse_kernels as kernels
@@ -206,7 +207,8 @@ def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
     if not groups:
         return None, None, stats
     axes = grid.axes()
-    values, leaves, group_of = sample_leaves(groups, grid, axes, dtype, stats, start, size)
+    with sampling(axes):  # lattices look their samples' coordinates up on the axes
+        values, leaves, group_of = sample_leaves(groups, grid, axes, dtype, stats, start, size)
     surface, leaf_of = extract_blocks(values, leaves.starts, grid, axes, leaves.canonical)
     if surface is None:
         return None, None, stats

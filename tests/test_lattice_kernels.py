@@ -1,0 +1,63 @@
+"""Lattices on a mesher's grid (sdf.eval.sampling, sdf.eval.lattice_kernels) against numpy's
+direct evaluation, to the last bit: every lattice type, sheets and networks, both dtypes, signed
+zeros, points off the grid mixed in; and whole meshes with and without the kernels."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import sdf
+from sdf import nodes as n
+from sdf.eval import point
+from sdf.eval.sampling import grid_axes, sampling
+from sdf.jit import ENABLED
+from sdf.mesh import mesh
+
+pytestmark = pytest.mark.skipif(not ENABLED, reason="numba not installed or SDF_JIT=0")
+LATTICES = [n.Gyroid(period=0.73, thickness=0.07), n.SchwarzP(period=0.5, thickness=0.0, offset=0.2),
+            n.Diamond(period=1.1, thickness=0.1, offset=-0.1)]
+AXES = [np.linspace(-1.1, 1.1, 97) + 0.013 * k for k in range(3)]
+AXES[0][48] = -0.0  # an axis through the origin: −0.0 and 0.0 are different angles' signs
+
+
+def _grid_points(rng, dtype) -> np.ndarray:
+    index = rng.integers(0, 97, (40000, 3))
+    p = np.stack([AXES[a][index[:, a]] for a in range(3)], axis=1)
+    p[:7, 0] = 0.0  # +0.0, where the axis has −0.0: off the grid, bit for bit
+    p[7:300] += rng.normal(0, 1e-3, (293, 3))  # a normal's probes, say
+    return p.astype(dtype)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("lattice", LATTICES, ids=lambda node: type(node).__name__)
+def test_lattice_on_the_axes_equals_numpy(lattice, dtype):
+    p = _grid_points(np.random.default_rng(4), dtype)
+    want = sdf.evaluate(lattice, p, dtype=dtype)
+    with sampling(AXES):
+        got = sdf.evaluate(lattice, p, dtype=dtype)
+    assert got.dtype == want.dtype == dtype
+    np.testing.assert_array_equal(got, want)
+
+
+def test_the_hint_is_per_thread_and_scoped():
+    assert grid_axes() is None
+    with sampling(AXES):
+        assert grid_axes() is not None
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(1) as pool:
+            assert pool.submit(grid_axes).result() is None
+    assert grid_axes() is None
+
+
+@pytest.mark.parametrize("method", ["sparse", "dense"])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_lattice_meshes_equal_the_numpy_path(method, dtype, monkeypatch):
+    scene = sdf.load({"type": "intersection", "children": [
+        {"type": "diamond", "period": 0.6, "thickness": 0.08}, {"type": "sphere", "radius": 1.0}]})
+    results = []
+    for compiled in (True, False):
+        monkeypatch.setattr(point, "JIT", compiled)
+        results.append(mesh(scene, 48, method=method, dtype=dtype))
+    for name in ("vertices", "faces", "normals"):
+        np.testing.assert_array_equal(getattr(results[0], name), getattr(results[1], name))
