@@ -90,3 +90,26 @@ def test_degenerate_faces_compiled_equals_numpy(monkeypatch):
         _numpy_path(m)
         reference = dual._degenerate(vertices, faces)
     assert np.array_equal(compiled, reference) and reference[-8:].all()
+
+
+def test_qef_solve_compiled_equals_numpy(monkeypatch):
+    """Random, rank-deficient (flat, edge) and zero quadrics, boxes that clip some of them."""
+    rng = np.random.default_rng(3)
+    n = rng.normal(size=(400, 4, 3))
+    n[100:200, 1:] = n[100:200, :1]  # one normal: a flat patch
+    n[200:300, 2:] = n[200:300, 1:2]  # two: an edge
+    n[300:320] = 0.0  # no gradient at all
+    n /= np.maximum(np.linalg.norm(n, axis=2, keepdims=True), 1e-300)
+    p = rng.uniform(-0.5, 1.5, size=(400, 4, 3))
+    group = np.repeat(np.arange(400), 4)
+    points, normals = p.reshape(-1, 3), n.reshape(-1, 3)
+    low, high = np.full((400, 3), 1e-3), np.full((400, 3), 1 - 1e-3)
+    low[::3] -= 1
+    compiled = dual.qef_points(points, normals, group, 400, low, high)
+    with monkeypatch.context() as m:
+        _numpy_path(m)
+        with np.errstate(all="ignore"):
+            reference = dual.qef_points(points, normals, group, 400, low, high)
+    assert np.array_equal(compiled, reference, equal_nan=True)
+    w, v = dual.eigen_sym3(np.einsum("gki,gkj->gij", n, n))
+    assert np.allclose(np.einsum("gij,gj,gkj->gik", v, w, v), np.einsum("gki,gkj->gij", n, n), atol=1e-12)

@@ -26,6 +26,10 @@ Why this and not plain dual contouring (Ju et al. 2002): its guarantees follow f
 Everything is a function of the crossing cells (their padded index and corner values) in their
 canonical order, so the sparse mesher, which finds the same cells in its blocks, gives the same
 mesh as the dense one.
+
+Each round of the undo loop tests only the faces it changed (the others keep their flags and
+crossing pairs). The numpy code here is the reference; sdf.mesh.dual_kernels compiles its heavy
+passes to the same bits (SDF_JIT=0 runs the reference).
 """
 
 from __future__ import annotations

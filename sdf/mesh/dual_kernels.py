@@ -1,12 +1,11 @@
-"""Compiled parts of the dual extractor's crossing checks (``sdf.jit``), beside their numpy
-references in ``sdf.mesh.crossing`` and ``sdf.mesh.dual``.
+"""Compiled passes of the dual extractor (``sdf.jit``), beside their numpy references in
+``sdf.mesh.dual`` and ``sdf.mesh.crossing``, which define the results (SDF_JIT=0 runs those).
 
-``star_proven`` is ``crossing.embedded_stars`` for some vertices; ``group_pairs`` the pairs of
-faces within groups (a vertex's star, a cell's faces) that the numpy code builds group by group;
-``apart`` the plane-side filter that opens ``crossing.pairs_intersect``. The first and last are
-sound proofs in floating point (with the same formulas and margins as the references), so a
-rounding difference could only send a pair to the exact test, never change a result.
-"""
+Each kernel repeats its reference's arithmetic in its order, so the meshes agree to the last bit
+(tests/test_dual_kernels.py). The crossing checks' filters (star proofs, plane sides, orientation
+signs) are sound proofs in floating point with the references' margins: where one cannot decide,
+the pair goes on to the exact test, so a rounding difference could never change a result.
+``*_in_range`` kernels write only their own rows and run in chunks on threads (``in_parallel``)."""
 
 from __future__ import annotations
 
@@ -172,17 +171,10 @@ def _side(X, t, p):
 
 
 @kernel
-def apart(X, faces, pairs):
-    """Per pair, sharing fewer than two vertices and one triangle strictly on one side of the
-    other's plane (but for shared vertices): they cannot meet beyond what they share."""
-    out = np.zeros(len(pairs), np.bool_)
-    apart_in_range(X, faces, pairs, out, 0, len(pairs))
-    return out
-
-
-@kernel
 def apart_in_range(X, faces, pairs, out, first, last):
-    """``apart`` for the pairs first … last − 1, into ``out``."""
+    """For the pairs first … last − 1: sharing fewer than two vertices and one triangle strictly
+    on one side of the other's plane (but for shared vertices), so they cannot meet beyond what
+    they share (into ``out``)."""
     for r in range(first, last):
         f1, f2 = faces[pairs[r, 0]], faces[pairs[r, 1]]
         shared = 0
@@ -258,22 +250,6 @@ def qef_sums_at(edge_pos, edge_normals, edge_of, rows, group, origin, step, grou
                 ata[g, a, b] += edge_normals[e, a] * edge_normals[e, b]
             atb[g, a] += edge_normals[e, a] * offset
     return mass, ata, atb
-
-
-@kernel(error_model="numpy")  # a zero divisor gives inf/nan, as in numpy
-def qef_descent(h, c, y, lo, hi, sweeps):
-    """Coordinate descent of ½yᵀhy − cᵀy over the box [lo, hi], in place on ``y``."""
-    for g in range(len(y)):
-        for _ in range(sweeps):
-            for i in range(3):
-                rest = h[g, i, 0] * y[g, 0] + h[g, i, 1] * y[g, 1] + h[g, i, 2] * y[g, 2] - h[g, i, i] * y[g, i]
-                x = (c[g, i] - rest) / h[g, i, i]
-                if x < lo[g, i]:
-                    x = lo[g, i]
-                if x > hi[g, i]:
-                    x = hi[g, i]
-                y[g, i] = x
-    return y
 
 
 @kernel
@@ -386,17 +362,9 @@ def _segment_meets(X, p, q, a, b, c):
 
 
 @kernel
-def meet(X, faces, pairs):
-    """``crossing._meet`` per pair where the floating-point filter decides it: 1 (they meet
-    beyond what they share), 0, or −1 (left to the exact numpy path)."""
-    out = np.empty(len(pairs), np.int8)
-    meet_in_range(X, faces, pairs, out, 0, len(pairs))
-    return out
-
-
-@kernel
 def meet_in_range(X, faces, pairs, out, first, last):
-    """``meet`` for the pairs first … last − 1, into ``out``."""
+    """``crossing._meet`` for the pairs first … last − 1 where the floating-point filter decides
+    it, into ``out``: 1 (they meet beyond what they share), 0, or −1 (left to the exact path)."""
     in1 = np.zeros(3, np.bool_)
     in2 = np.zeros(3, np.bool_)
     for r in range(first, last):
