@@ -15,7 +15,7 @@ from itertools import product
 import numpy as np
 
 from sdf import nodes as n
-from sdf.eval import blend_kernels, lattice_kernels
+from sdf.eval import blend_kernels, lattice_kernels, primitive_kernels
 from sdf.eval.batch import batched_values, capsules, smallest_two, spheres
 from sdf.eval.kernels import kernel_value
 from sdf.eval.sampling import grid_axes
@@ -132,6 +132,12 @@ def _ellipsoid(node: n.Ellipsoid, p):
 
 @field.register
 def _box(node: n.Box, p):
+    if JIT:
+        out, zero = np.empty(len(p), dtype=p.dtype), p.dtype.type(0.0)
+        half = _vec(node.size, p) * 0.5 - node.rounding
+        primitive_kernels.box(np.ascontiguousarray(p), _vec(node.center, p), half, p.dtype.type(node.rounding),
+                              zero, out)
+        return out
     q = np.abs(p - _vec(node.center, p)) - (_vec(node.size, p) * 0.5 - node.rounding)
     qx, qy, qz = q[:, 0], q[:, 1], q[:, 2]
     ox, oy, oz = np.maximum(qx, 0.0), np.maximum(qy, 0.0), np.maximum(qz, 0.0)
@@ -141,6 +147,11 @@ def _box(node: n.Box, p):
 
 @field.register
 def _cylinder(node: n.Cylinder, p):
+    if JIT:
+        out, scalar = np.empty(len(p), dtype=p.dtype), p.dtype.type
+        primitive_kernels.cylinder(np.ascontiguousarray(p), _vec(node.center, p), scalar(node.radius),
+                                   scalar(node.height * 0.5), scalar(0.0), out)
+        return out
     q = p - _vec(node.center, p)
     dx = _hypot(q[:, 0], q[:, 1]) - node.radius
     dz = np.abs(q[:, 2]) - node.height * 0.5
@@ -425,6 +436,10 @@ def _offset(node: n.Offset, p):
 
 def transform_points(node: n.Transform, p):
     """The points in the child's frame: q = S⁻¹ Rᵀ (p − t)."""
+    if JIT and node.rotation != IDENTITY:
+        q = np.empty((len(p), 3), dtype=p.dtype)
+        primitive_kernels.rigid(np.ascontiguousarray(p), _vec(node.translate, p), _vec(node.rotation, p), q)
+        return q / _vec(node.scale, p) if node.scale != (1.0, 1.0, 1.0) else q
     q = p - _vec(node.translate, p)
     if node.rotation != IDENTITY:
         (a, b, c), (d, e, f), (g, h, i) = node.rotation  # q ← Rᵀ q, written out (no BLAS)

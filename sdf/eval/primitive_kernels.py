@@ -1,0 +1,57 @@
+"""Compiled boxes, cylinders and rigid transforms (sdf.jit), numpy's operations point by point.
+
+Each kernel performs ``sdf.eval.point``'s numpy formula for one point, in the same order and the
+points' dtype; ``_max`` and ``_min`` are numpy's ``maximum`` and ``minimum`` exactly (a NaN
+wins; of two equal values, signed zeros included, the second), so the values agree to the last
+bit (tests/test_primitive_kernels.py). The parameters come as arrays in the points' dtype, made
+by the same numpy operations the reference performs on them.
+"""
+
+from __future__ import annotations
+
+import math
+
+from sdf.jit import kernel
+
+
+@kernel
+def _max(a, b):
+    return a if (a > b or a != a) else b
+
+
+@kernel
+def _min(a, b):
+    return a if (a < b or a != a) else b
+
+
+@kernel
+def box(p, centre, half, rounding, zero, out):
+    """out[i] = the rounded box's field: q = |p − c| − half, |max(q, 0)| + min(max q, 0) − r."""
+    for i in range(p.shape[0]):
+        qx = abs(p[i, 0] - centre[0]) - half[0]
+        qy = abs(p[i, 1] - centre[1]) - half[1]
+        qz = abs(p[i, 2] - centre[2]) - half[2]
+        ox, oy, oz = _max(qx, zero), _max(qy, zero), _max(qz, zero)
+        inside = _min(_max(_max(qx, qy), qz), zero)
+        out[i] = math.sqrt(ox * ox + oy * oy + oz * oz) + inside - rounding
+
+
+@kernel
+def cylinder(p, centre, radius, half_height, zero, out):
+    """out[i] = the capped cylinder's field (axis z), as ``_cylinder`` computes it."""
+    for i in range(p.shape[0]):
+        qx, qy, qz = p[i, 0] - centre[0], p[i, 1] - centre[1], p[i, 2] - centre[2]
+        dx = math.sqrt(qx * qx + qy * qy) - radius
+        dz = abs(qz) - half_height
+        ex, ez = _max(dx, zero), _max(dz, zero)
+        out[i] = _min(_max(dx, dz), zero) + math.sqrt(ex * ex + ez * ez)
+
+
+@kernel
+def rigid(p, translate, r, out):
+    """out[i] = Rᵀ (p − t), written out as ``transform_points`` writes it."""
+    for i in range(p.shape[0]):
+        x, y, z = p[i, 0] - translate[0], p[i, 1] - translate[1], p[i, 2] - translate[2]
+        out[i, 0] = r[0, 0] * x + r[1, 0] * y + r[2, 0] * z
+        out[i, 1] = r[0, 1] * x + r[1, 1] * y + r[2, 1] * z
+        out[i, 2] = r[0, 2] * x + r[1, 2] * y + r[2, 2] * z
