@@ -132,3 +132,12 @@ def smallest_two_indexed(children: tuple[n.Node, ...], p: np.ndarray):
     batch_kernels.argmin2(q, np.ascontiguousarray(p), np.array([0, 1], dtype=p.dtype), kind is n.Capsule,
                           first, second, low, second_value)
     return first, second, low, second_value
+
+
+def union_gradient(children: tuple[n.Node, ...], p: np.ndarray, first, second, low, second_value, k: float,
+                   out: np.ndarray) -> None:
+    """The gradient (float64) of a union of all spheres or all capsules into ``out``, from
+    ``smallest_two_indexed``'s answer: the compiled form of the boolean gradient rule."""
+    q = _parameters(children)
+    batch_kernels.union_gradient(q, np.ascontiguousarray(p, dtype=np.float64), first, second, low,
+                                 second_value, float(k), type(children[0]) is n.Capsule, out)

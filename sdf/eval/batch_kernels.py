@@ -92,3 +92,44 @@ def argmin2(q, p, unit, capsule, first, second, low, second_value):
             elif v < se:
                 se, b = v, c
         first[i], second[i], low[i], second_value[i] = a, b, lo, se
+
+
+@kernel
+def _unit_gradient(q, c, x, y, z, capsule, out, i, weight, add):
+    """``_batched_gradient`` of child c at one point (float64): its unit vector from the centre
+    or the closest point of the segment (0 on it), times ``weight``, written (or added) to out[i]."""
+    dx, dy, dz = x - q[c, 0], y - q[c, 1], z - q[c, 2]
+    if capsule:
+        h = (dx * q[c, 3] + dy * q[c, 4] + dz * q[c, 5]) * q[c, 6]
+        h = h if (h > 0.0 or h != h) else 0.0  # np.clip(·, 0, 1): numpy's maximum, then minimum
+        h = h if (h < 1.0 or h != h) else 1.0
+        dx, dy, dz = dx - h * q[c, 3], dy - h * q[c, 4], dz - h * q[c, 5]
+    length = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if length > 0:
+        ux, uy, uz = dx / length, dy / length, dz / length
+    else:
+        ux, uy, uz = 0.0, 0.0, 0.0
+    if add:
+        out[i, 0] += weight * ux
+        out[i, 1] += weight * uy
+        out[i, 2] += weight * uz
+    else:
+        out[i, 0], out[i, 1], out[i, 2] = ux, uy, uz
+
+
+@kernel
+def union_gradient(q, p, first, second, low, second_value, k, capsule, out):
+    """The gradient of a union of spheres or of capsules (float64), as
+    ``_boolean_value_gradient`` forms it: the smallest child's, blended with the second's by the
+    smooth minimum's h where h > 0 (k > 0)."""
+    for i in range(p.shape[0]):
+        x, y, z = p[i, 0], p[i, 1], p[i, 2]
+        _unit_gradient(q, first[i], x, y, z, capsule, out, i, 1.0, False)
+        if k > 0:
+            h = k - (second_value[i] - low[i])
+            h = (h if (h > 0.0 or h != h) else 0.0) / k
+            if h > 0:
+                half = 0.5 * h
+                keep = 1.0 - half
+                out[i, 0], out[i, 1], out[i, 2] = keep * out[i, 0], keep * out[i, 1], keep * out[i, 2]
+                _unit_gradient(q, second[i], x, y, z, capsule, out, i, half, True)

@@ -19,7 +19,7 @@ from functools import singledispatch
 import numpy as np
 
 from sdf import nodes as n
-from sdf.eval.batch import BATCH_EVALUATORS, _parameters, smallest_two_indexed
+from sdf.eval.batch import BATCH_EVALUATORS, _parameters, smallest_two_indexed, union_gradient
 from sdf.eval.point import (
     IDENTITY,
     TAU,
@@ -325,6 +325,10 @@ def _boolean_value_gradient(node: n.Union | n.Intersection | n.Difference, p, ep
         columns = np.arange(len(p))
         m, m2 = rows[first, columns], rows[second, columns]
         f = reduce_min(rows, k)  # as sdf.evaluate's _boolean
+    if fused is not None:  # the whole gradient in one compiled pass
+        g = np.empty((len(p), 3))
+        union_gradient(node.children, p, first, second, m, m2, k, g)
+        return f, g
     g = _children_gradient(node.children, first, p, eps) * sign[first][:, None]
     if k > 0 and len(node.children) > 1:
         h = np.maximum(k - (m2 - m), 0.0) / k
