@@ -635,6 +635,8 @@ def crossing_cells(values: np.ndarray, origins: np.ndarray | None = None) -> tup
     and their corner values (C, 8) in Lewiner's order, in no particular order."""
     if values.ndim == 3:
         values, origins = values[None], np.zeros((1, 3), dtype=np.int64)
+    if ENABLED:
+        return dual_kernels.crossing_cells(values, np.asarray(origins, dtype=np.int64), cubes.CORNERS)
     index = cubes.cube_indices(values)
     blk, i, j, k = np.nonzero((index != 0) & (index != 255))
     local = np.stack([i, j, k], axis=1)

@@ -11,33 +11,43 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 
 import numpy as np
 
 from sdf.jit import kernel
 
+STAR_MARGIN = 1e-9  # as crossing.STAR_MARGIN
+STAR_TURN_TOLERANCE = 1e-6  # as crossing.STAR_TURN_TOLERANCE
+O3_BOUND = (7.0 + 56.0 * (np.finfo(np.float64).eps / 2)) * (np.finfo(np.float64).eps / 2)
 THREADS = max(1, min(os.cpu_count() or 1, 8))
-_POOL = []
 
 
 def in_parallel(fn, n: int, *args, least: int = 50_000) -> None:
     """``fn(*args, first, last)`` over chunks of range(n) on threads (the kernels release the
-    GIL); each chunk writes its own rows, so the result does not depend on the split."""
+    GIL); each chunk writes its own rows, so the result does not depend on the split. The threads
+    end with the call (a live thread would keep the sparse mesher from forking its workers)."""
     chunks = min(THREADS, max(1, n // least))
     cuts = [n * i // chunks for i in range(chunks + 1)]
     if chunks == 1:
         fn(*args, 0, n)
         return
-    if not _POOL:
-        from concurrent.futures import ThreadPoolExecutor
+    errors = []
 
-        _POOL.append(ThreadPoolExecutor(THREADS, thread_name_prefix="sdf-dual"))
-    for future in [_POOL[0].submit(fn, *args, lo, hi) for lo, hi in zip(cuts[:-1], cuts[1:])]:
-        future.result()
+    def run(lo, hi):
+        try:
+            fn(*args, lo, hi)
+        except BaseException as error:  # re-raised in the caller
+            errors.append(error)
 
-STAR_MARGIN = 1e-9  # as crossing.STAR_MARGIN
-STAR_TURN_TOLERANCE = 1e-6  # as crossing.STAR_TURN_TOLERANCE
-O3_BOUND = (7.0 + 56.0 * (np.finfo(np.float64).eps / 2)) * (np.finfo(np.float64).eps / 2)
+    threads = [threading.Thread(target=run, args=(lo, hi)) for lo, hi in zip(cuts[1:-1], cuts[2:])]
+    for thread in threads:
+        thread.start()
+    run(cuts[0], cuts[1])
+    for thread in threads:
+        thread.join()
+    if errors:
+        raise errors[0]
 
 
 @kernel
@@ -674,3 +684,38 @@ def qef_solve(mass, ata, atb, low, high, cutoff2, regularise, jacobi_sweeps, des
         for i in range(3):
             out[g, i] = mass[g, i] + y[i]
     return out
+
+
+@kernel
+def _crossing(values, b, i, j, k, offsets):
+    above = 0
+    for c in range(8):
+        above += values[b, i + offsets[c, 0], j + offsets[c, 1], k + offsets[c, 2]] > 0
+    return 0 < above < 8
+
+
+@kernel
+def crossing_cells(values, origins, offsets):
+    """``dual.crossing_cells`` of blocks (B, m0, m1, m2): the cells with corners of both signs
+    (> 0 and not), in (block, i, j, k) order, their corner-0 index and their 8 corner values
+    (``offsets``: the corners in Lewiner's order)."""
+    blocks, m0, m1, m2 = values.shape
+    n = 0
+    for b in range(blocks):
+        for i in range(m0 - 1):
+            for j in range(m1 - 1):
+                for k in range(m2 - 1):
+                    n += _crossing(values, b, i, j, k, offsets)
+    cells = np.empty((n, 3), np.int64)
+    corners = np.empty((n, 8), values.dtype)
+    n = 0
+    for b in range(blocks):
+        for i in range(m0 - 1):
+            for j in range(m1 - 1):
+                for k in range(m2 - 1):
+                    if _crossing(values, b, i, j, k, offsets):
+                        cells[n, 0], cells[n, 1], cells[n, 2] = origins[b, 0] + i, origins[b, 1] + j, origins[b, 2] + k
+                        for c in range(8):
+                            corners[n, c] = values[b, i + offsets[c, 0], j + offsets[c, 1], k + offsets[c, 2]]
+                        n += 1
+    return cells, corners
