@@ -9,6 +9,7 @@ import pytest
 import sdf
 from sdf.eval import point, primitive_kernels
 from sdf.jit import ENABLED
+from sdf.mesh import caps
 
 pytestmark = pytest.mark.skipif(not ENABLED, reason="numba not installed or SDF_JIT=0")
 SCENES = [
@@ -51,3 +52,18 @@ def test_max_and_min_are_numpys_on_zeros_and_nan():
             for mine, numpys in ((primitive_kernels._max, np.maximum), (primitive_kernels._min, np.minimum)):
                 got, want = mine(a, b), numpys(np.float64(a), np.float64(b))
                 assert (np.isnan(got) and np.isnan(want)) or (got == want and np.signbit(got) == np.signbit(want))
+
+
+def test_snapping_to_the_bounds_equals_numpy(monkeypatch):
+    rng = np.random.default_rng(2)
+    lo, hi, step = np.array([-1.0, -0.7, 0.0]), np.array([1.0, 0.7, 0.5]), 0.01
+    v = rng.uniform(-1.02, 1.02, (20000, 3))
+    v[:3000] = np.where(rng.random((3000, 3)) < 0.5, lo, hi) + rng.normal(0, 0.004, (3000, 3))
+    v[3000:3100, 2] = -0.0
+    results = []
+    for compiled in (True, False):
+        monkeypatch.setattr(caps, "JIT", compiled)
+        results.append(caps.snap_to_bounds(v.copy(), lo, hi, step))
+    np.testing.assert_array_equal(results[0], results[1])
+    np.testing.assert_array_equal(np.signbit(results[0]), np.signbit(results[1]))
+    assert np.all(results[0] >= lo) and np.all(results[0] <= hi)

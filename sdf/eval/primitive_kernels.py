@@ -55,3 +55,17 @@ def rigid(p, translate, r, out):
         out[i, 0] = r[0, 0] * x + r[1, 0] * y + r[2, 0] * z
         out[i, 1] = r[0, 1] * x + r[1, 1] * y + r[2, 1] * z
         out[i, 2] = r[0, 2] * x + r[1, 2] * y + r[2, 2] * z
+
+
+@kernel
+def snap(vertices, lo, hi, tol):
+    """``sdf.mesh.caps.snap_to_bounds`` in one pass (in place): coordinates within ``tol`` of a
+    bounds plane put on it, then clipped as np.clip does (numpy's maximum, then minimum)."""
+    for i in range(vertices.shape[0]):
+        for a in range(3):
+            x = vertices[i, a]
+            if abs(x - lo[a]) <= tol:
+                x = lo[a]
+            if abs(x - hi[a]) <= tol:
+                x = hi[a]
+            vertices[i, a] = _min(_max(x, lo[a]), hi[a])

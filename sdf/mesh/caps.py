@@ -19,7 +19,9 @@ import dataclasses
 import numpy as np
 
 from sdf import nodes as n
+from sdf.eval import primitive_kernels
 from sdf.eval.bounds import bounds as node_bounds
+from sdf.jit import ENABLED as JIT
 from sdf.mesh.extract import ZERO_BAND
 from sdf.mesh.indexed import Mesh
 
@@ -39,6 +41,10 @@ def capped(node: n.Node, lo: np.ndarray, hi: np.ndarray) -> n.Node:
 def snap_to_bounds(vertices: np.ndarray, lo: np.ndarray, hi: np.ndarray, step: float) -> np.ndarray:
     """Vertices (in place) with coordinates near a bounds plane put on it, all clamped inside."""
     tol = SNAP_CELLS * step
+    if JIT and vertices.flags.c_contiguous and vertices.dtype == np.float64:
+        primitive_kernels.snap(vertices, np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64),
+                               float(tol))
+        return vertices
     for a in range(3):
         x = vertices[:, a]
         x[np.abs(x - lo[a]) <= tol] = lo[a]
