@@ -87,3 +87,21 @@ def test_ties_pick_the_first_child_as_argmin_does(monkeypatch):
     np.testing.assert_array_equal(second, np.argmin(masked, axis=0))
     np.testing.assert_array_equal(low, rows.min(axis=0))
     np.testing.assert_array_equal(second_value, masked.min(axis=0))
+
+
+@pytest.mark.parametrize("name", ["S3_blobs", "S5_capsules"])
+def test_fused_union_assess_equals_the_reference(name, monkeypatch):
+    from sdf.eval.prune import assess
+
+    scene = json.loads((SCENES / f"{name}.json").read_text())["scene"]
+    rng = np.random.default_rng(8)
+    center = rng.uniform(-1.2, 1.2, (3000, 3))
+    half = np.repeat(rng.uniform(0.005, 0.2, (3000, 1)), 3, axis=1)
+    for smooth in (0.0, scene["smooth"]):
+        node = sdf.load({**scene, "smooth": smooth})
+        results = []
+        for compiled in (True, False):
+            monkeypatch.setattr(batch, "ENABLED", compiled)
+            results.append(assess(node, center, half))
+        for got, want in zip(*results):
+            np.testing.assert_array_equal(got, want)

@@ -141,3 +141,18 @@ def union_gradient(children: tuple[n.Node, ...], p: np.ndarray, first, second, l
     q = _parameters(children)
     batch_kernels.union_gradient(q, np.ascontiguousarray(p, dtype=np.float64), first, second, low,
                                  second_value, float(k), type(children[0]) is n.Capsule, out)
+
+
+def union_assess(children: tuple[n.Node, ...], center: np.ndarray, half: np.ndarray, k: float, margin: float):
+    """``prune.assess`` of a union of all spheres or all capsules, compiled: (low, high, mask)
+    over the boxes; None where the children are not all of one batchable type."""
+    kind = _homogeneous(children)
+    if kind is None:
+        return None
+    center = np.ascontiguousarray(center, dtype=np.float64)
+    reach = np.sqrt(np.einsum("ij,ij->i", half, half))
+    low, high = np.empty(len(center)), np.empty(len(center))
+    mask = np.empty((len(children), len(center)), dtype=bool)
+    batch_kernels.union_assess(_parameters(children), center, reach, kind is n.Capsule, float(k), float(margin),
+                               low, high, mask)
+    return low, high, mask

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from sdf.jit import kernel
 
 
@@ -133,3 +135,34 @@ def union_gradient(q, p, first, second, low, second_value, k, capsule, out):
                 keep = 1.0 - half
                 out[i, 0], out[i, 1], out[i, 2] = keep * out[i, 0], keep * out[i, 1], keep * out[i, 2]
                 _unit_gradient(q, second[i], x, y, z, capsule, out, i, half, True)
+
+
+@kernel
+def union_assess(q, centre, reach, capsule, k, margin, low, high, mask):
+    """``sdf.eval.prune.assess`` of a union of spheres or of capsules over boxes (float64):
+    each child's range is its value at the box centre ± the box's half diagonal; low and high
+    bound the (smooth) minimum as ``min_interval`` does, and mask[c, b] marks the children
+    whose range starts within k (+ margin) of the smallest upper bound."""
+    count = q.shape[0]
+    lo = np.empty(count)
+    for b in range(centre.shape[0]):
+        x, y, z, r = centre[b, 0], centre[b, 1], centre[b, 2], reach[b]
+        lowest, highest = np.inf, np.inf
+        for c in range(count):
+            v = _value(q, c, x, y, z, 0.0, 1.0, capsule)
+            lo[c] = v - r
+            hi = v + r
+            lowest = lo[c] if lo[c] < lowest else lowest
+            highest = hi if hi < highest else highest
+        if k > 0:
+            total = 0.0
+            for c in range(count):
+                bound = (k - (lo[c] - highest)) / k
+                bound = bound if bound > 0.0 else 0.0
+                bound = bound if bound < 1.0 else 1.0
+                total += bound * bound
+            sink = 0.25 * k * (total - 1.0 if total > 1.0 else 0.0)
+            lowest = lowest - (sink if sink < 0.25 * k else 0.25 * k)
+        for c in range(count):
+            mask[c, b] = lo[c] <= highest + k + margin
+        low[b], high[b] = lowest, highest

@@ -13,6 +13,7 @@ import dataclasses
 import numpy as np
 
 from sdf import nodes as n
+from sdf.eval.batch import union_assess
 from sdf.eval.interval import boolean_ranges, interval, min_interval, potential_interval
 
 MARGIN = 1e-6  # absolute slack on comparisons: above float32 rounding of fields of size ~10,
@@ -28,6 +29,10 @@ def assess(node: n.Node, center: np.ndarray, half: np.ndarray):
         total_hi = np.sum([hi for _, hi in ranges], axis=0)
         mask = np.array([(lo != 0) | (hi != 0) for lo, hi in ranges])
         return (node.iso - total_hi) * node.scale, (node.iso - total_lo) * node.scale, mask
+    if isinstance(node, n.Union):
+        fused = union_assess(node.children, center, half, node.smooth, MARGIN)  # spheres or capsules
+        if fused is not None:
+            return fused
     if isinstance(node, (n.Union, n.Intersection, n.Difference)):
         lo, hi = boolean_ranges(node, center, half)
         low, high = min_interval(lo, hi, node.smooth)
