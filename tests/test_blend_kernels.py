@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import sdf
-from sdf.eval import blend_kernels, point
+from sdf.eval import blend_kernels, point, prune
 from sdf.jit import ENABLED
 
 pytestmark = pytest.mark.skipif(not ENABLED, reason="numba not installed or SDF_JIT=0")
@@ -50,3 +50,18 @@ def test_blinn_and_long_polylines_stay_on_numpy():
     long["children"][0] = {"type": "skeleton", "shape": "polyline", "radius": 0.1,
                            "points": rng.uniform(-0.8, 0.8, (20, 3)).tolist()}
     assert not blend_kernels.fusible(sdf.load(long))
+
+
+@pytest.mark.parametrize("kernels", [("wyvill",), ("wyvill", "metaball", "soft_object")])
+def test_fused_blend_bounds_equal_the_numpy_assess(kernels, monkeypatch):
+    rng = np.random.default_rng(21)
+    node = sdf.load(_blend(rng, 30, kernels))
+    center = rng.uniform(-1.2, 1.2, (4000, 3))
+    half = np.repeat(rng.uniform(0.005, 0.3, (4000, 1)), 3, axis=1)
+    results = []
+    for compiled in (True, False):
+        monkeypatch.setattr(prune, "JIT", compiled)
+        results.append(prune.assess(node, center, half))
+    for got, want in zip(*results):
+        np.testing.assert_array_equal(got, want)
+    assert 0 < results[0][2].mean() < 1  # some children pruned, some kept

@@ -39,6 +39,7 @@ class PackedBlend:
     code: np.ndarray  # (C,) KERNEL_CODES
     weight: np.ndarray  # (C,) weight × level, in dtype
     constants: np.ndarray  # CONSTANTS in dtype
+    support: np.ndarray  # (C, 2) falloff × the largest and the smallest radius (float64)
 
 
 def fusible(node: n.Blend) -> bool:
@@ -53,7 +54,8 @@ def _child(child: n.Skeleton, iso: float, dtype) -> tuple:
     """One child's rows and constants (cached: a pruned blend shares its children's)."""
     level = iso / float(kernel_value(child.kernel, np.float64(1.0 / child.falloff)))
     return (_rows(child, dtype), float(child.radii.min()) == float(child.radii.max()), child.radii[0],
-            child.falloff, KERNEL_CODES[child.kernel], child.weight * level)
+            child.falloff, KERNEL_CODES[child.kernel], child.weight * level,
+            (child.falloff * float(child.radii.max()), child.falloff * float(child.radii.min())))
 
 
 @lru_cache(maxsize=1024)
@@ -66,7 +68,8 @@ def packed(node: n.Blend, dtype) -> PackedBlend:
     return PackedBlend(np.ascontiguousarray(np.concatenate(column[0])), np.cumsum(count) - count, count,
                        np.array(column[1], np.int64), np.array(column[2], dtype),
                        np.array(column[3], dtype), np.array(column[4], np.int64),
-                       np.array(column[5], dtype), np.array(CONSTANTS, dtype))
+                       np.array(column[5], dtype), np.array(CONSTANTS, dtype),
+                       np.array(column[6], dtype=np.float64).reshape(-1, 2))
 
 
 def potentials(node: n.Blend, p: np.ndarray) -> np.ndarray:
@@ -76,6 +79,20 @@ def potentials(node: n.Blend, p: np.ndarray) -> np.ndarray:
     summed(b.rows, b.start, b.count, b.constant, b.radius, b.falloff, b.code, b.weight, b.constants,
            np.ascontiguousarray(p), total)
     return total
+
+
+def assess(node: n.Blend, center: np.ndarray, half: np.ndarray):
+    """``sdf.eval.prune.assess`` of a fusible blend over boxes, compiled: the field's bounds and
+    the (children, boxes) mask of children whose potential may be nonzero there — the numpy
+    ``potential_interval`` sums, in the same order and arithmetic (float64)."""
+    b = packed(node, np.float64)
+    center = np.ascontiguousarray(center, dtype=np.float64)
+    reach = np.sqrt(np.einsum("ij,ij->i", half, half))
+    total_lo, total_hi = np.zeros(len(center)), np.zeros(len(center))
+    mask = np.empty((len(node.children), len(center)), dtype=bool)
+    bounded(b.rows, b.start, b.count, b.support, b.code, b.weight, b.constants, center, reach, total_lo,
+            total_hi, mask)
+    return (node.iso - total_hi) * node.scale, (node.iso - total_lo) * node.scale, mask
 
 
 @kernel
@@ -114,3 +131,31 @@ def summed(rows, start, count, constant, radius, falloff, code, weight, k, p, to
             ratio = math.sqrt(best) / radius[c] if constant[c] else best
             acc += weight[c] * _profile(code[c], ratio / falloff[c], k)
         total[i] = acc
+
+
+@kernel
+def bounded(rows, start, count, support, code, weight, k, centre, reach, total_lo, total_hi, mask):
+    """Per box: Σ of each child's potential range (its distance at the centre ± the half
+    diagonal, through the kernel, which decreases) into total_lo/total_hi, and mask[c, b]
+    where child c's range is not exactly 0."""
+    zero, one = k[0], k[1]
+    for b in range(centre.shape[0]):
+        x, y, z, r = centre[b, 0], centre[b, 1], centre[b, 2], reach[b]
+        acc_lo, acc_hi = total_lo[b], total_hi[b]
+        for c in range(start.shape[0]):
+            best = k[9]
+            for s in range(start[c], start[c] + count[c]):
+                v = segment_value(rows, s, x, y, z, 0, zero, one)
+                if v < best:
+                    best = v
+            distance = math.sqrt(best)
+            d_lo = distance - r
+            d_lo = d_lo if (d_lo > zero or d_lo != d_lo) else zero  # np.maximum(·, 0.0)
+            d_hi = distance + r
+            lo = weight[c] * _profile(code[c], d_hi / support[c, 1], k)
+            hi = weight[c] * _profile(code[c], d_lo / support[c, 0], k)
+            lo, hi = (lo if (lo < hi or lo != lo) else hi), (lo if (lo > hi or lo != lo) else hi)
+            acc_lo += lo
+            acc_hi += hi
+            mask[c, b] = lo != 0 or hi != 0
+        total_lo[b], total_hi[b] = acc_lo, acc_hi

@@ -13,8 +13,10 @@ import dataclasses
 import numpy as np
 
 from sdf import nodes as n
+from sdf.eval import blend_kernels
 from sdf.eval.batch import union_assess
 from sdf.eval.interval import boolean_ranges, interval, min_interval, potential_interval
+from sdf.jit import ENABLED as JIT
 
 MARGIN = 1e-6  # absolute slack on comparisons: above float32 rounding of fields of size ~10,
                # far below any smoothing radius or grid step that matters
@@ -24,6 +26,8 @@ def assess(node: n.Node, center: np.ndarray, half: np.ndarray):
     """Field bounds over each box and, for n-ary nodes, the (children, boxes) mask of the
     children that may affect each box (None for other nodes) — from one set of child ranges."""
     if isinstance(node, n.Blend):
+        if JIT and blend_kernels.fusible(node):  # short skeletons only: one compiled pass
+            return blend_kernels.assess(node, center, half)
         ranges = [potential_interval(c, center, half, node) for c in node.children]
         total_lo = np.sum([lo for lo, _ in ranges], axis=0)
         total_hi = np.sum([hi for _, hi in ranges], axis=0)
