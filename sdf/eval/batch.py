@@ -91,18 +91,18 @@ def _homogeneous(children: tuple[n.Node, ...]) -> type | None:
     return kind
 
 
-def smallest_two(children: tuple[n.Node, ...], p: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """The smallest and second-smallest child value per point, without the (C, N) array, for
-    children all spheres or all capsules (compiled kernels only; None otherwise): what
-    ``reduce_min`` computes from ``batched_values``, bit for bit."""
+def union_values(children: tuple[n.Node, ...], p: np.ndarray, k: float) -> np.ndarray | None:
+    """A union's values (smooth radius k) for children all spheres or all capsules, in one
+    compiled pass: ``reduce_min`` of ``batched_values`` bit for bit; None otherwise."""
     kind = _homogeneous(children)
     if kind is None:
         return None
     q = _parameters(children).astype(p.dtype, copy=False)
-    low, second = np.full(len(p), np.inf, dtype=p.dtype), np.full(len(p), np.inf, dtype=p.dtype)
-    batch_kernels.min2(q, np.ascontiguousarray(p), np.array([0, 1], dtype=p.dtype), kind is n.Capsule,
-                       low, second)
-    return low, second
+    out = np.empty(len(p), dtype=p.dtype)
+    smooth = np.array([k, k * 0.25] if k > 0 else [], dtype=p.dtype)
+    batch_kernels.union(q, np.ascontiguousarray(p), np.array([0, 1, np.inf], dtype=p.dtype), kind is n.Capsule,
+                        smooth, out)
+    return out
 
 
 def batched_values(children: tuple[n.Node, ...], p: np.ndarray, single) -> np.ndarray:
@@ -121,8 +121,9 @@ def batched_values(children: tuple[n.Node, ...], p: np.ndarray, single) -> np.nd
 
 
 def smallest_two_indexed(children: tuple[n.Node, ...], p: np.ndarray):
-    """``smallest_two`` with the children that give them: (first, second, low, second_value),
-    first and second as np.argmin picks them (the first on ties); None where not fused."""
+    """The two smallest child values per point and the children that give them: (first, second,
+    low, second_value), first and second as np.argmin picks them (the first on ties), for
+    children all spheres or all capsules (None otherwise): the gradient's compiled path."""
     kind = _homogeneous(children)
     if kind is None:
         return None

@@ -3,9 +3,9 @@
 Each kernel performs, per child and point, exactly the operations of the numpy reference in
 ``sdf.eval.batch``, in the same order and the same dtype (the parameters ``q`` and the constants
 ``unit`` = [0, 1] come in the points' dtype), so their values agree to the last bit
-(tests/test_batch_kernels.py). ``*_min2`` kernels fuse the union's reduction: the smallest and
-second-smallest value per point by the same running pass as ``sdf.eval.point.reduce_min``,
-without the (C, N) array.
+(tests/test_batch_kernels.py). ``union`` and ``argmin2`` fuse a union's reduction (the smallest
+and second-smallest value per point, by ``sdf.eval.point.reduce_min``'s running pass) without
+the (C, N) array.
 """
 
 from __future__ import annotations
@@ -59,19 +59,24 @@ def rows(q, p, unit, capsule, out):
 
 
 @kernel
-def min2(q, p, unit, capsule, low, second):
-    """low[i], second[i]: the smallest and second-smallest child value at point i (both start
-    at +inf), by reduce_min's running pass over the children in order."""
-    zero, one = unit[0], unit[1]
+def union(q, p, unit, capsule, smooth, out):
+    """out[i]: the union's value at point i — the smallest child value, or with smooth = [k,
+    k/4] in the points' dtype (k > 0) ``smooth_min`` of the two smallest, found by
+    ``reduce_min``'s running pass over the children in order (unit: [0, 1, inf] in that dtype)."""
+    zero, one, inf = unit[0], unit[1], unit[2]
     for i in range(p.shape[0]):
         x, y, z = p[i, 0], p[i, 1], p[i, 2]
-        lo, se = low[i], second[i]
+        lo, se = inf, inf
         for c in range(q.shape[0]):
             v = _value(q, c, x, y, z, zero, one, capsule)
-            hi = lo if lo > v else v  # np.maximum(low, row)
-            se = se if se < hi else hi  # np.minimum(second, …)
-            lo = lo if lo < v else v  # np.minimum(low, row)
-        low[i], second[i] = lo, se
+            hi = lo if lo > v else v
+            se = se if se < hi else hi
+            lo = lo if lo < v else v
+        if smooth.shape[0]:
+            h = smooth[0] - (se - lo)
+            h = (h if (h > zero or h != h) else zero) / smooth[0]  # np.maximum(·, 0.0) / k
+            lo = lo - smooth[1] * (h * h)
+        out[i] = lo
 
 
 @kernel

@@ -16,7 +16,7 @@ import numpy as np
 
 from sdf import nodes as n
 from sdf.eval import blend_kernels, lattice_kernels, primitive_kernels
-from sdf.eval.batch import batched_values, capsules, smallest_two, spheres
+from sdf.eval.batch import batched_values, capsules, spheres, union_values
 from sdf.eval.kernels import kernel_value
 from sdf.eval.sampling import grid_axes
 from sdf.eval.segments import skeleton_minimum
@@ -396,10 +396,9 @@ def boolean_rows(node: n.Union | n.Intersection | n.Difference, values: np.ndarr
 @field.register
 def _boolean(node: n.Union | n.Intersection | n.Difference, p):
     if isinstance(node, n.Union):
-        fused = smallest_two(node.children, p)  # spheres or capsules only: no (C, N) array
+        fused = union_values(node.children, p, node.smooth)  # spheres or capsules only: no (C, N) array
         if fused is not None:
-            low, second = fused
-            return smooth_min(low, second, node.smooth) if node.smooth > 0 else low
+            return fused
     result = reduce_min(boolean_rows(node, child_values(node, p)), node.smooth)
     return result if isinstance(node, n.Union) else -result
 
