@@ -401,10 +401,14 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
         back = np.flatnonzero(moved & np.isin(p_id, faces[bad_faces]))
         if len(back):  # first, moved vertices go back into their cells
             moved[back] = False
+            before = vertices[p_id[back]]
             vertices[p_id[back]] = held[back]
             if bounds is not None:
                 snap_to_bounds(vertices, *bounds, step)
-            continue
+            if not np.array_equal(vertices[p_id[back]], before):
+                continue
+            # none moved (held where they were): the next round would find the same faces
+            # bad and go on to their flips, so that is done now
         flips = flip_of[bad_faces]
         undone = np.unique(flips[flips >= 0])
         if len(undone):
