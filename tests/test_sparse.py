@@ -174,3 +174,21 @@ def test_sparse_equals_dense_with_cell_interior_vertices(name, resolution):
     sparse = sdf.mesh(node, resolution, method="sparse")
     assert_same_mesh(sdf.mesh(node, resolution, method="dense"), sparse)
     assert_welded(sparse)
+
+
+def test_a_daemon_meshes_small_grids_in_its_own_thread(monkeypatch):
+    from types import SimpleNamespace
+
+    from sdf.mesh import sparse
+    from sdf.mesh.grid import Grid
+    from sdf.mesh.sparse import INLINE_MAX_SAMPLES, InlineExecutor, default_executor
+
+    node = sdf.load({"type": "sphere", "radius": 1.0})
+    small, large = (Grid(origin=(-1.0,) * 3, step=2.0 / r, samples=(r + 1,) * 3) for r in (64, 192))
+    assert np.prod(small.padded_shape) < INLINE_MAX_SAMPLES <= np.prod(large.padded_shape)
+    monkeypatch.setattr(sparse.multiprocessing, "current_process", lambda: SimpleNamespace(daemon=True))
+    assert isinstance(default_executor(small, node), InlineExecutor)
+    assert not isinstance(default_executor(large, node), InlineExecutor)
+    failing = InlineExecutor().submit(lambda: 1 / 0)
+    with pytest.raises(ZeroDivisionError):
+        failing.result()

@@ -22,7 +22,7 @@ import math
 import multiprocessing
 import os
 import threading
-from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from itertools import zip_longest
 
@@ -246,6 +246,24 @@ THREAD_MAX_PRIMITIVES = 4  # trees this small run on threads at any size: their 
                            # that hold the GIL, and at 256³ can gain from processes
 
 
+INLINE_MAX_SAMPLES = 160**3  # in a daemon process (the service's workers, whose parallelism is
+                             # across requests) grids below this mesh in the calling thread: at
+                             # 128³ the playground's edit took 24.7 ms inline and 35.7 on two
+                             # threads, S2 76 and 144 ms (2 cores, both busy with other requests)
+
+
+class InlineExecutor(Executor):
+    """Runs each task at once, in the calling thread (no pool, no hand-off)."""
+
+    def submit(self, fn, /, *args, **kwargs) -> Future:
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # delivered through the future, as a pool would
+            future.set_exception(exc)
+        return future
+
+
 def worker_count() -> int:
     """CPUs this process may run on (at least 1, at most 16)."""
     try:
@@ -255,7 +273,9 @@ def worker_count() -> int:
 
 
 def default_executor(grid: Grid, node: n.Node | None = None) -> Executor:
-    """Worker processes for big grids of big trees, threads otherwise.
+    """Worker processes for big grids of big trees, threads otherwise, and the calling thread
+    alone on one CPU or for a small grid in a daemon (the service's workers: their parallelism
+    is across requests, and a second thread there only contends for the same cores).
 
     A small tree's block is a few big numpy calls that release the GIL, so threads overlap
     well and save the fork and the copy of the results back to the parent. A
@@ -264,6 +284,9 @@ def default_executor(grid: Grid, node: n.Node | None = None) -> Executor:
     platform that has it, a process with one thread, and not a daemon (a daemon — the
     service's own workers — may not have children; its parallelism is across requests)."""
     workers = worker_count()
+    daemon = multiprocessing.current_process().daemon
+    if workers == 1 or (daemon and math.prod(grid.padded_shape) < INLINE_MAX_SAMPLES):
+        return InlineExecutor()
     big = math.prod(grid.padded_shape) >= PROCESS_MIN_SAMPLES
     small_tree = node is not None and primitive_count(node) <= THREAD_MAX_PRIMITIVES
     if (big and not small_tree and workers > 1 and "fork" in multiprocessing.get_all_start_methods()
