@@ -589,14 +589,10 @@ def _hot_pairs(vertices, faces, face_cells, linear, unproven, reaching, grid, ch
             hot.append(cell_key)
     hot = np.unique(np.concatenate(hot))
     key, face = np.concatenate(keys), np.concatenate(members)
-    mark = np.zeros(int(np.prod(grid.padded_shape)), dtype=bool)  # per grid cell (linear index)
     if len(hot) and not changed.all():  # only cells that hold a changed face
-        mark[key[changed[face]]] = True
-        hot = hot[mark[hot]]
-        mark[:] = False
+        hot = hot[_present(np.unique(key[changed[face]]), hot)]
     if len(hot):  # the faces registered in hot cells, by cell
-        mark[hot] = True
-        keep = np.flatnonzero(mark[key])
+        keep = np.flatnonzero(_present(hot, key))
         key, face = key[keep], face[keep]
         order = np.argsort(key, kind="stable")
         key, face = key[order], face[order]

@@ -541,71 +541,95 @@ def _box(X, face, origin, step, shape, lo, hi):
 
 
 @kernel
+def _box_keys(X, faces, f, origin, step, shape, lo, hi, out, at):
+    """The keys of the cells that face f's box meets (``_box``), appended to ``out`` at ``at``."""
+    if _box(X, faces[f], origin, step, shape, lo, hi):
+        for i in range(lo[0], hi[0] + 1):
+            for j in range(lo[1], hi[1] + 1):
+                for k in range(lo[2], hi[2] + 1):
+                    out[at] = (i * shape[1] + j) * shape[2] + k
+                    at += 1
+    return at
+
+
+@kernel
+def _within(sorted_keys, key):
+    at = np.searchsorted(sorted_keys, key)
+    return at < len(sorted_keys) and sorted_keys[at] == key
+
+
+@kernel
 def hot_registry(faces, face_cells, linear, unproven, reaching, X, origin, step, shape, changed, restrict):
     """``dual._crossings``' hot cells and their faces: the cells of ``unproven`` crossing cells
     and those that a ``reaching`` face's box meets (if ``restrict``, only those holding a
     ``changed`` face). Returns (hot cell keys ascending, start, stop, member faces, proven)."""
-    total = shape[0] * shape[1] * shape[2]
-    mark = np.zeros(total, np.uint8)  # 1: unproven crossing cell, 2: a box meets it, 4: a changed face
     lo = np.empty(3, np.int64)
     hi = np.empty(3, np.int64)
+    n_reach = 0
+    for f in range(len(faces)):
+        n_reach += reaching[f]
+    keys = np.empty(len(linear) + 64 * n_reach, np.int64)
+    at = 0
     for c in range(len(linear)):
         if unproven[c]:
-            mark[linear[c]] |= 1
-    for f in range(len(faces)):
-        if reaching[f] and _box(X, faces[f], origin, step, shape, lo, hi):
-            for i in range(lo[0], hi[0] + 1):
-                for j in range(lo[1], hi[1] + 1):
-                    for k in range(lo[2], hi[2] + 1):
-                        mark[(i * shape[1] + j) * shape[2] + k] |= 2 | (4 if changed[f] else 0)
-        if changed[f]:
-            mark[linear[face_cells[f, 0]]] |= 4
-            if face_cells[f, 1] >= 0:
-                mark[linear[face_cells[f, 1]]] |= 4
-    n_hot = 0
-    for key in range(total):
-        if (mark[key] & 3) and (not restrict or mark[key] & 4):
-            n_hot += 1
-    hot = np.empty(n_hot, np.int64)
-    proven = np.empty(n_hot, np.bool_)
-    at = 0
-    for key in range(total):
-        if (mark[key] & 3) and (not restrict or mark[key] & 4):
-            hot[at] = key
-            proven[at] = not (mark[key] & 1)
+            keys[at] = linear[c]
             at += 1
-    count = np.zeros(n_hot + 1, np.int64)
+    unproven_keys = keys[:at].copy()  # ascending, as linear is
+    for f in range(len(faces)):
+        if reaching[f]:
+            at = _box_keys(X, faces, f, origin, step, shape, lo, hi, keys, at)
+    hot = np.unique(keys[:at])
+    if restrict:  # only cells holding a changed face
+        held = np.empty(2 * len(faces) + 64 * n_reach, np.int64)
+        at = 0
+        for f in range(len(faces)):
+            if changed[f]:
+                for side in range(2):
+                    if face_cells[f, side] >= 0:
+                        held[at] = linear[face_cells[f, side]]
+                        at += 1
+                if reaching[f]:
+                    at = _box_keys(X, faces, f, origin, step, shape, lo, hi, held, at)
+        held = np.unique(held[:at])
+        keep = np.zeros(len(hot), np.bool_)
+        for h in range(len(hot)):
+            keep[h] = _within(held, hot[h])
+        hot = hot[keep]
+    proven = np.empty(len(hot), np.bool_)
+    for h in range(len(hot)):
+        proven[h] = not _within(unproven_keys, hot[h])
+    hot_of_cell = np.full(len(linear), -1, np.int64)  # crossing cell → its index in hot, or −1
+    for h in range(len(hot)):
+        c = np.searchsorted(linear, hot[h])
+        if c < len(linear) and linear[c] == hot[h]:
+            hot_of_cell[c] = h
+    count = np.zeros(len(hot) + 1, np.int64)
+    box = np.empty(64, np.int64)
+    where = np.empty(66, np.int64)  # the hot cells a face is registered in: two of its own, 4³ of its box
     for sweep in range(2):  # count, then fill
         if sweep:
-            for h in range(n_hot):
+            for h in range(len(hot)):
                 count[h + 1] += count[h]
             fill = count[:-1].copy()
-            member = np.empty(count[n_hot], np.int64)
+            member = np.empty(count[len(hot)], np.int64)
         for f in range(len(faces)):
+            n = 0
             for side in range(2):
-                cell = face_cells[f, side]
-                if cell < 0:
-                    continue
-                key = linear[cell]
-                if (mark[key] & 3) and (not restrict or mark[key] & 4):
-                    h = np.searchsorted(hot, key)
-                    if sweep:
-                        member[fill[h]] = f
-                        fill[h] += 1
-                    else:
-                        count[h + 1] += 1
-            if reaching[f] and _box(X, faces[f], origin, step, shape, lo, hi):
-                for i in range(lo[0], hi[0] + 1):
-                    for j in range(lo[1], hi[1] + 1):
-                        for k in range(lo[2], hi[2] + 1):
-                            key = (i * shape[1] + j) * shape[2] + k
-                            if (mark[key] & 3) and (not restrict or mark[key] & 4):
-                                h = np.searchsorted(hot, key)
-                                if sweep:
-                                    member[fill[h]] = f
-                                    fill[h] += 1
-                                else:
-                                    count[h + 1] += 1
+                if face_cells[f, side] >= 0 and hot_of_cell[face_cells[f, side]] >= 0:
+                    where[n] = hot_of_cell[face_cells[f, side]]
+                    n += 1
+            if reaching[f]:
+                for r in range(_box_keys(X, faces, f, origin, step, shape, lo, hi, box, 0)):
+                    h = np.searchsorted(hot, box[r])
+                    if h < len(hot) and hot[h] == box[r]:
+                        where[n] = h
+                        n += 1
+            for r in range(n):
+                if sweep:
+                    member[fill[where[r]]] = f
+                    fill[where[r]] += 1
+                else:
+                    count[where[r] + 1] += 1
     return hot, count[:-1], count[1:], member, proven
 
 
