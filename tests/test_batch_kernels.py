@@ -105,3 +105,24 @@ def test_fused_union_assess_equals_the_reference(name, monkeypatch):
             results.append(assess(node, center, half))
         for got, want in zip(*results):
             np.testing.assert_array_equal(got, want)
+
+
+def test_batched_gradients_equal_the_reference(monkeypatch):
+    import importlib
+
+    gradient = importlib.import_module("sdf.eval.gradient")  # the module (sdf.eval.gradient is also a function)
+
+    rng = np.random.default_rng(13)
+    spheres, capsules = _children(rng, 23)
+    p = rng.uniform(-1.5, 1.5, (6000, 3))
+    p[0] = spheres[0].center  # on the medial axis: the zero vector
+    p[1] = capsules[1].a
+    rows = rng.integers(0, 23, len(p))
+    rows[:2] = (0, 1)
+    for children in (spheres, capsules):
+        results = []
+        for compiled in (True, False):
+            monkeypatch.setattr(gradient, "JIT", compiled)
+            results.append(gradient._batched_gradient(children, rows, p))
+        np.testing.assert_array_equal(results[0], results[1])
+    assert not results[0][1].any()

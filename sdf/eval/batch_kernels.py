@@ -171,3 +171,10 @@ def union_assess(q, centre, reach, capsule, k, margin, low, high, mask):
         for c in range(count):
             mask[c, b] = lo[c] <= highest + k + margin
         low[b], high[b] = lowest, highest
+
+
+@kernel
+def gradients(q, p, rows, capsule, out):
+    """out[i]: ``_batched_gradient``'s unit vector of child rows[i] at point i (float64)."""
+    for i in range(p.shape[0]):
+        _unit_gradient(q, rows[i], p[i, 0], p[i, 1], p[i, 2], capsule, out, i, 1.0, False)

@@ -19,6 +19,7 @@ from functools import singledispatch
 import numpy as np
 
 from sdf import nodes as n
+from sdf.eval import batch_kernels
 from sdf.eval.batch import BATCH_EVALUATORS, _parameters, smallest_two_indexed, union_gradient
 from sdf.eval.point import (
     IDENTITY,
@@ -34,6 +35,7 @@ from sdf.eval.point import (
     smooth_min,
 )
 from sdf.eval.segments import skeleton_gradient
+from sdf.jit import ENABLED as JIT
 from sdf.nodes.graded import is_graded
 from sdf.nodes.lattices import LATTICE_GRADIENT
 from sdf.nodes.warps import AXIS_INDEX
@@ -149,6 +151,11 @@ def _vg(node: n.Node, p: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray
 
 def _batched_gradient(children: tuple[n.Node, ...], rows: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Gradient of sphere or capsule ``children[rows[i]]`` at ``p[i]`` (all of one type)."""
+    if JIT:
+        out = np.empty((len(p), 3))
+        batch_kernels.gradients(_parameters(children), np.ascontiguousarray(p, dtype=np.float64),
+                                np.ascontiguousarray(rows, dtype=np.int64), isinstance(children[0], n.Capsule), out)
+        return out
     q = _parameters(children)[rows]
     d = p - q[:, 0:3]
     if isinstance(children[0], n.Capsule):  # from the closest point of the segment
