@@ -18,6 +18,7 @@ from sdf.scene import load
 
 SCENE = {"type": "difference", "children": [
     {"type": "box", "size": [1.2, 1.0, 0.8]},
+    {"type": "transform", "rotate": {"euler": [90, 0, 0]}, "child": {"type": "cylinder", "radius": 0.1, "height": 2.0}},
     {"type": "union", "smooth": 0.1, "children": [  # all spheres: the fused union
         {"type": "sphere", "radius": 0.45, "center": [0.3, 0.1, 0.0]},
         {"type": "sphere", "radius": 0.2, "center": [0.5, 0.3, 0.2]}]},
@@ -34,6 +35,11 @@ SCENE = {"type": "difference", "children": [
         {"type": "skeleton", "shape": "segment", "points": [[0.0, -0.4, 0.0], [0.2, -0.4, 0.2]],
          "radius": 0.08}]}]}
 RESOLUTION = 12
+SPHERES = {"type": "union", "children": [  # a root union of spheres: its compiled pruning bounds
+    {"type": "sphere", "radius": 0.5, "center": [-0.3, 0.0, 0.0]},
+    {"type": "sphere", "radius": 0.4, "center": [0.4, 0.1, 0.0]}]}
+LATTICE = {"type": "intersection", "children": [  # dual's undo loop runs several rounds on it
+    {"type": "gyroid", "period": 0.7, "thickness": 0.07}, {"type": "sphere", "radius": 1.0}]}
 
 
 def warm() -> float:
@@ -41,9 +47,11 @@ def warm() -> float:
     from sdf.mesh import mesh
 
     start = time.perf_counter()
-    node = load(SCENE)
+    node, spheres = load(SCENE), load(SPHERES)
     for dtype in (np.float64, np.float32):
         for method in ("sparse", "dense"):
             mesh(node, RESOLUTION, method=method, dtype=dtype)
         mesh(node, RESOLUTION, extractor="dual", dtype=dtype)
+        mesh(spheres, RESOLUTION, dtype=dtype)
+    mesh(load(LATTICE), 2 * RESOLUTION, extractor="dual")
     return time.perf_counter() - start
