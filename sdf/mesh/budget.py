@@ -35,7 +35,9 @@ from sdf.mesh.sparse import top_block_size, worker_count
 
 ARRAYS = 2  # (C × boxes) float64 arrays alive at once per task: the children's lower and upper bounds
 BASE_BYTES = 256 * 1024 * 1024  # the worker itself (numpy, scipy, VTK) and a mesh's own arrays
-CELL_BYTES = {"marching_cubes": 640, "dual": 12 * 1024}  # a counted crossing cell: over 2× the worst measured
+CELL_BYTES = {"marching_cubes": 400, "dual": 12 * 1024}  # a counted crossing cell: MC 1.4× the worst
+                                                         # measured (287 B; a 256³ gyroid of 9.7 M
+                                                         # cells peaked at 150 B each), dual over 2×
 COARSE_CELLS = 24  # cells along the longest side of the grid the crossing cells are counted on
 SATURATED = 0.25  # a coarse grid with more of its cells crossing does not resolve the surface
 FINEST_COARSE = 96  # the finest grid counted on (97³ samples)
@@ -48,7 +50,7 @@ def sparse_peak_bytes(node: n.Node, resolution: int, bounds=None, threads: int |
 
     >>> sphere = n.Sphere(center=(0.0, 0.0, 0.0), radius=1.0)
     >>> [round(sparse_peak_bytes(sphere, 256, threads=1, extractor=e) / 2**20) for e in CELL_BYTES]  # MiB
-    [439, 3755]
+    [370, 3755]
     """
     return (blocks_peak_bytes(node, resolution, bounds, threads)
             + int(CELL_BYTES[extractor] * surface_cells(node, resolution, bounds)))

@@ -33,8 +33,9 @@ SLOW_MESH = {"scene": {**HEAVY, "period": 0.3}, "bounds": HEAVY_BOUNDS, "resolut
 SLOW_BODIES = {
     "mesh": SLOW_MESH,
     "render": {**SLOW_MESH, "width": 64, "height": 48},
-    "evaluate": {"scene": {"type": "union", "smooth": 0.1, "children": [
-        {"type": "sphere", "radius": 0.1, "center": [i * 0.001, 0, 0]} for i in range(2000)]},
+    "evaluate": {"scene": {"type": "union", "smooth": 0.1, "children": [  # and a box: not all spheres,
+        {"type": "sphere", "radius": 0.1, "center": [i * 0.001, 0, 0]} for i in range(2000)]  # so the
+        + [{"type": "box", "size": [0.1, 0.1, 0.1], "center": [5, 5, 5]}]},  # numpy path, seconds of it
         "points": [[0.001 * i, 0.5, 0.25] for i in range(100_000)], "gradient": True},
     "verify": {"scene": {"type": "union", "children": [
         {"type": "intersection", "children": [{**HEAVY, "period": 0.3}, {"type": "sphere", "radius": 1}]},
