@@ -81,7 +81,7 @@ def capsules_numpy(children: tuple[n.Capsule, ...], p: np.ndarray) -> np.ndarray
 BATCH_EVALUATORS = {n.Sphere: spheres, n.Capsule: capsules}
 
 
-def _homogeneous(children: tuple[n.Node, ...]) -> type | None:
+def homogeneous(children: tuple[n.Node, ...]) -> type | None:
     """The batchable type of children that are all of it (two or more; compiled kernels only)."""
     if not ENABLED or len(children) < 2:
         return None
@@ -94,7 +94,7 @@ def _homogeneous(children: tuple[n.Node, ...]) -> type | None:
 def union_values(children: tuple[n.Node, ...], p: np.ndarray, k: float) -> np.ndarray | None:
     """A union's values (smooth radius k) for children all spheres or all capsules, in one
     compiled pass: ``reduce_min`` of ``batched_values`` bit for bit; None otherwise."""
-    kind = _homogeneous(children)
+    kind = homogeneous(children)
     if kind is None:
         return None
     q = _parameters(children).astype(p.dtype, copy=False)
@@ -124,7 +124,7 @@ def smallest_two_indexed(children: tuple[n.Node, ...], p: np.ndarray):
     """The two smallest child values per point and the children that give them: (first, second,
     low, second_value), first and second as np.argmin picks them (the first on ties), for
     children all spheres or all capsules (None otherwise): the gradient's compiled path."""
-    kind = _homogeneous(children)
+    kind = homogeneous(children)
     if kind is None:
         return None
     q = _parameters(children).astype(p.dtype, copy=False)
@@ -147,7 +147,7 @@ def union_gradient(children: tuple[n.Node, ...], p: np.ndarray, first, second, l
 def union_assess(children: tuple[n.Node, ...], center: np.ndarray, half: np.ndarray, k: float, margin: float):
     """``prune.assess`` of a union of all spheres or all capsules, compiled: (low, high, mask)
     over the boxes; None where the children are not all of one batchable type."""
-    kind = _homogeneous(children)
+    kind = homogeneous(children)
     if kind is None:
         return None
     center = np.ascontiguousarray(center, dtype=np.float64)

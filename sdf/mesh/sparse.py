@@ -29,6 +29,7 @@ from itertools import zip_longest
 import numpy as np
 
 from sdf import nodes as n
+from sdf.eval.batch import homogeneous
 from sdf.eval.gradient import normals as field_normals
 from sdf.eval.point import evaluate, widest
 from sdf.eval.prune import MARGIN, assess, flatten, primitive_count, prune_masks, restrict
@@ -264,6 +265,13 @@ class InlineExecutor(Executor):
         return future
 
 
+def fused_union(node: n.Node) -> bool:
+    """A union of all spheres or all capsules: its values, bounds and gradient are single
+    compiled passes, so threads run it side by side (256³: S5 0.19 s on threads, 0.21 on
+    processes; 384³ 0.42 and 0.50; S3 0.42 and 0.48 at 384³)."""
+    return isinstance(node, n.Union) and homogeneous(node.children) is not None
+
+
 def worker_count() -> int:
     """CPUs this process may run on (at least 1, at most 16)."""
     try:
@@ -288,7 +296,7 @@ def default_executor(grid: Grid, node: n.Node | None = None) -> Executor:
     if workers == 1 or (daemon and math.prod(grid.padded_shape) < INLINE_MAX_SAMPLES):
         return InlineExecutor()
     big = math.prod(grid.padded_shape) >= PROCESS_MIN_SAMPLES
-    small_tree = node is not None and primitive_count(node) <= THREAD_MAX_PRIMITIVES
+    small_tree = node is not None and (primitive_count(node) <= THREAD_MAX_PRIMITIVES or fused_union(node))
     if (big and not small_tree and workers > 1 and "fork" in multiprocessing.get_all_start_methods()
             and threading.active_count() == 1 and not multiprocessing.current_process().daemon):
         return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
