@@ -61,3 +61,17 @@ def test_lattice_meshes_equal_the_numpy_path(method, dtype, monkeypatch):
         results.append(mesh(scene, 48, method=method, dtype=dtype))
     for name in ("vertices", "faces", "normals"):
         np.testing.assert_array_equal(getattr(results[0], name), getattr(results[1], name))
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_graded_thickness_on_the_axes_equals_numpy(dtype):
+    graded = sdf.load({"type": "gyroid", "period": 0.8, "thickness": {
+        "field": {"type": "sphere", "radius": 1}, "from": [0, -1], "to": [0.1, 0.4]}})
+    graded_period = sdf.load({"type": "gyroid", "thickness": 0.05, "period": {
+        "field": {"type": "sphere", "radius": 1}, "from": [0, -1], "to": [0.5, 1.0]}})
+    p = _grid_points(np.random.default_rng(6), dtype)
+    for node in (graded, graded_period):  # the second stays on numpy: its angles vary per point
+        want = sdf.evaluate(node, p, dtype=dtype)
+        with sampling(AXES):
+            got = sdf.evaluate(node, p, dtype=dtype)
+        np.testing.assert_array_equal(got, want)

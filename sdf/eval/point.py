@@ -245,19 +245,29 @@ def lattice_function(node: n.Lattice, x, y, z):
 
 @field.register
 def _lattice(node: n.Lattice, p):
+    axes = grid_axes() if JIT and len(p) >= LATTICE_AXES_MIN_POINTS else None
     if node.graded:
+        if axes is not None and not is_graded(node.period) and not is_graded(node.offset):
+            # only the thickness varies: the network f on the axes, then graded_lattice's sheet
+            f = _lattice_on_axes(node, p, TAU / node.period, axes, sheet=False)
+            thickness = parameter(node.thickness, p)
+            return np.where(thickness > 0, np.abs(f) - _in(thickness * 0.5, f), f)
         return graded_lattice(node, p, *(parameter(k, p) for k in (node.period, node.thickness,
                                                                    node.offset)))
     w = TAU / node.period
-    axes = grid_axes() if JIT else None
-    if axes is not None and len(p) >= LATTICE_AXES_MIN_POINTS:
-        return _lattice_on_axes(node, p, w, axes)
+    if axes is not None:
+        return _lattice_on_axes(node, p, w, axes, sheet=node.thickness > 0)
     return _uniform_lattice(node, p, w)
 
 
-def _uniform_lattice(node: n.Lattice, p, w: float):
+def _network(node: n.Lattice, p, w: float):
+    """The lattice's f before a sheet's |·| (uniform period and offset)."""
     g = lattice_function(node, w * p[:, 0], w * p[:, 1], w * p[:, 2])
-    f = (g - node.offset) / (LATTICE_GRADIENT[type(node)] * w)
+    return (g - node.offset) / (LATTICE_GRADIENT[type(node)] * w)
+
+
+def _uniform_lattice(node: n.Lattice, p, w: float):
+    f = _network(node, p, w)
     return np.abs(f) - node.thickness * 0.5 if node.thickness > 0 else f
 
 
@@ -265,9 +275,11 @@ LATTICE_AXES_MIN_POINTS = 256  # fewer points: the axes' tables cost more than t
 LATTICE_KINDS = {n.Gyroid: 0, n.SchwarzP: 1, n.Diamond: 2}
 
 
-def _lattice_on_axes(node: n.Lattice, p: np.ndarray, w: float, axes: list[np.ndarray]) -> np.ndarray:
-    """``_uniform_lattice``'s values, bit for bit, from the sines and cosines of the sampled grid's
-    axis values (sdf.eval.lattice_kernels); points off the grid are computed by numpy."""
+def _lattice_on_axes(node: n.Lattice, p: np.ndarray, w: float, axes: list[np.ndarray],
+                     sheet: bool) -> np.ndarray:
+    """``_uniform_lattice``'s values (``_network``'s without ``sheet``), bit for bit, from the
+    sines and cosines of the sampled grid's axis values (sdf.eval.lattice_kernels); points off
+    the grid are computed by numpy."""
     p = np.ascontiguousarray(p)
     ints = np.int64 if p.itemsize == 8 else np.int32
     on_axes = [np.ascontiguousarray(axis, dtype=p.dtype) for axis in axes]
@@ -282,11 +294,11 @@ def _lattice_on_axes(node: n.Lattice, p: np.ndarray, w: float, axes: list[np.nda
     out, missed = np.empty(len(p), dtype=p.dtype), np.empty(len(p), dtype=np.int64)
     missing = lattice_kernels.on_axes(
         LATTICE_KINDS[type(node)], p, p.view(ints), *(axis.view(ints) for axis in on_axes), origin, inverse,
-        *tables, scalar(node.offset), scalar(LATTICE_GRADIENT[type(node)] * w), scalar(node.thickness * 0.5),
-        node.thickness > 0, out, missed)
+        *tables, scalar(node.offset), scalar(LATTICE_GRADIENT[type(node)] * w),
+        scalar(node.thickness * 0.5 if sheet else 0.0), sheet, out, missed)
     if missing:
         rest = missed[:missing]
-        out[rest] = _uniform_lattice(node, p[rest], w)
+        out[rest] = _uniform_lattice(node, p[rest], w) if sheet else _network(node, p[rest], w)
     return out
 
 
