@@ -53,5 +53,6 @@ def warm() -> float:
             mesh(node, RESOLUTION, method=method, dtype=dtype)
         mesh(node, RESOLUTION, extractor="dual", dtype=dtype)
         mesh(spheres, RESOLUTION, dtype=dtype)
-    mesh(load(LATTICE), 2 * RESOLUTION, extractor="dual")
+    lattice = mesh(load(LATTICE), 2 * RESOLUTION, extractor="dual")
+    _ = (lattice.volume, lattice.area)  # the face measures every service answer reports
     return time.perf_counter() - start

@@ -24,6 +24,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from sdf.eval.color import srgb_to_linear
+from sdf.jit import ENABLED as JIT
+from sdf.mesh import measure_kernels
 
 __all__ = ["Mesh"]
 
@@ -138,9 +140,23 @@ class Mesh:
         return v[self.faces[:, 0]], v[self.faces[:, 1]], v[self.faces[:, 2]]
 
     @cached_property
-    def _face_areas(self) -> np.ndarray:
+    def _face_measures(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per face (a, b, c): its area and a · (b × c), six times the signed volume of its
+        tetrahedron with the origin (one compiled pass where sdf.jit is on, the same bits)."""
+        if JIT and self.vertices.dtype == np.float64 and len(self.faces):
+            areas, triples = np.empty(len(self.faces)), np.empty(len(self.faces))
+            measure_kernels.face_measures(np.ascontiguousarray(self.vertices),
+                                          np.ascontiguousarray(self.faces, dtype=np.int64), areas, triples)
+            return areas, triples
         a, b, c = self._corners
-        return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        n = np.cross(b - a, c - a)
+        areas = 0.5 * np.sqrt((n[:, 0] * n[:, 0] + n[:, 1] * n[:, 1]) + n[:, 2] * n[:, 2])
+        t = np.cross(b, c)
+        return areas, a[:, 0] * t[:, 0] + a[:, 1] * t[:, 1] + a[:, 2] * t[:, 2]
+
+    @cached_property
+    def _face_areas(self) -> np.ndarray:
+        return self._face_measures[0]
 
     @cached_property
     def _edge_lengths(self) -> np.ndarray:
@@ -155,8 +171,7 @@ class Mesh:
     @cached_property
     def volume(self) -> float:
         """Signed volume by the divergence theorem (positive when outward)."""
-        a, b, c = self._corners
-        return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+        return float(self._face_measures[1].sum() / 6.0)
 
     @cached_property
     def area(self) -> float:
