@@ -164,11 +164,12 @@ def group_pairs(member, start, stop, changed, required, only_required):
 
 
 @kernel
-def _side(X, t, p):
-    """orient3d(t0, t1, t2, p) by the floating-point filter alone: 0 where it cannot decide."""
-    a0, a1, a2 = X[t[0], 0] - X[p, 0], X[t[0], 1] - X[p, 1], X[t[0], 2] - X[p, 2]
-    b0, b1, b2 = X[t[1], 0] - X[p, 0], X[t[1], 1] - X[p, 1], X[t[1], 2] - X[p, 2]
-    c0, c1, c2 = X[t[2], 0] - X[p, 0], X[t[2], 1] - X[p, 1], X[t[2], 2] - X[p, 2]
+def _orient(X, a, b, c, d):
+    """Sign of det[a − d, b − d, c − d] (vertex indices) by the floating-point filter: 0 where
+    it cannot decide (an exact zero included)."""
+    a0, a1, a2 = X[a, 0] - X[d, 0], X[a, 1] - X[d, 1], X[a, 2] - X[d, 2]
+    b0, b1, b2 = X[b, 0] - X[d, 0], X[b, 1] - X[d, 1], X[b, 2] - X[d, 2]
+    c0, c1, c2 = X[c, 0] - X[d, 0], X[c, 1] - X[d, 1], X[c, 2] - X[d, 2]
     m1 = b1 * c2 - b2 * c1
     m2 = b0 * c2 - b2 * c0
     m3 = b0 * c1 - b1 * c0
@@ -200,7 +201,7 @@ def apart_in_range(X, faces, pairs, out, first, last):
             for k in range(3):
                 if s[k] == t[0] or s[k] == t[1] or s[k] == t[2]:
                     continue
-                side = _side(X, t, s[k])
+                side = _orient(X, t[0], t[1], t[2], s[k])
                 positive &= side > 0
                 negative &= side < 0
             if positive or negative:
@@ -336,24 +337,6 @@ def degenerate(X, faces):
         largest = max(abs(p0), abs(p1), abs(p2), abs(q0), abs(q1), abs(q2))
         out[f] = area2 <= 1e-9 * (largest * largest)
     return out
-
-
-@kernel
-def _orient(X, a, b, c, d):
-    """Sign of det[a − d, b − d, c − d] (vertex indices) by the floating-point filter: 0 where
-    it cannot decide (an exact zero included)."""
-    a0, a1, a2 = X[a, 0] - X[d, 0], X[a, 1] - X[d, 1], X[a, 2] - X[d, 2]
-    b0, b1, b2 = X[b, 0] - X[d, 0], X[b, 1] - X[d, 1], X[b, 2] - X[d, 2]
-    c0, c1, c2 = X[c, 0] - X[d, 0], X[c, 1] - X[d, 1], X[c, 2] - X[d, 2]
-    m1 = b1 * c2 - b2 * c1
-    m2 = b0 * c2 - b2 * c0
-    m3 = b0 * c1 - b1 * c0
-    det = a0 * m1 - a1 * m2 + a2 * m3
-    perm = (abs(a0) * (abs(b1 * c2) + abs(b2 * c1)) + abs(a1) * (abs(b0 * c2) + abs(b2 * c0))
-            + abs(a2) * (abs(b0 * c1) + abs(b1 * c0)))
-    if abs(det) <= O3_BOUND * perm:
-        return 0
-    return 1 if det > 0 else -1
 
 
 @kernel
