@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from jitkit import both_paths
 
 import sdf
 from sdf import nodes as n
@@ -67,10 +68,7 @@ def test_fused_union_gradient_equals_the_reference(name, monkeypatch):
     p[:50] = p[50:100]  # repeated points: ties between equal children are common near joints
     for smooth in (0.0, scene["smooth"]):
         node = sdf.load({**scene, "smooth": smooth})
-        results = []
-        for compiled in (True, False):
-            monkeypatch.setattr(batch, "ENABLED", compiled)
-            results.append(value_gradient(node, p, 1e-4))
+        results = both_paths(monkeypatch, batch, lambda: value_gradient(node, p, 1e-4), "ENABLED")
         for got, want in zip(*results):
             np.testing.assert_array_equal(got, want)
 
@@ -99,10 +97,7 @@ def test_fused_union_assess_equals_the_reference(name, monkeypatch):
     half = np.repeat(rng.uniform(0.005, 0.2, (3000, 1)), 3, axis=1)
     for smooth in (0.0, scene["smooth"]):
         node = sdf.load({**scene, "smooth": smooth})
-        results = []
-        for compiled in (True, False):
-            monkeypatch.setattr(batch, "ENABLED", compiled)
-            results.append(assess(node, center, half))
+        results = both_paths(monkeypatch, batch, lambda: assess(node, center, half), "ENABLED")
         for got, want in zip(*results):
             np.testing.assert_array_equal(got, want)
 
@@ -120,9 +115,6 @@ def test_batched_gradients_equal_the_reference(monkeypatch):
     rows = rng.integers(0, 23, len(p))
     rows[:2] = (0, 1)
     for children in (spheres, capsules):
-        results = []
-        for compiled in (True, False):
-            monkeypatch.setattr(gradient, "JIT", compiled)
-            results.append(gradient._batched_gradient(children, rows, p))
+        results = both_paths(monkeypatch, gradient, lambda: gradient._batched_gradient(children, rows, p))
         np.testing.assert_array_equal(results[0], results[1])
     assert not results[0][1].any()

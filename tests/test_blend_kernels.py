@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from jitkit import both_paths
 
 import sdf
 from sdf.eval import blend_kernels, point, prune
@@ -35,10 +36,7 @@ def test_fused_blend_equals_the_numpy_sum(dtype, kernels, monkeypatch):
     node = sdf.load(_blend(rng, 40, kernels))
     assert blend_kernels.fusible(node)
     p = rng.uniform(-1.2, 1.2, (30000, 3)).astype(dtype)
-    values = []
-    for compiled in (True, False):
-        monkeypatch.setattr(point, "JIT", compiled)
-        values.append(sdf.evaluate(node, p, dtype=dtype))
+    values = both_paths(monkeypatch, point, lambda: sdf.evaluate(node, p, dtype=dtype))
     assert values[0].dtype == values[1].dtype == dtype
     np.testing.assert_array_equal(values[0], values[1])
 
@@ -58,10 +56,7 @@ def test_fused_blend_bounds_equal_the_numpy_assess(kernels, monkeypatch):
     node = sdf.load(_blend(rng, 30, kernels))
     center = rng.uniform(-1.2, 1.2, (4000, 3))
     half = np.repeat(rng.uniform(0.005, 0.3, (4000, 1)), 3, axis=1)
-    results = []
-    for compiled in (True, False):
-        monkeypatch.setattr(prune, "JIT", compiled)
-        results.append(prune.assess(node, center, half))
+    results = both_paths(monkeypatch, prune, lambda: prune.assess(node, center, half))
     for got, want in zip(*results):
         np.testing.assert_array_equal(got, want)
     assert 0 < results[0][2].mean() < 1  # some children pruned, some kept

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from jitkit import both_paths
 
 import sdf
 from sdf import nodes as n
@@ -55,10 +56,7 @@ def test_the_hint_is_per_thread_and_scoped():
 def test_lattice_meshes_equal_the_numpy_path(method, dtype, monkeypatch):
     scene = sdf.load({"type": "intersection", "children": [
         {"type": "diamond", "period": 0.6, "thickness": 0.08}, {"type": "sphere", "radius": 1.0}]})
-    results = []
-    for compiled in (True, False):
-        monkeypatch.setattr(point, "JIT", compiled)
-        results.append(mesh(scene, 48, method=method, dtype=dtype))
+    results = both_paths(monkeypatch, point, lambda: mesh(scene, 48, method=method, dtype=dtype))
     for name in ("vertices", "faces", "normals"):
         np.testing.assert_array_equal(getattr(results[0], name), getattr(results[1], name))
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from jitkit import both_paths
 
 import sdf
 from sdf.jit import ENABLED
@@ -17,11 +18,11 @@ pytestmark = pytest.mark.skipif(not ENABLED, reason="numba not installed or SDF_
                                    {"type": "box", "size": [1.0, 0.5, 0.25], "center": [0.3, -0.2, 0.1]}])
 def test_compiled_measures_equal_numpy(scene, monkeypatch):
     mesh = sdf.mesh(sdf.load(scene), 40)
-    results = []
-    for compiled in (True, False):
-        monkeypatch.setattr(indexed, "JIT", compiled)
+    def measures():
         fresh = indexed.Mesh(vertices=mesh.vertices, faces=mesh.faces, normals=mesh.normals)
-        results.append((*fresh._face_measures, fresh.area, fresh.volume))
+        return (*fresh._face_measures, fresh.area, fresh.volume)
+
+    results = both_paths(monkeypatch, indexed, measures)
     for got, want in zip(*results):
         np.testing.assert_array_equal(got, want)
     volume = results[0][3]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from jitkit import both_paths
 
 import sdf
 from sdf.eval import point, primitive_kernels
@@ -36,10 +37,7 @@ def _points(dtype) -> np.ndarray:
 @pytest.mark.parametrize("scene", SCENES, ids=lambda s: s["type"] + str(len(s)))
 def test_compiled_primitives_equal_numpy(scene, dtype, monkeypatch):
     node, p = sdf.load(scene), _points(dtype)
-    results = []
-    for compiled in (True, False):
-        monkeypatch.setattr(point, "JIT", compiled)
-        results.append(sdf.evaluate(node, p, dtype=dtype))
+    results = both_paths(monkeypatch, point, lambda: sdf.evaluate(node, p, dtype=dtype))
     assert results[0].dtype == results[1].dtype == dtype
     np.testing.assert_array_equal(results[0], results[1])
     np.testing.assert_array_equal(np.signbit(results[0]), np.signbit(results[1]))
@@ -60,10 +58,7 @@ def test_snapping_to_the_bounds_equals_numpy(monkeypatch):
     v = rng.uniform(-1.02, 1.02, (20000, 3))
     v[:3000] = np.where(rng.random((3000, 3)) < 0.5, lo, hi) + rng.normal(0, 0.004, (3000, 3))
     v[3000:3100, 2] = -0.0
-    results = []
-    for compiled in (True, False):
-        monkeypatch.setattr(caps, "JIT", compiled)
-        results.append(caps.snap_to_bounds(v.copy(), lo, hi, step))
+    results = both_paths(monkeypatch, caps, lambda: caps.snap_to_bounds(v.copy(), lo, hi, step))
     np.testing.assert_array_equal(results[0], results[1])
     np.testing.assert_array_equal(np.signbit(results[0]), np.signbit(results[1]))
     assert np.all(results[0] >= lo) and np.all(results[0] <= hi)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from jitkit import both_paths
 
 from sdf.eval import segments
 from sdf.jit import ENABLED
@@ -18,14 +19,6 @@ def _polyline(rng, count: int):
     return points, rng.uniform(0.02, 0.12, count)
 
 
-def _both(monkeypatch, run):
-    results = []
-    for compiled in (True, False):
-        monkeypatch.setattr(segments, "ENABLED", compiled)
-        results.append(run())
-    return results
-
-
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 @pytest.mark.parametrize("measure", ["distance", "field", "ratio"])
 def test_indexed_minimum_equals_the_numpy_loop(dtype, measure, monkeypatch):
@@ -35,7 +28,7 @@ def test_indexed_minimum_equals_the_numpy_loop(dtype, measure, monkeypatch):
     inner = "squared" if measure == "distance" else measure
     p = np.concatenate([rng.uniform(points.min(0) - 0.3, points.max(0) + 0.3, (30000, 3)),
                         rng.uniform(-9, 9, (200, 3))]).astype(dtype)  # some outside the index's cube
-    got, want = _both(monkeypatch, lambda: index.minimum(p, inner, which=True))
+    got, want = both_paths(monkeypatch, segments, lambda: index.minimum(p, inner, which=True), "ENABLED")
     for a, b in zip(got, want):
         assert a.dtype == b.dtype
         np.testing.assert_array_equal(a, b)
@@ -49,6 +42,7 @@ def test_full_minimum_equals_the_numpy_loop(dtype, measure, monkeypatch):
     rows = segments.SegmentTable.of(points, radii).rows(dtype)
     p = rng.uniform(-1, 1, (20000, 3)).astype(dtype)
     p[:100] = p[100:200]
-    got, want = _both(monkeypatch, lambda: segments.minimum_over_all(rows, p, measure, True))
+    got, want = both_paths(monkeypatch, segments, lambda: segments.minimum_over_all(rows, p, measure, True),
+                           "ENABLED")
     for a, b in zip(got, want):
         np.testing.assert_array_equal(a, b)
