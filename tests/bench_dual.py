@@ -11,7 +11,6 @@ default (sparse) method and executor. Not a test (pytest collects ``test_*.py`` 
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 from pathlib import Path
@@ -19,10 +18,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchkit import timed  # noqa: E402
+from benchkit import bench_scenes, timed  # noqa: E402
 
 import sdf  # noqa: E402
-from sdf.bench import DEFAULT_SCENES  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,10 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"median of {args.repeat}, seconds; marching cubes and dual alternating in one process")
     print("| scene | res | marching cubes s | dual s | dual / MC | MC triangles | dual triangles |")
     print("|---|---|---|---|---|---|---|")
-    for path in sorted(DEFAULT_SCENES.glob("S*.json")):
-        if not any(path.name.startswith(s) for s in args.scenes):
-            continue
-        case = json.loads(path.read_text())
+    for name, case in bench_scenes(args.scenes):
         bounds = case.get("bounds")
         bounds = None if bounds is None else (bounds["min"], bounds["max"])
         node = sdf.load(case["scene"])
@@ -52,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
                     times[extractor] += seconds
                     faces[extractor] = len(mesh.faces)
             mc, dual = (statistics.median(times[e]) for e in ("marching_cubes", "dual"))
-            print(f"| {path.stem} | {res} | {mc:.3f} | {dual:.3f} | {dual / mc:.1f} | "
+            print(f"| {name} | {res} | {mc:.3f} | {dual:.3f} | {dual / mc:.1f} | "
                   f"{faces['marching_cubes']:,} | {faces['dual']:,} |", flush=True)
     return 0
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import io
-import json
 import sys
 from pathlib import Path
 
@@ -18,10 +17,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchkit import best_of  # noqa: E402
+from benchkit import bench_scenes, best_of  # noqa: E402
 
 import sdf  # noqa: E402
-from sdf.bench import DEFAULT_SCENES  # noqa: E402
 from sdf.io.render import render  # noqa: E402
 from sdf.io.trace import trace_image  # noqa: E402
 from sdf.mesh.grid import mesh_bounds  # noqa: E402
@@ -39,10 +37,7 @@ def main(argv=None) -> int:
     print(f"mesh resolution {args.resolution}, best of {args.repeat}, seconds")
     print("| scene | size | mesh | render | mesh + render | trace | trace / (mesh + render) | IoU |")
     print("|---|---|---|---|---|---|---|---|")
-    for path in sorted(DEFAULT_SCENES.glob("S*.json")):
-        if not any(path.name.startswith(s) for s in args.scenes):
-            continue
-        case = json.loads(path.read_text())
+    for name, case in bench_scenes(args.scenes):
         node = sdf.load(case["scene"])
         b = case.get("bounds")
         bounds = None if b is None else (b["min"], b["max"])
@@ -57,7 +52,7 @@ def main(argv=None) -> int:
             a, c = (drawn != 255).any(axis=2), (image != 255).any(axis=2)
             iou = (a & c).sum() / (a | c).sum()
             total = t_mesh + t_render
-            print(f"| {path.stem} | {size} | {t_mesh:.2f} | {t_render:.2f} | {total:.2f} | {t_trace:.2f} | "
+            print(f"| {name} | {size} | {t_mesh:.2f} | {t_render:.2f} | {total:.2f} | {t_trace:.2f} | "
                   f"{t_trace / total:.2f} | {iou:.4f} |", flush=True)
     return 0
 

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import time
+
+from sdf.bench import DEFAULT_SCENES
 
 
 def timed(repeats: int, run) -> tuple[list[float], object]:
@@ -24,3 +27,10 @@ def best_of(repeats: int, run) -> tuple[float, object]:
     """The fastest of ``repeats`` calls of ``run()`` and the last call's result."""
     seconds, out = timed(repeats, run)
     return min(seconds), out
+
+
+def bench_scenes(prefixes) -> list[tuple[str, dict]]:
+    """The benchmark scenes (sdf/bench/scenes) whose names start with one of ``prefixes``, in
+    name order: (name, request body)."""
+    return [(path.stem, json.loads(path.read_text())) for path in sorted(DEFAULT_SCENES.glob("S*.json"))
+            if any(path.name.startswith(s) for s in prefixes)]
