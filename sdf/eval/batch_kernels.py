@@ -17,7 +17,7 @@ import numpy as np
 from sdf.jit import kernel
 
 
-@kernel
+@kernel(inline="always")  # no call (nor reference counts) in the loops that use it
 def _sphere(q, c, x, y, z):
     dx = x - q[c, 0]
     dy = y - q[c, 1]
@@ -25,7 +25,7 @@ def _sphere(q, c, x, y, z):
     return math.sqrt(dx * dx + dy * dy + dz * dz) - q[c, 3]
 
 
-@kernel
+@kernel(inline="always")  # no call (nor reference counts) in the loops that use it
 def _capsule(q, c, x, y, z, zero, one):
     px = x - q[c, 0]
     py = y - q[c, 1]
@@ -42,7 +42,7 @@ def _capsule(q, c, x, y, z, zero, one):
     return math.sqrt(dx * dx + dy * dy + dz * dz) - q[c, 7]
 
 
-@kernel
+@kernel(inline="always")  # no call (nor reference counts) in the loops that use it
 def _value(q, c, x, y, z, zero, one, capsule):
     if capsule:
         return _capsule(q, c, x, y, z, zero, one)
@@ -101,7 +101,7 @@ def argmin2(q, p, unit, capsule, first, second, low, second_value):
         first[i], second[i], low[i], second_value[i] = a, b, lo, se
 
 
-@kernel
+@kernel(inline="always")  # no call (nor reference counts) in the loops that use it
 def _unit_gradient(q, c, x, y, z, capsule, out, i, weight, add):
     """``_batched_gradient`` of child c at one point (float64): its unit vector from the centre
     or the closest point of the segment (0 on it), times ``weight``, written (or added) to out[i]."""

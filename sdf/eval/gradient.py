@@ -35,6 +35,7 @@ from sdf.eval.point import (
     smooth_min,
 )
 from sdf.eval.segments import skeleton_gradient
+from sdf.eval.tape import tape_for
 from sdf.jit import ENABLED as JIT
 from sdf.nodes.graded import is_graded
 from sdf.nodes.lattices import LATTICE_GRADIENT
@@ -43,6 +44,12 @@ from sdf.nodes.warps import AXIS_INDEX
 _OFFSETS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 
 PROBE_CHUNK = 1 << 16  # points per batch of probes (6 probes each): bounded memory for any mesh
+TAPE = JIT  # trees whose every node has an instruction: one compiled pass (sdf.eval.tape)
+
+
+def _tape(node: n.Node):
+    """The tree's float64 tape where it has one (and the tape is on), else None."""
+    return tape_for(node, np.dtype(np.float64)) if TAPE else None
 
 
 def central_difference(node: n.Node, points: np.ndarray, eps: float) -> np.ndarray:
@@ -60,6 +67,9 @@ def central_difference(node: n.Node, points: np.ndarray, eps: float) -> np.ndarr
 def value_gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
     """Field (N,) and gradient (N, 3) of ``node`` at ``points``, chunked like ``evaluate``."""
     p = np.asarray(points, dtype=np.float64)
+    tape = _tape(node)
+    if tape is not None:
+        return tape.gradients(p)
     values, grads = np.empty(len(p)), np.empty_like(p)
     chunk = chunk_size(node)
     for start in range(0, len(p), chunk):
@@ -111,6 +121,9 @@ def gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> np.ndarray:
     if not isinstance(node, BOOLEANS):
         return value_gradient(node, points, eps)[1]
     p = np.asarray(points, dtype=np.float64)
+    tape = _tape(node)
+    if tape is not None:
+        return tape.gradients(p)[1]
     grads = np.empty_like(p)
     chunk = chunk_size(node)
     for start in range(0, len(p), chunk):
@@ -120,6 +133,9 @@ def gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> np.ndarray:
 
 def normals(node: n.Node, points: np.ndarray, eps: float) -> np.ndarray:
     """Unit outward normals from the field gradient (zero gradients fall back to +z)."""
+    tape = _tape(node)
+    if tape is not None:
+        return tape.gradients(np.asarray(points, dtype=np.float64), unit=True)[1]
     g = gradient(node, points, eps)
     length = np.sqrt(_dot(g, g))
     flat = ~(length > 0)

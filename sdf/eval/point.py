@@ -20,6 +20,7 @@ from sdf.eval.batch import batched_values, capsules, spheres, union_values
 from sdf.eval.kernels import kernel_value
 from sdf.eval.sampling import grid_axes
 from sdf.eval.segments import skeleton_minimum
+from sdf.eval.tape import tape_for
 from sdf.jit import ENABLED as JIT
 from sdf.nodes.graded import is_graded
 from sdf.nodes.lattices import LATTICE_GRADIENT
@@ -27,6 +28,8 @@ from sdf.nodes.warps import AXIS_INDEX, repeat_cell, repeat_range, taper_scale
 
 CHUNK = 1 << 17
 TAU = 2.0 * math.pi
+TAPE = JIT  # trees whose every node has an instruction run as one compiled pass (sdf.eval.tape)
+TAPE_DTYPES = (np.float32, np.float64)
 
 
 def evaluate(node: n.Node, points, dtype=None, chunk: int = CHUNK) -> np.ndarray:
@@ -75,6 +78,10 @@ def evaluate(node: n.Node, points, dtype=None, chunk: int = CHUNK) -> np.ndarray
     pts = np.asarray(points, dtype=dtype or np.result_type(np.asarray(points).dtype, np.float64))
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"points must have shape (N, 3), got {pts.shape}")
+    if TAPE and pts.dtype.type in TAPE_DTYPES:
+        tape = tape_for(node, pts.dtype)
+        if tape is not None:
+            return tape.values(pts)
     out = np.empty(len(pts), dtype=pts.dtype)
     chunk = chunk_size(node, chunk)
     for start in range(0, len(pts), chunk):
@@ -186,7 +193,7 @@ def _torus(node: n.Torus, p):
 
 @field.register
 def _plane(node: n.Plane, p):
-    nx, ny, nz = node.normal
+    nx, ny, nz = _vec(node.normal, p)  # in the points' dtype, whatever the normal's numbers are
     return p[:, 0] * nx + p[:, 1] * ny + p[:, 2] * nz - node.offset
 
 

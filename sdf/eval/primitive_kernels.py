@@ -14,12 +14,12 @@ import math
 from sdf.jit import kernel
 
 
-@kernel
+@kernel(inline="always")
 def _max(a, b):
     return a if (a > b or a != a) else b
 
 
-@kernel
+@kernel(inline="always")
 def _min(a, b):
     return a if (a < b or a != a) else b
 

@@ -1,0 +1,195 @@
+"""A tree flattened into a tape: its field and gradient in one compiled pass (sdf.eval.tape_kernels).
+
+A CSG tree evaluated by numpy makes a call per node and per temporary on every chunk: at 256³
+the benchmark's CSG part spent most of its sampling and nearly all of its normals in those small
+calls. ``tape_for(node, dtype)`` lists the nodes children first, each with its constants made by
+the same numpy operations as its reference evaluator, and the kernels run that list point by
+point. The values and gradients are the references' to the last bit, so a tape may stand in for
+them anywhere (the dense grid, the sparse leaves, the normals, dual's Hermite data) and sparse
+still equals dense.
+
+Trees with a node outside ``SUPPORTED`` (lattices, blends, skeletons, warps that bend space,
+graded parameters, meshes) keep the numpy evaluators: ``tape_for`` returns None.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from sdf import nodes as n
+from sdf.eval import tape_kernels as tk
+from sdf.eval.batch import _row, homogeneous
+from sdf.nodes.graded import is_graded
+from sdf.nodes.warps import AXIS_INDEX
+
+IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+PRIMITIVES = {n.Sphere: tk.SPHERE, n.Capsule: tk.CAPSULE, n.Box: tk.BOX, n.Cylinder: tk.CYLINDER,
+              n.Torus: tk.TORUS, n.Plane: tk.PLANE}
+BOOLEAN_KINDS = {n.Union: tk.UNION, n.Intersection: tk.INTERSECTION, n.Difference: tk.DIFFERENCE}
+SUPPORTED = (*PRIMITIVES, *BOOLEAN_KINDS, n.Transform, n.Mirror, n.Complement, n.Offset, n.Shell, n.Morph)
+FUSED_UNION_MIN = 3  # a root union of this many spheres (or capsules) keeps its own fused kernel
+
+
+@dataclass(frozen=True)
+class Tape:
+    """A tree's instructions (``ops``, children lists ``kids``), constants in one dtype
+    (``params``; sphere and capsule rows in ``rows``), the slot of the root's value and the
+    numbers of value slots and point frames the kernels need."""
+
+    ops: np.ndarray
+    kids: np.ndarray
+    params: np.ndarray
+    rows: np.ndarray
+    root: int
+    slots: int
+    frames: int
+
+    def values(self, points: np.ndarray) -> np.ndarray:
+        """The field at ``points`` (N, 3) of the tape's dtype."""
+        p = np.ascontiguousarray(points, dtype=self.params.dtype)
+        out = np.empty(len(p), dtype=p.dtype)
+        block = min(tk.BLOCK, max(len(p), 1))
+        tk.values(self.ops, self.kids, self.params, self.rows, self.root, p,
+                  np.empty((self.slots, block), p.dtype), np.empty((self.frames, 3, block), p.dtype), out)
+        return out
+
+    def gradients(self, points: np.ndarray, unit: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """The field and its gradient (unit normals with ``unit``) at ``points``; a float64 tape."""
+        p = np.ascontiguousarray(points, dtype=np.float64)
+        values, out = np.empty(len(p)), np.empty((len(p), 3))
+        block = min(tk.BLOCK, max(len(p), 1))
+        tk.gradients(self.ops, self.kids, self.params, self.rows, self.root, p, np.empty((self.slots, block)),
+                     np.empty((self.slots, 3, block)), np.empty((self.frames, 3, block)), unit, values, out)
+        return values, out
+
+
+def supported(node: n.Node) -> bool:
+    """Whether every node of the tree has an instruction."""
+    if not isinstance(node, SUPPORTED):
+        return False
+    if isinstance(node, n.Offset) and is_graded(node.distance):
+        return False
+    if isinstance(node, n.Shell) and is_graded(node.thickness):
+        return False
+    return all(supported(c) for c in node.children_nodes())
+
+
+@lru_cache(maxsize=512)
+def tape_for(node: n.Node, dtype) -> Tape | None:
+    """The tree's tape in ``dtype`` (float32 or float64), or None where a node has no
+    instruction or where the root is a union that ``sdf.eval.batch`` fuses already."""
+    if not supported(node):
+        return None
+    if isinstance(node, n.Union) and len(node.children) >= FUSED_UNION_MIN and homogeneous(node.children):
+        return None
+    builder = _Builder(np.dtype(dtype))
+    root = builder.emit(node, 0)
+    return builder.tape(root)
+
+
+class _Builder:
+    """Emits a tree's instructions children first; each node's value gets a slot of its own."""
+
+    def __init__(self, dtype: np.dtype):
+        self.dtype = dtype
+        self.ops: list[tuple[int, ...]] = []
+        self.kids: list[int] = []
+        self.params: list[np.ndarray] = [np.array([0.0, 1.0, np.inf, -1.0], dtype=dtype)]
+        self.size = 4
+        self.rows: list[tuple[float, ...]] = []
+        self.slots = 0
+        self.frames = 1
+
+    def tape(self, root: int) -> Tape:
+        rows = np.array(self.rows or [(0.0,) * 8], dtype=np.float64).astype(self.dtype)
+        return Tape(np.array(self.ops, dtype=np.int64).reshape(-1, 6), np.array(self.kids or [0], dtype=np.int64),
+                    np.concatenate(self.params), np.ascontiguousarray(rows), root, self.slots, self.frames)
+
+    def _constants(self, *values) -> int:
+        """Appends constants (each already in the dtype, as the reference makes it); their offset."""
+        block = np.concatenate([np.asarray(v, dtype=self.dtype).reshape(-1) for v in values])
+        offset = self.size
+        self.params.append(block)
+        self.size += len(block)
+        return offset
+
+    def _slot(self) -> int:
+        self.slots += 1
+        return self.slots - 1
+
+    def _frame(self) -> int:
+        self.frames += 1
+        return self.frames - 1
+
+    def _vec(self, v) -> np.ndarray:
+        return np.asarray(v, dtype=self.dtype)
+
+    def _scalar(self, x: float):
+        return self.dtype.type(x)
+
+    def emit(self, node: n.Node, frame: int) -> int:
+        """The instructions of ``node`` evaluated at ``frame``; the slot of its value."""
+        kind = type(node)
+        if kind in PRIMITIVES:
+            return self._primitive(node, frame)
+        if kind in BOOLEAN_KINDS:
+            slots = [self.emit(c, frame) for c in node.children]
+            start = len(self.kids)
+            self.kids += slots
+            k = node.smooth
+            o = self._constants(self._scalar(k), self._scalar(k * 0.25), self._scalar(1.0 if k > 0 else 0.0))
+            return self._op(tk.BOOLEAN, start, len(slots), BOOLEAN_KINDS[kind], o)
+        if kind is n.Transform:
+            return self._transform(node, frame)
+        if kind is n.Mirror:
+            axes = sum(1 << AXIS_INDEX[a] for a in node.axes)
+            inner = self._frame()
+            self.ops.append((tk.ENTER_MIRROR, inner, frame, 0, axes, 0))
+            child = self.emit(node.child, inner)
+            return self._op(tk.LEAVE_MIRROR, child, frame, axes, 0)
+        if kind is n.Complement:
+            return self._op(tk.COMPLEMENT, self.emit(node.child, frame), 0, 0, 0)
+        if kind is n.Offset:
+            return self._op(tk.OFFSET, self.emit(node.child, frame), 0, 0, self._constants(self._scalar(node.distance)))
+        if kind is n.Shell:
+            return self._op(tk.SHELL, self.emit(node.child, frame), 0, 0,
+                            self._constants(self._scalar(node.thickness * 0.5)))
+        a, b = (self.emit(c, frame) for c in node.children)  # Morph
+        o = self._constants(self._scalar(1.0 - node.t), self._scalar(node.t))
+        return self._op(tk.MORPH, a, b, 0, o)
+
+    def _op(self, op: int, a: int, b: int, c: int, o: int) -> int:
+        slot = self._slot()
+        self.ops.append((op, slot, a, b, c, o))
+        return slot
+
+    def _primitive(self, node: n.Node, frame: int) -> int:
+        op = PRIMITIVES[type(node)]
+        if op in (tk.SPHERE, tk.CAPSULE):
+            row = _row(node)
+            self.rows.append(tuple(row) + (0.0,) * (8 - len(row)))
+            return self._op(op, frame, len(self.rows) - 1, 0, 0)
+        if op == tk.BOX:  # as sdf.eval.point._box passes them to its kernel
+            o = self._constants(self._vec(node.center), self._vec(node.size) * 0.5 - node.rounding,
+                                self._scalar(node.rounding))
+        elif op == tk.CYLINDER:
+            o = self._constants(self._vec(node.center), self._scalar(node.radius), self._scalar(node.height * 0.5))
+        elif op == tk.TORUS:
+            o = self._constants(self._vec(node.center), self._scalar(node.major_radius),
+                                self._scalar(node.minor_radius))
+        else:  # PLANE
+            o = self._constants(self._vec(node.normal), self._scalar(node.offset))
+        return self._op(op, frame, 0, 0, o)
+
+    def _transform(self, node: n.Transform, frame: int) -> int:
+        """Enter: q = S⁻¹ Rᵀ (p − t) in a frame of its own; leave: min(s)·f, R·(g·min(s)/s)."""
+        flags = (tk.ROTATED if node.rotation != IDENTITY else 0) | (tk.SCALED if node.scale != (1.0, 1.0, 1.0) else 0)
+        o = self._constants(self._vec(node.translate), self._vec(node.rotation), self._vec(node.scale),
+                            self._scalar(min(node.scale)), min(node.scale) / np.asarray(node.scale))
+        inner = self._frame()
+        self.ops.append((tk.ENTER_TRANSFORM, inner, frame, 0, flags, o))
+        child = self.emit(node.child, inner)
+        return self._op(tk.LEAVE_TRANSFORM, child, 0, flags, o)

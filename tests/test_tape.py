@@ -1,0 +1,136 @@
+"""The tape (sdf.eval.tape): values, gradients and normals equal to the node-by-node evaluators
+to the last bit, in float32 and float64, on random trees of every node type it has; trees with
+other nodes keep the node-by-node evaluators."""
+
+from __future__ import annotations
+
+import importlib
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from jitkit import both_paths
+from trees import EXACT, plane, property_settings, rotation, size, sizes, vec
+
+import sdf
+from sdf.bench import DEFAULT_SCENES
+from sdf.eval.tape import supported, tape_for
+from sdf.jit import ENABLED
+
+point = importlib.import_module("sdf.eval.point")  # the modules (sdf.eval exports functions of these names)
+gradient_module = importlib.import_module("sdf.eval.gradient")
+pytestmark = pytest.mark.skipif(not ENABLED, reason="the tape is compiled (numba)")
+
+TAPED_LEAVES = st.one_of(*(EXACT[k] for k in ("sphere", "box", "cylinder", "capsule", "torus")))
+
+
+def _operators(children):
+    two = st.lists(children, min_size=2, max_size=4)
+    smooth = st.sampled_from([0.0, 0.0, 0.1, 0.3])
+    return st.one_of(
+        *(st.builds(lambda c, k, kind=kind: {"type": kind, "children": c, "smooth": k}, two, smooth)
+          for kind in ("union", "intersection", "difference")),
+        st.builds(lambda a, u, k: {"type": "intersection", "children": [a, u], "smooth": k}, children,
+                  st.one_of(plane, children.map(lambda c: {"type": "complement", "child": c})), smooth),
+        st.builds(lambda a, b, t: {"type": "morph", "children": [a, b], "t": t}, children, children,
+                  st.floats(0, 1)),
+        st.builds(lambda c, t: {"type": "shell", "child": c, "thickness": t}, children, st.floats(0.02, 0.3)),
+        st.builds(lambda c, d: {"type": "offset", "child": c, "distance": d}, children, st.floats(-0.1, 0.3)),
+        st.builds(lambda c, t, r, s: {"type": "transform", "child": c, "translate": t,
+                                      **({"rotate": r} if r else {}), **({"scale": s} if s else {})},
+                  children, vec, st.one_of(st.none(), rotation),
+                  st.one_of(st.none(), size.map(lambda x: 0.5 + x), sizes.map(lambda v: [0.4 + x for x in v]))),
+        st.builds(lambda c, a: {"type": "mirror", "child": c, "axes": a}, children,
+                  st.lists(st.sampled_from("xyz"), min_size=1, max_size=3, unique=True)),
+    )
+
+
+taped_trees = st.recursive(TAPED_LEAVES, _operators, max_leaves=6)
+
+
+def _points(seed: int) -> np.ndarray:
+    """Random points, grid-like points with exact zeros and ties, and points on the axes."""
+    rng = np.random.default_rng(seed)
+    axis = np.linspace(-1.5, 1.5, 7)
+    grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
+    return np.concatenate([rng.uniform(-1.6, 1.6, (600, 3)), grid, [[0.0, 0.0, 0.0], [0.0, 0.0, 1.0]]])
+
+
+def _bits(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a).view(np.uint64 if a.dtype == np.float64 else np.uint32)
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> None:
+    assert a.dtype == b.dtype and a.shape == b.shape
+    np.testing.assert_array_equal(_bits(a), _bits(b))
+
+
+@property_settings(120)
+@given(taped_trees, st.integers(0, 2**32 - 1))
+def test_values_equal_the_node_evaluators_bit_for_bit(scene, seed):
+    node = sdf.load(scene)
+    assert tape_for(node, np.dtype(np.float64)) is not None or isinstance(node, sdf.nodes.Union)
+    p = _points(seed)
+    mp = pytest.MonkeyPatch()
+    try:
+        for dtype in (np.float64, np.float32):
+            taped, reference = both_paths(mp, point, lambda: point.evaluate(node, p, dtype=dtype), "TAPE")
+            _same(taped, reference)
+    finally:
+        mp.undo()
+
+
+@property_settings(120)
+@given(taped_trees, st.integers(0, 2**32 - 1))
+def test_gradients_and_normals_equal_the_node_rules_bit_for_bit(scene, seed):
+    node = sdf.load(scene)
+    p = _points(seed)
+    mp = pytest.MonkeyPatch()
+    try:
+        for run in (lambda: gradient_module.gradient(node, p),
+                    lambda: gradient_module.normals(node, p, 1e-4),
+                    lambda: np.column_stack(gradient_module.value_gradient(node, p))):
+            taped, reference = both_paths(mp, gradient_module, run, "TAPE")
+            _same(taped, reference)
+    finally:
+        mp.undo()
+
+
+def test_a_union_of_many_spheres_keeps_its_fused_kernel():
+    node = sdf.load({"type": "union", "children": [{"type": "sphere", "radius": 0.2, "center": [x, 0, 0]}
+                                                   for x in (-0.5, 0.0, 0.5)]})
+    assert supported(node) and tape_for(node, np.dtype(np.float64)) is None
+
+
+@pytest.mark.parametrize("scene", [
+    {"type": "intersection", "children": [{"type": "gyroid", "period": 0.5, "thickness": 0.05},
+                                          {"type": "sphere", "radius": 1.0}]},
+    {"type": "twist", "child": {"type": "box", "size": [1, 1, 1]}, "rate": 30},
+    {"type": "offset", "child": {"type": "sphere", "radius": 1.0},
+     "distance": {"field": {"type": "sphere", "radius": 1.0}, "from": [-1, 1], "to": [0.0, 0.1]}},
+])
+def test_trees_with_other_nodes_keep_the_node_evaluators(scene):
+    assert tape_for(sdf.load(scene), np.dtype(np.float64)) is None
+
+
+def test_the_benchmark_csg_part_meshes_the_same_on_tapes(monkeypatch):
+    """S2's tree runs on a tape, and its mesh (sparse and dense: pruned trees, the leaves'
+    samples, the normals) is the node-by-node one to the last bit."""
+    request = json.loads((DEFAULT_SCENES / "S2_csg.json").read_text())
+    node = sdf.load(request["scene"])
+    assert tape_for(node, np.dtype(np.float64)) is not None
+
+    def meshes():
+        return [sdf.mesh(node, 40, request["bounds"], method=m) for m in ("sparse", "dense")]
+
+    def both():
+        monkeypatch.setattr(gradient_module, "TAPE", point.TAPE)
+        return meshes()
+
+    taped, reference = both_paths(monkeypatch, point, both, "TAPE")
+    for a, b in zip(taped, reference):
+        np.testing.assert_array_equal(a.faces, b.faces)
+        _same(a.vertices, b.vertices)
+        _same(a.normals, b.normals)
