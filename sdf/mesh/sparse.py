@@ -34,6 +34,7 @@ from sdf.eval.gradient import normals as field_normals
 from sdf.eval.point import evaluate, widest
 from sdf.eval.prune import MARGIN, assess, flatten, primitive_count, prune_masks, restrict
 from sdf.eval.sampling import sampling
+from sdf.eval.tape import tape_for
 from sdf.jit import ENABLED
 from sdf.mesh import leaves_kernels as leaf_kernels
 from sdf.mesh import sparse_kernels as kernels
@@ -272,6 +273,13 @@ def fused_union(node: n.Node) -> bool:
     return isinstance(node, n.Union) and homogeneous(node.children) is not None
 
 
+def taped(node: n.Node) -> bool:
+    """A tree that runs on a tape (sdf.eval.tape): its sampling and normals are compiled passes
+    that release the GIL, so threads run its blocks side by side (256³ S2, 2 cores: 0.139 s on
+    threads, 0.256 on processes, 0.142 serial)."""
+    return ENABLED and tape_for(node, np.dtype(np.float64)) is not None
+
+
 def worker_count() -> int:
     """CPUs this process may run on (at least 1, at most 16)."""
     try:
@@ -296,7 +304,8 @@ def default_executor(grid: Grid, node: n.Node | None = None) -> Executor:
     if workers == 1 or (daemon and math.prod(grid.padded_shape) < INLINE_MAX_SAMPLES):
         return InlineExecutor()
     big = math.prod(grid.padded_shape) >= PROCESS_MIN_SAMPLES
-    small_tree = node is not None and (primitive_count(node) <= THREAD_MAX_PRIMITIVES or fused_union(node))
+    small_tree = node is not None and (primitive_count(node) <= THREAD_MAX_PRIMITIVES or fused_union(node)
+                                       or taped(node))
     if (big and not small_tree and workers > 1 and "fork" in multiprocessing.get_all_start_methods()
             and threading.active_count() == 1 and not multiprocessing.current_process().daemon):
         return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
