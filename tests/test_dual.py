@@ -153,6 +153,38 @@ def test_a_surface_that_fails_its_checks_comes_from_marching_cubes(monkeypatch):
     assert_same_mesh(sdf.mesh(node, 16, extractor="dual"), sdf.mesh(node, 16))
 
 
+def _turned_faces(node, mesh: sdf.Mesh) -> int:
+    """Faces whose normal (cross product) points against the field's gradient at their centroid:
+    folds, which the exact crossing test lets pass (they cross nothing) but shading shows."""
+    from sdf.eval.gradient import gradient
+
+    corners = mesh.vertices[mesh.faces]
+    normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    return int((np.einsum("ij,ij->i", normal, gradient(node, corners.mean(axis=1))) < 0).sum())
+
+
+@pytest.mark.parametrize("resolution", [24, 32, 48, 64])
+def test_no_face_of_a_sphere_turns_against_the_field(resolution):
+    """Before: 192, 168, 960 and 624 of them (1 %), where a patch vertex sat clamped on its cell's
+    box away from its patch (its mass point taken from its neighbours' crossings, or the patch a
+    corner cut thinner than the box's margin)."""
+    node = sdf.nodes.Sphere(radius=1.0)
+    mesh = sdf.mesh(node, resolution, extractor="dual")
+    assert len(mesh.faces) and _turned_faces(node, mesh) == 0
+
+
+@pytest.mark.parametrize("resolution", [32, 64])
+def test_few_faces_of_sharp_csg_turn_against_the_field(resolution):
+    """S2 (before: 720 and 2,304, 4 %): at most 0.1 % of its faces (now 0 and 48), all within
+    0.02 cells of a sharp edge where two cylinders meet: faces across the edge, between a patch
+    vertex on it and one beside it, turned edge-on (the crossing normals that the check in
+    ``mesh_dual`` sees do not show it)."""
+    request = json.loads(S2.read_text())
+    node = sdf.load(request["scene"])
+    mesh = sdf.mesh(node, resolution, request["bounds"], extractor="dual")
+    assert _turned_faces(node, mesh) <= 1e-3 * len(mesh.faces)
+
+
 def test_simplify_keeps_few_triangles_on_flat_faces_and_every_guarantee():
     """S2 at 64: simplify 0.1 keeps under a quarter of marching cubes' triangles, within 0.1 % of
     the unsimplified volume, its vertices a subset of the dual mesh's (sharp edges stay), and

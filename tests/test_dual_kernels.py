@@ -93,7 +93,8 @@ def test_degenerate_faces_compiled_equals_numpy(monkeypatch):
 
 
 def test_qef_solve_compiled_equals_numpy(monkeypatch):
-    """Random, rank-deficient (flat, edge) and zero quadrics, boxes that clip some of them."""
+    """Random, rank-deficient (flat, edge) and zero quadrics, boxes that clip some of them, the
+    mass point of all rows or of some (``own``): the same points and clamped flags."""
     rng = np.random.default_rng(3)
     n = rng.normal(size=(400, 4, 3))
     n[100:200, 1:] = n[100:200, :1]  # one normal: a flat patch
@@ -105,11 +106,15 @@ def test_qef_solve_compiled_equals_numpy(monkeypatch):
     points, normals = p.reshape(-1, 3), n.reshape(-1, 3)
     low, high = np.full((400, 3), 1e-3), np.full((400, 3), 1 - 1e-3)
     low[::3] -= 1
-    compiled = dual.qef_points(points, normals, group, 400, low, high)
-    with monkeypatch.context() as m:
-        _numpy_path(m)
-        with np.errstate(all="ignore"):
-            reference = dual.qef_points(points, normals, group, 400, low, high)
-    assert np.array_equal(compiled, reference, equal_nan=True)
+    own = rng.uniform(size=len(group)) < 0.7
+    own[::4] = True  # every group has one
+    for mass_rows in (None, own):
+        compiled = dual.qef_points(points, normals, group, 400, low, high, mass_rows)
+        with monkeypatch.context() as m:
+            _numpy_path(m)
+            with np.errstate(all="ignore"):
+                reference = dual.qef_points(points, normals, group, 400, low, high, mass_rows)
+        assert np.array_equal(compiled[0], reference[0], equal_nan=True)
+        assert np.array_equal(compiled[1], reference[1]) and 50 < reference[1].sum() < 390
     w, v = dual.eigen_sym3(np.einsum("gki,gkj->gij", n, n))
     assert np.allclose(np.einsum("gij,gj,gkj->gik", v, w, v), np.einsum("gki,gkj->gij", n, n), atol=1e-12)

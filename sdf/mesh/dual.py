@@ -5,7 +5,11 @@ Marching cubes (sdf.mesh.cubes) cuts every crossing cell's surface into patches,
 sides lie on the cell's faces. Here every patch that is a disk gets one vertex placed by the
 quadric error function of its edge crossings and the field's gradients there (the minimiser
 within the cell, small singular values truncated, Lindstrom 2000; clamped strictly inside the
-cell), and is fanned from it. Then every side a–b that two fanned patches p, q share (a segment on
+cell), and is fanned from it. What the gradients leave free (along a smooth surface, along an
+edge) comes from the mass point of the patch's own crossings: one that took its neighbours'
+too could sit outside the cell, and the vertex, clamped, then fold the triangles around it
+(1 % of a sphere's at 128³). A vertex the box clamps and whose triangles turn against the field
+takes the QEF of its own crossings alone where that lies inside. Then every side a–b that two fanned patches p, q share (a segment on
 the face between their cells) is flipped to the edge p–q: the triangles (a, q, p) and (q, b, p).
 Around a crossing grid edge this gives the four triangles of dual contouring's quad split at the
 crossing, so a sharp edge of the field becomes a chain of mesh edges p–q on it and a corner gets a
@@ -169,17 +173,21 @@ def _cycle_length(nxt: dict) -> int:
 
 
 def qef_points(points: np.ndarray, normals: np.ndarray, group: np.ndarray, groups: int,
-               low=INSIDE, high=1 - INSIDE) -> np.ndarray:
+               low=INSIDE, high=1 - INSIDE, own: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Minimisers of Σ (n·(x − p))² per group (rows of cell-local points, unit normals, group
     ids) within the box [low, high] (numbers, or (groups, 3) arrays): the truncated-SVD solution
     from the mass point where it falls inside (Lindstrom 2000), else the quadric (slightly
     regularised towards the mass point) minimised over the box by coordinate descent, so a sharp
-    edge that crosses the box gives a point on it inside the box."""
+    edge that crosses the box gives a point on it inside the box. The mass point is that of the
+    rows ``own`` (all by default): it fixes the position along what the normals leave free.
+    Returns the points and whether each group's free solution fell outside its box (clamped)."""
+    own = np.ones(len(group), dtype=bool) if own is None else own
     if ENABLED:
-        mass, ata, atb = dual_kernels.qef_sums(points, normals, group, groups)
+        mass, ata, atb = dual_kernels.qef_sums(points, normals, group, groups, own)
     else:
-        count = np.bincount(group, minlength=groups).astype(np.float64)
-        mass = np.stack([np.bincount(group, points[:, a], groups) for a in range(3)], axis=1) / count[:, None]
+        count = np.bincount(group[own], minlength=groups).astype(np.float64)
+        mass = np.stack([np.bincount(group[own], points[own, a], groups) for a in range(3)], axis=1)
+        mass = mass / count[:, None]
         ata = np.zeros((groups, 3, 3))
         np.add.at(ata, group, normals[:, :, None] * normals[:, None, :])
         d = points - mass[group]
@@ -189,7 +197,7 @@ def qef_points(points: np.ndarray, normals: np.ndarray, group: np.ndarray, group
     return qef_solve(mass, ata, atb, low, high)
 
 
-def qef_solve(mass: np.ndarray, ata: np.ndarray, atb: np.ndarray, low, high) -> np.ndarray:
+def qef_solve(mass: np.ndarray, ata: np.ndarray, atb: np.ndarray, low, high) -> tuple[np.ndarray, np.ndarray]:
     """``qef_points`` from its sums: per group the mass point, AᵀA and Aᵀb about it."""
     low = np.ascontiguousarray(np.broadcast_to(low, mass.shape), dtype=np.float64)
     high = np.ascontiguousarray(np.broadcast_to(high, mass.shape), dtype=np.float64)
@@ -202,7 +210,8 @@ def qef_solve(mass: np.ndarray, ata: np.ndarray, atb: np.ndarray, low, high) -> 
     z = (v[:, 0, :] * atb[:, :1] + v[:, 1, :] * atb[:, 1:2] + v[:, 2, :] * atb[:, 2:]) * inv  # Vᵀb / w
     free = mass + (v[:, :, 0] * z[:, :1] + v[:, :, 1] * z[:, 1:2] + v[:, :, 2] * z[:, 2:])
     out = np.clip(free, low, high)
-    outside = np.flatnonzero(np.any((free < low) | (free > high), axis=1))
+    clamped = np.any((free < low) | (free > high), axis=1)
+    outside = np.flatnonzero(clamped)
     if len(outside):
         h = ata[outside] + REGULARISE * w[outside, -1:, None] * np.eye(3)
         c, m = atb[outside], mass[outside]
@@ -213,7 +222,7 @@ def qef_solve(mass: np.ndarray, ata: np.ndarray, atb: np.ndarray, low, high) -> 
                 rest = h[:, i, 0] * y[:, 0] + h[:, i, 1] * y[:, 1] + h[:, i, 2] * y[:, 2] - h[:, i, i] * y[:, i]
                 y[:, i] = np.clip((c[:, i] - rest) / h[:, i, i], lo[:, i], hi[:, i])
         out[outside] = m + y
-    return out
+    return out, clamped
 
 
 def eigen_sym3(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -359,34 +368,45 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     for a in range(3):
         low[(cells[:, a] > 0) & ~_present(linear, linear - strides[a]), a] = INSIDE - 1
         high[(cells[:, a] < shape[a] - 2) & ~_present(linear, linear + strides[a]), a] = 2 - INSIDE
-    if ENABLED:  # the same sums, without the (rows, 3) arrays
-        sums = dual_kernels.qef_sums_at(edge_pos, edge_normals, crossing_edge, rows, to, cell_origin, step, patches)
-        inside = qef_solve(*sums, low[patch_cell], high[patch_cell])
-    else:
-        inside = qef_points((edge_pos[crossing_edge[rows]] - cell_origin[to]) / step, normals[rows], to, patches,
-                            low[patch_cell], high[patch_cell])
-    moved = np.any((inside < INSIDE) | (inside > 1 - INSIDE), axis=1)  # per patch
-    held = cell_origin + np.clip(inside, INSIDE, 1 - INSIDE) * step  # where a moved vertex goes back
-    patch_position = cell_origin + inside * step
-
-    # All vertices (on the bounds' planes, as sdf.mesh.caps puts them, before the checks: the
-    # mesher's own snap afterwards then moves nothing).
-    vertices = np.concatenate([edge_pos, centre_pos, patch_position])
-    if bounds is not None:
-        snap_to_bounds(vertices, *bounds, step)
+    # the patch's own crossings: rows whose grid edge is one of the patch's members
+    own = _present(np.sort(p_rows * len(edge_keys) + crossing_edge), to * len(edge_keys) + crossing_edge[rows])
+    inside, spare, has_spare, clamped = _patch_points(edge_pos, edge_normals, crossing_edge, rows, to, own,
+                                                      cell_origin, step, low[patch_cell], high[patch_cell])
     p_id = len(edge_keys) + len(centre_cells) + np.arange(patches)
-
     use_fan = disk.copy()  # per patch
     flip_ok = dual_count[inverse] == 1  # per side pair
+
+    def assembled():
+        """The faces of the current choices (``_assemble``, ``_face_cells``)."""
+        if ENABLED:
+            return dual_kernels.assemble(use_fan, flip_ok, tri_patch, mc_faces, side_patch, a_id, b_id, p_id, s1, s2,
+                                         q1, q2, patch_cell)
+        out = _assemble(use_fan, flip_ok, tri_patch, mc_faces, side_patch, a_id, b_id, p_id, s1, s2, q1, q2)
+        return *out, _face_cells(use_fan, flip_ok, tri_patch, side_patch, s1, s2, q1, q2, patch_cell)
+
+    # All vertices (on the bounds' planes, as sdf.mesh.caps puts them, before the checks: the
+    # mesher's own snap afterwards then moves nothing). A clamped patch vertex with a face that
+    # turns against the field takes its spare point; where it has none, or that folds too, the
+    # patch keeps marching cubes' triangles.
+    vertices = _placed(edge_pos, centre_pos, cell_origin + inside * step, bounds, step)
+    first_faces = assembled()[1]
+    mine = np.zeros(len(vertices), dtype=bool)
+    mine[p_id] = True
+    folded = _folded(vertices, first_faces, edge_normals, mine)[p_id]
+    swap = folded & has_spare
+    if swap.any():
+        inside[swap] = spare[swap]
+        vertices = _placed(edge_pos, centre_pos, cell_origin + inside * step, bounds, step)
+    if folded.any():
+        mine[:] = False
+        mine[p_id[folded]] = True
+        use_fan &= ~(_folded(vertices, first_faces, edge_normals, mine)[p_id] & clamped)
+    moved = np.any((inside < INSIDE) | (inside > 1 - INSIDE), axis=1)  # per patch
+    held = cell_origin + np.clip(inside, INSIDE, 1 - INSIDE) * step  # where a moved vertex goes back
+
     last = None  # the previous round's faces: what stays unchanged is not tested again
     for _ in range(32):
-        if ENABLED:
-            fan_side, faces, flip_of, origin, face_cells = dual_kernels.assemble(
-                use_fan, flip_ok, tri_patch, mc_faces, side_patch, a_id, b_id, p_id, s1, s2, q1, q2, patch_cell)
-        else:
-            fan_side, faces, flip_of, origin = _assemble(use_fan, flip_ok, tri_patch, mc_faces, side_patch,
-                                                         a_id, b_id, p_id, s1, s2, q1, q2)
-            face_cells = _face_cells(use_fan, flip_ok, tri_patch, side_patch, s1, s2, q1, q2, patch_cell)
+        fan_side, faces, flip_of, origin, face_cells = assembled()
         changed, degenerate, kept_pairs = _changes(last, vertices, faces, origin)
         degenerate[changed] = _degenerate(vertices, faces[changed])
         proven = (counts == 1) & (np.bincount(patch_cell, ~use_fan, len(cells)) == 0)  # one fanned patch
@@ -428,6 +448,66 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     remap = np.full(len(vertices), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     return vertices[used], remap[faces]
+
+
+def _patch_points(edge_pos, edge_normals, crossing_edge, rows, to, own, cell_origin, step, low, high):
+    """Cell-local patch vertices: the QEF of each patch's crossings and its neighbours' (``rows``
+    of ``crossing_edge`` for patch ``to``), from the mass point of its ``own`` crossings, within
+    its box [low, high]. Where that clamps (the neighbours' crossings pull towards a corner or
+    edge beyond the box, which is how a sharp edge near the box is kept), also the QEF of its own
+    crossings alone: where that stays inside it is the ``spare`` point, for where the clamped one
+    folds the triangles around it (the vertex then sits on the box, away from its patch).
+    Returns (points, spare points (the points where there is none), whether there is one,
+    whether the first was clamped)."""
+    patches = len(cell_origin)
+    inside, clamped = _qef_rows(edge_pos, edge_normals, crossing_edge, rows, to, own, cell_origin, step, patches,
+                                low, high)
+    again = np.flatnonzero(clamped)
+    pick = np.flatnonzero(own & clamped[to])  # ascending: the same row order as above
+    group = np.searchsorted(again, to[pick])
+    alone, still = _qef_rows(edge_pos, edge_normals, crossing_edge, rows[pick], group, np.ones(len(pick), bool),
+                             cell_origin[again], step, len(again), low[again], high[again])
+    spare, has_spare = inside.copy(), np.zeros(patches, dtype=bool)
+    spare[again[~still]] = alone[~still]
+    has_spare[again[~still]] = True
+    return inside, spare, has_spare, clamped
+
+
+def _folded(vertices, faces, edge_normals, mine) -> np.ndarray:
+    """Whether each vertex in ``mine`` (bool per vertex) has a face that turns its back on the
+    field: its normal (cross product) against the sum of the field's unit gradients at its
+    corners on grid edges (vertex ids below ``len(edge_normals)``: the crossings)."""
+    rows = np.flatnonzero(mine[faces].any(axis=1))
+    f = faces[rows]
+    v0, v1, v2 = vertices[f[:, 0]], vertices[f[:, 1]], vertices[f[:, 2]]
+    normal = np.cross(v1 - v0, v2 - v0)
+    reference = np.zeros((len(f), 3))
+    for k in range(3):
+        on_edge = f[:, k] < len(edge_normals)
+        reference[on_edge] += edge_normals[f[on_edge, k]]
+    back = np.einsum("ij,ij->i", normal, reference) < 0
+    out = np.zeros(len(vertices), dtype=bool)
+    out[f[back].ravel()] = True
+    return out & mine
+
+
+def _qef_rows(edge_pos, edge_normals, crossing_edge, rows, to, own, cell_origin, step, groups, low, high):
+    """``qef_points`` of the cell-local crossings ``crossing_edge[rows]`` per group ``to`` (the
+    compiled sums read them in place, without the (rows, 3) arrays)."""
+    if ENABLED:
+        sums = dual_kernels.qef_sums_at(edge_pos, edge_normals, crossing_edge, rows, to, cell_origin, step, groups,
+                                        own)
+        return qef_solve(*sums, low, high)
+    edge = crossing_edge[rows]
+    return qef_points((edge_pos[edge] - cell_origin[to]) / step, edge_normals[edge], to, groups, low, high, own)
+
+
+def _placed(edge_pos, centre_pos, patch_position, bounds, step) -> np.ndarray:
+    """All vertices, in id order (crossings, centres, patches), snapped onto the bounds' planes."""
+    vertices = np.concatenate([edge_pos, centre_pos, patch_position])
+    if bounds is not None:
+        snap_to_bounds(vertices, *bounds, step)
+    return vertices
 
 
 def _assemble(use_fan, flip_ok, tri_patch, mc_faces, side_patch, a_id, b_id, p_id, s1, s2, q1, q2):

@@ -209,11 +209,14 @@ def apart_in_range(X, faces, pairs, out, first, last):
 
 
 @kernel(error_model="numpy")  # a zero divisor gives inf/nan, as in numpy
-def qef_sums(points, normals, group, groups):
-    """Per group: the mass point, AᵀA and Aᵀb about it (``dual.qef_points``' sums, in its order)."""
+def qef_sums(points, normals, group, groups, own):
+    """Per group: the mass point (of the rows ``own``), AᵀA and Aᵀb about it (``dual.qef_points``'
+    sums, in its order)."""
     count = np.zeros(groups)
     mass = np.zeros((groups, 3))
     for r in range(len(group)):
+        if not own[r]:
+            continue
         count[group[r]] += 1.0
         for a in range(3):
             mass[group[r], a] += points[r, a]
@@ -235,13 +238,15 @@ def qef_sums(points, normals, group, groups):
 
 
 @kernel(error_model="numpy")  # a zero divisor gives inf/nan, as in numpy
-def qef_sums_at(edge_pos, edge_normals, edge_of, rows, group, origin, step, groups):
+def qef_sums_at(edge_pos, edge_normals, edge_of, rows, group, origin, step, groups, own):
     """``qef_sums`` of the points (edge_pos[e] − origin[group]) / step and normals edge_normals[e],
     e = edge_of[rows], row by row in the same order, without gathering them first."""
     count = np.zeros(groups)
     mass = np.zeros((groups, 3))
     for i in range(len(rows)):
         e, g = edge_of[rows[i]], group[i]
+        if not own[i]:
+            continue
         count[g] += 1.0
         for a in range(3):
             mass[g, a] += (edge_pos[e, a] - origin[g, a]) / step
@@ -620,8 +625,9 @@ def hot_registry(faces, face_cells, linear, unproven, reaching, X, origin, step,
 def qef_solve(mass, ata, atb, low, high, cutoff2, regularise, jacobi_sweeps, descent_sweeps):
     """``dual.qef_solve`` per group, its numpy reference's arithmetic in its order: the Jacobi
     eigenproblem (``dual.eigen_sym3``), the truncated solve from the mass point, the clip and,
-    where it clipped, the box-constrained descent."""
+    where it clipped, the box-constrained descent. Returns the points and where it clipped."""
     out = np.empty_like(mass)
+    clamped = np.zeros(len(mass), np.bool_)
     a = np.empty((3, 3))
     v = np.empty((3, 3))
     w = np.empty(3)
@@ -672,6 +678,7 @@ def qef_solve(mass, ata, atb, low, high, cutoff2, regularise, jacobi_sweeps, des
                 x = high[g, i]
             out[g, i] = x
             outside |= free[i] < low[g, i] or free[i] > high[g, i]
+        clamped[g] = outside
         if not outside:
             continue
         for i in range(3):
@@ -690,7 +697,7 @@ def qef_solve(mass, ata, atb, low, high, cutoff2, regularise, jacobi_sweeps, des
                 y[i] = x
         for i in range(3):
             out[g, i] = mass[g, i] + y[i]
-    return out
+    return out, clamped
 
 
 @kernel
