@@ -174,15 +174,13 @@ def test_no_face_of_a_sphere_turns_against_the_field(resolution):
 
 
 @pytest.mark.parametrize("resolution", [32, 64])
-def test_few_faces_of_sharp_csg_turn_against_the_field(resolution):
-    """S2 (before: 720 and 2,304, 4 %): at most 0.1 % of its faces (now 0 and 48), all within
-    0.02 cells of a sharp edge where two cylinders meet: faces across the edge, between a patch
-    vertex on it and one beside it, turned edge-on (the crossing normals that the check in
-    ``mesh_dual`` sees do not show it)."""
+def test_no_face_of_sharp_csg_turns_against_the_field(resolution):
+    """S2 (before: 720 and 2,304 of them, 4 %), where the patch vertices beside its sharp edges
+    sat clamped on their boxes, pulled towards the edge by their neighbours' crossings."""
     request = json.loads(S2.read_text())
     node = sdf.load(request["scene"])
     mesh = sdf.mesh(node, resolution, request["bounds"], extractor="dual")
-    assert _turned_faces(node, mesh) <= 1e-3 * len(mesh.faces)
+    assert len(mesh.faces) and _turned_faces(node, mesh) == 0
 
 
 def test_simplify_keeps_few_triangles_on_flat_faces_and_every_guarantee():

@@ -7,9 +7,12 @@ quadric error function of its edge crossings and the field's gradients there (th
 within the cell, small singular values truncated, Lindstrom 2000; clamped strictly inside the
 cell), and is fanned from it. What the gradients leave free (along a smooth surface, along an
 edge) comes from the mass point of the patch's own crossings: one that took its neighbours'
-too could sit outside the cell, and the vertex, clamped, then fold the triangles around it
-(1 % of a sphere's at 128³). A vertex the box clamps and whose triangles turn against the field
-takes the QEF of its own crossings alone where that lies inside. Then every side a–b that two fanned patches p, q share (a segment on
+too could lie outside the cell, and the vertex, clamped onto the cell's box away from its patch,
+then fold the faces around it (1 % of a sphere's at 128³). A clamped vertex with a face that
+still turns against the field (its normal against the gradient at its centroid: beside a sharp
+edge, where the neighbours' crossings pull towards it, or in a corner cut thinner than the box's
+margin) takes the QEF of its own crossings alone where that lies inside, or else its patch keeps
+marching cubes' triangles. Then every side a–b that two fanned patches p, q share (a segment on
 the face between their cells) is flipped to the edge p–q: the triangles (a, q, p) and (q, b, p).
 Around a crossing grid edge this gives the four triangles of dual contouring's quad split at the
 crossing, so a sharp edge of the field becomes a chain of mesh edges p–q on it and a corner gets a
@@ -45,7 +48,7 @@ from functools import lru_cache
 import numpy as np
 
 from sdf import nodes as n
-from sdf.eval.gradient import value_gradient
+from sdf.eval.gradient import gradient, value_gradient
 from sdf.eval.point import evaluate
 from sdf.jit import ENABLED
 from sdf.mesh import cubes, dual_kernels
@@ -385,22 +388,12 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
         return *out, _face_cells(use_fan, flip_ok, tri_patch, side_patch, s1, s2, q1, q2, patch_cell)
 
     # All vertices (on the bounds' planes, as sdf.mesh.caps puts them, before the checks: the
-    # mesher's own snap afterwards then moves nothing). A clamped patch vertex with a face that
-    # turns against the field takes its spare point; where it has none, or that folds too, the
-    # patch keeps marching cubes' triangles.
-    vertices = _placed(edge_pos, centre_pos, cell_origin + inside * step, bounds, step)
-    first_faces = assembled()[1]
-    mine = np.zeros(len(vertices), dtype=bool)
-    mine[p_id] = True
-    folded = _folded(vertices, first_faces, edge_normals, mine)[p_id]
-    swap = folded & has_spare
-    if swap.any():
-        inside[swap] = spare[swap]
-        vertices = _placed(edge_pos, centre_pos, cell_origin + inside * step, bounds, step)
-    if folded.any():
-        mine[:] = False
-        mine[p_id[folded]] = True
-        use_fan &= ~(_folded(vertices, first_faces, edge_normals, mine)[p_id] & clamped)
+    # mesher's own snap afterwards then moves nothing), clamped ones unfolded.
+    def place(points):
+        return _placed(edge_pos, centre_pos, cell_origin + points * step, bounds, step)
+
+    vertices, still = _unfold(node, grid.normal_eps, place, assembled()[1], p_id, inside, spare, has_spare, clamped)
+    use_fan &= ~still
     moved = np.any((inside < INSIDE) | (inside > 1 - INSIDE), axis=1)  # per patch
     held = cell_origin + np.clip(inside, INSIDE, 1 - INSIDE) * step  # where a moved vertex goes back
 
@@ -473,19 +466,33 @@ def _patch_points(edge_pos, edge_normals, crossing_edge, rows, to, own, cell_ori
     return inside, spare, has_spare, clamped
 
 
-def _folded(vertices, faces, edge_normals, mine) -> np.ndarray:
+def _unfold(node, eps, place, faces, p_id, inside, spare, has_spare, clamped):
+    """The vertices (``place(inside)``) once each clamped patch vertex with a face that turns
+    against the field (``_folded``) has taken its spare point where it has one (``inside`` is
+    updated), and the patches whose vertex still has such a face (for marching cubes' own)."""
+    vertices = place(inside)
+    mine = np.zeros(len(vertices), dtype=bool)
+    mine[p_id[clamped]] = True
+    folded = _folded(node, vertices, faces, mine, eps)[p_id]
+    if not folded.any():
+        return vertices, folded
+    swap = folded & has_spare
+    if swap.any():
+        inside[swap] = spare[swap]
+        vertices = place(inside)
+    mine[:] = False
+    mine[p_id[folded]] = True
+    return vertices, _folded(node, vertices, faces, mine, eps)[p_id]
+
+
+def _folded(node, vertices, faces, mine, eps) -> np.ndarray:
     """Whether each vertex in ``mine`` (bool per vertex) has a face that turns its back on the
-    field: its normal (cross product) against the sum of the field's unit gradients at its
-    corners on grid edges (vertex ids below ``len(edge_normals)``: the crossings)."""
-    rows = np.flatnonzero(mine[faces].any(axis=1))
-    f = faces[rows]
+    field: its normal (cross product) against the field's gradient at its centroid."""
+    f = faces[np.flatnonzero(mine[faces].any(axis=1))]
     v0, v1, v2 = vertices[f[:, 0]], vertices[f[:, 1]], vertices[f[:, 2]]
     normal = np.cross(v1 - v0, v2 - v0)
-    reference = np.zeros((len(f), 3))
-    for k in range(3):
-        on_edge = f[:, k] < len(edge_normals)
-        reference[on_edge] += edge_normals[f[on_edge, k]]
-    back = np.einsum("ij,ij->i", normal, reference) < 0
+    toward = gradient(node, (v0 + v1 + v2) / 3, eps)
+    back = normal[:, 0] * toward[:, 0] + normal[:, 1] * toward[:, 1] + normal[:, 2] * toward[:, 2] < 0
     out = np.zeros(len(vertices), dtype=bool)
     out[f[back].ravel()] = True
     return out & mine
