@@ -38,6 +38,9 @@ RESOLUTION = 12
 SPHERES = {"type": "union", "children": [  # a root union of spheres: its compiled pruning bounds
     {"type": "sphere", "radius": 0.5, "center": [-0.3, 0.0, 0.0]},
     {"type": "sphere", "radius": 0.4, "center": [0.4, 0.1, 0.0]}]}
+CSG = {"type": "difference", "children": [  # every node on a tape (sdf.eval.tape): its kernels
+    {"type": "intersection", "children": [{"type": "box", "size": [1.2, 1.2, 1.2]}, {"type": "sphere", "radius": 0.8}]},
+    {"type": "transform", "rotate": {"euler": [0, 90, 0]}, "child": {"type": "cylinder", "radius": 0.3, "height": 2.0}}]}
 LATTICE = {"type": "intersection", "children": [  # dual's undo loop runs several rounds on it
     {"type": "gyroid", "period": 0.7, "thickness": 0.07}, {"type": "sphere", "radius": 1.0}]}
 
@@ -47,10 +50,11 @@ def warm() -> float:
     from sdf.mesh import mesh
 
     start = time.perf_counter()
-    node, spheres = load(SCENE), load(SPHERES)
+    node, spheres, csg = load(SCENE), load(SPHERES), load(CSG)
     for dtype in (np.float64, np.float32):
         for method in ("sparse", "dense"):
             mesh(node, RESOLUTION, method=method, dtype=dtype)
+            mesh(csg, RESOLUTION, method=method, dtype=dtype)
         mesh(node, RESOLUTION, extractor="dual", dtype=dtype)
         mesh(spheres, RESOLUTION, dtype=dtype)
     lattice = mesh(load(LATTICE), 2 * RESOLUTION, extractor="dual")

@@ -16,11 +16,13 @@ from trees import EXACT, plane, property_settings, rotation, size, sizes, vec
 
 import sdf
 from sdf.bench import DEFAULT_SCENES
+from sdf.eval.prune import assess, flatten, restrict
 from sdf.eval.tape import supported, tape_for
 from sdf.jit import ENABLED
 
 point = importlib.import_module("sdf.eval.point")  # the modules (sdf.eval exports functions of these names)
 gradient_module = importlib.import_module("sdf.eval.gradient")
+prune = importlib.import_module("sdf.eval.prune")
 pytestmark = pytest.mark.skipif(not ENABLED, reason="the tape is compiled (numba)")
 
 TAPED_LEAVES = st.one_of(*(EXACT[k] for k in ("sphere", "box", "cylinder", "capsule", "torus")))
@@ -134,3 +136,26 @@ def test_the_benchmark_csg_part_meshes_the_same_on_tapes(monkeypatch):
         np.testing.assert_array_equal(a.faces, b.faces)
         _same(a.vertices, b.vertices)
         _same(a.normals, b.normals)
+
+
+@property_settings(80)
+@given(taped_trees, st.integers(0, 2**32 - 1))
+def test_box_bounds_are_sound_and_prune_exactly(scene, seed):
+    """The tape's bounds over boxes hold at points inside them, agree with the node-by-node
+    bounds, and the children its mask drops leave every value inside the box unchanged."""
+    node = flatten(sdf.load(scene))
+    rng = np.random.default_rng(seed)
+    center, half = rng.uniform(-1.5, 1.5, (40, 3)), rng.uniform(0.01, 0.4, (40, 3))
+    mp = pytest.MonkeyPatch()
+    try:
+        (low, high, mask), (ref_low, ref_high, _) = both_paths(mp, prune, lambda: assess(node, center, half), "TAPE")
+    finally:
+        mp.undo()
+    np.testing.assert_allclose(low, ref_low, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(high, ref_high, rtol=1e-12, atol=1e-12)
+    for b in range(len(center)):
+        inside = center[b] + half[b] * rng.uniform(-1.0, 1.0, (30, 3))
+        values = point.evaluate(node, inside)
+        assert np.all(values >= low[b] - 1e-9) and np.all(values <= high[b] + 1e-9)
+        if mask is not None and mask[:, b].any():
+            _same(point.evaluate(restrict(node, mask[:, b]), inside), values)

@@ -16,7 +16,10 @@ from sdf import nodes as n
 from sdf.eval import blend_kernels
 from sdf.eval.batch import union_assess
 from sdf.eval.interval import boolean_ranges, interval, min_interval, potential_interval
+from sdf.eval.tape import tape_for
 from sdf.jit import ENABLED as JIT
+
+TAPE = JIT  # trees on a tape (sdf.eval.tape) are bounded by its compiled interval pass
 
 MARGIN = 1e-6  # absolute slack on comparisons: above float32 rounding of fields of size ~10,
                # far below any smoothing radius or grid step that matters
@@ -25,6 +28,9 @@ MARGIN = 1e-6  # absolute slack on comparisons: above float32 rounding of fields
 def assess(node: n.Node, center: np.ndarray, half: np.ndarray):
     """Field bounds over each box and, for n-ary nodes, the (children, boxes) mask of the
     children that may affect each box (None for other nodes) — from one set of child ranges."""
+    tape = tape_for(node, np.dtype(np.float64)) if TAPE else None
+    if tape is not None:
+        return tape.ranges(center, half, MARGIN)
     if isinstance(node, n.Blend):
         if JIT and blend_kernels.fusible(node):  # short skeletons only: one compiled pass
             return blend_kernels.assess(node, center, half)

@@ -56,6 +56,20 @@ class Tape:
                   np.empty((self.slots, block), p.dtype), np.empty((self.frames, 3, block), p.dtype), out)
         return out
 
+    def ranges(self, center: np.ndarray, half: np.ndarray, margin: float):
+        """``sdf.eval.prune.assess`` over boxes: (low, high, mask), mask None unless the root is
+        a boolean (a float64 tape)."""
+        center = np.ascontiguousarray(center, dtype=np.float64)
+        half = np.ascontiguousarray(half, dtype=np.float64)
+        m = len(center)
+        block = min(tk.BLOCK, max(m, 1))
+        boolean = self.ops[-1, 0] == tk.BOOLEAN
+        low, high = np.empty(m), np.empty(m)
+        mask = np.empty((self.ops[-1, 3] if boolean else 0, m), dtype=bool)
+        tk.ranges(self.ops, self.kids, self.params, self.rows, self.root, center, half, np.empty((self.slots, block)),
+                  np.empty((self.slots, block)), np.empty((self.frames, 7, block)), float(margin), low, high, mask)
+        return low, high, (mask if boolean else None)
+
     def gradients(self, points: np.ndarray, unit: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """The field and its gradient (unit normals with ``unit``) at ``points``; a float64 tape."""
         p = np.ascontiguousarray(points, dtype=np.float64)
@@ -66,6 +80,7 @@ class Tape:
         return values, out
 
 
+@lru_cache(maxsize=65536)  # pruned trees are new roots over the same subtrees
 def supported(node: n.Node) -> bool:
     """Whether every node of the tree has an instruction."""
     if not isinstance(node, SUPPORTED):
@@ -90,6 +105,26 @@ def tape_for(node: n.Node, dtype) -> Tape | None:
     return builder.tape(root)
 
 
+@lru_cache(maxsize=65536)
+def _node_constants(node: n.Node, dtype: np.dtype) -> np.ndarray:
+    """A primitive's or a transform's constants in ``dtype``, made as its reference evaluator
+    makes them (cached: pruned trees share their leaves and transforms)."""
+    vec, scalar = (lambda v: np.asarray(v, dtype=dtype)), dtype.type
+    if isinstance(node, n.Box):  # as sdf.eval.point._box passes them to its kernel
+        parts = (vec(node.center), vec(node.size) * 0.5 - node.rounding, scalar(node.rounding))
+    elif isinstance(node, n.Cylinder):
+        parts = (vec(node.center), scalar(node.radius), scalar(node.height * 0.5))
+    elif isinstance(node, n.Torus):
+        parts = (vec(node.center), scalar(node.major_radius), scalar(node.minor_radius))
+    elif isinstance(node, n.Plane):
+        parts = (vec(node.normal), scalar(node.offset))
+    else:  # Transform: t, R, s, min(s) for values; min(s)/s for gradients; M = S⁻¹ Rᵀ for boxes
+        box_map = np.asarray(node.rotation).T / np.asarray(node.scale)[:, None]
+        parts = (vec(node.translate), vec(node.rotation), vec(node.scale), scalar(min(node.scale)),
+                 min(node.scale) / np.asarray(node.scale), box_map)
+    return np.concatenate([np.asarray(v, dtype=dtype).reshape(-1) for v in parts])
+
+
 class _Builder:
     """Emits a tree's instructions children first; each node's value gets a slot of its own."""
 
@@ -109,8 +144,12 @@ class _Builder:
                     np.concatenate(self.params), np.ascontiguousarray(rows), root, self.slots, self.frames)
 
     def _constants(self, *values) -> int:
-        """Appends constants (each already in the dtype, as the reference makes it); their offset."""
-        block = np.concatenate([np.asarray(v, dtype=self.dtype).reshape(-1) for v in values])
+        """Appends Python numbers, each rounded to the dtype (as numpy rounds a Python operand);
+        their offset."""
+        return self._block(np.array(values, dtype=self.dtype))
+
+    def _block(self, block: np.ndarray) -> int:
+        """Appends a block of constants in the dtype; its offset."""
         offset = self.size
         self.params.append(block)
         self.size += len(block)
@@ -124,12 +163,6 @@ class _Builder:
         self.frames += 1
         return self.frames - 1
 
-    def _vec(self, v) -> np.ndarray:
-        return np.asarray(v, dtype=self.dtype)
-
-    def _scalar(self, x: float):
-        return self.dtype.type(x)
-
     def emit(self, node: n.Node, frame: int) -> int:
         """The instructions of ``node`` evaluated at ``frame``; the slot of its value."""
         kind = type(node)
@@ -140,7 +173,7 @@ class _Builder:
             start = len(self.kids)
             self.kids += slots
             k = node.smooth
-            o = self._constants(self._scalar(k), self._scalar(k * 0.25), self._scalar(1.0 if k > 0 else 0.0))
+            o = self._constants(k, k * 0.25, 1.0 if k > 0 else 0.0)
             return self._op(tk.BOOLEAN, start, len(slots), BOOLEAN_KINDS[kind], o)
         if kind is n.Transform:
             return self._transform(node, frame)
@@ -153,12 +186,12 @@ class _Builder:
         if kind is n.Complement:
             return self._op(tk.COMPLEMENT, self.emit(node.child, frame), 0, 0, 0)
         if kind is n.Offset:
-            return self._op(tk.OFFSET, self.emit(node.child, frame), 0, 0, self._constants(self._scalar(node.distance)))
+            return self._op(tk.OFFSET, self.emit(node.child, frame), 0, 0, self._constants(node.distance))
         if kind is n.Shell:
             return self._op(tk.SHELL, self.emit(node.child, frame), 0, 0,
-                            self._constants(self._scalar(node.thickness * 0.5)))
+                            self._constants(node.thickness * 0.5))
         a, b = (self.emit(c, frame) for c in node.children)  # Morph
-        o = self._constants(self._scalar(1.0 - node.t), self._scalar(node.t))
+        o = self._constants(1.0 - node.t, node.t)
         return self._op(tk.MORPH, a, b, 0, o)
 
     def _op(self, op: int, a: int, b: int, c: int, o: int) -> int:
@@ -172,23 +205,13 @@ class _Builder:
             row = _row(node)
             self.rows.append(tuple(row) + (0.0,) * (8 - len(row)))
             return self._op(op, frame, len(self.rows) - 1, 0, 0)
-        if op == tk.BOX:  # as sdf.eval.point._box passes them to its kernel
-            o = self._constants(self._vec(node.center), self._vec(node.size) * 0.5 - node.rounding,
-                                self._scalar(node.rounding))
-        elif op == tk.CYLINDER:
-            o = self._constants(self._vec(node.center), self._scalar(node.radius), self._scalar(node.height * 0.5))
-        elif op == tk.TORUS:
-            o = self._constants(self._vec(node.center), self._scalar(node.major_radius),
-                                self._scalar(node.minor_radius))
-        else:  # PLANE
-            o = self._constants(self._vec(node.normal), self._scalar(node.offset))
+        o = self._block(_node_constants(node, self.dtype))
         return self._op(op, frame, 0, 0, o)
 
     def _transform(self, node: n.Transform, frame: int) -> int:
         """Enter: q = S⁻¹ Rᵀ (p − t) in a frame of its own; leave: min(s)·f, R·(g·min(s)/s)."""
         flags = (tk.ROTATED if node.rotation != IDENTITY else 0) | (tk.SCALED if node.scale != (1.0, 1.0, 1.0) else 0)
-        o = self._constants(self._vec(node.translate), self._vec(node.rotation), self._vec(node.scale),
-                            self._scalar(min(node.scale)), min(node.scale) / np.asarray(node.scale))
+        o = self._block(_node_constants(node, self.dtype))
         inner = self._frame()
         self.ops.append((tk.ENTER_TRANSFORM, inner, frame, 0, flags, o))
         child = self.emit(node.child, inner)

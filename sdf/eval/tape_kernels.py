@@ -417,3 +417,126 @@ def gradients(ops, kids, params, rows, root, p, V, G, F, unit, out_values, out):
                 else:
                     x, y, z = 0.0, 0.0, 1.0
             out[start + j, 0], out[start + j, 1], out[start + j, 2] = x, y, z
+
+
+# --- interval bounds over boxes (float64, sdf.eval.prune.assess) -------------------------------
+
+
+@kernel(inline="always")
+def _abs_range(lo, hi):
+    """Range of |x| for x in [lo, hi] (``sdf.eval.interval._abs_range``)."""
+    if lo <= 0 and hi >= 0:
+        return 0.0, max(abs(lo), abs(hi))
+    return min(abs(lo), abs(hi)), max(abs(lo), abs(hi))
+
+
+@kernel(inline="always")
+def _enter_transform_box(F, d, a, params, o, n):
+    """Box frame d: the box (M (c − t), |M| h), M = S⁻¹ Rᵀ (params at o + 19, row by row)."""
+    m = o + 19
+    for j in range(n):
+        x, y, z = F[a, 0, j] - params[o], F[a, 1, j] - params[o + 1], F[a, 2, j] - params[o + 2]
+        hx, hy, hz = F[a, 3, j], F[a, 4, j], F[a, 5, j]
+        for i in range(3):
+            r = m + 3 * i
+            F[d, i, j] = x * params[r] + y * params[r + 1] + z * params[r + 2]
+            F[d, 3 + i, j] = hx * abs(params[r]) + hy * abs(params[r + 1]) + hz * abs(params[r + 2])
+
+
+@kernel(inline="always")
+def _boolean_ranges(LO, HI, kids, start, count, kind, params, o, d, n):
+    """``min_interval`` of the children's rows (negated ranges for intersections and the first
+    child of a difference), negated back for those."""
+    k = params[o]
+    smooth = params[o + 2] > 0
+    for j in range(n):
+        lowest, highest = math.inf, math.inf
+        for q in range(count):
+            c = kids[start + q]
+            lo, hi = (-HI[c, j], -LO[c, j]) if _sign(kind, q) < 0 else (LO[c, j], HI[c, j])
+            lowest, highest = min(lowest, lo), min(highest, hi)
+        if smooth:
+            total = 0.0
+            for q in range(count):
+                c = kids[start + q]
+                lo = -HI[c, j] if _sign(kind, q) < 0 else LO[c, j]
+                bound = min(max((k - (lo - highest)) / k, 0.0), 1.0)
+                total += bound * bound
+            lowest = lowest - min(0.25 * k * max(total - 1.0, 0.0), 0.25 * k)
+        if kind == UNION:
+            LO[d, j], HI[d, j] = lowest, highest
+        else:
+            LO[d, j], HI[d, j] = -highest, -lowest
+
+
+@kernel(inline="always")
+def _step_ranges(ops, t, kids, params, rows, LO, HI, F, n):
+    """Runs instruction t over the block's first n boxes (frames: centre and half-extent)."""
+    op, d, a, b, c, o = ops[t, 0], ops[t, 1], ops[t, 2], ops[t, 3], ops[t, 4], ops[t, 5]
+    if op <= PLANE:  # exact distances: the centre's value ± the half diagonal
+        for j in range(n):
+            F[a, 6, j] = math.sqrt(F[a, 3, j] * F[a, 3, j] + F[a, 4, j] * F[a, 4, j] + F[a, 5, j] * F[a, 5, j])
+        _primitive_values(op, F, a, b, o, rows, params, LO, d, n)
+        for j in range(n):
+            LO[d, j], HI[d, j] = LO[d, j] - F[a, 6, j], LO[d, j] + F[a, 6, j]
+    elif op == ENTER_TRANSFORM:
+        _enter_transform_box(F, d, a, params, o, n)
+    elif op == LEAVE_TRANSFORM:
+        s = params[o + 15]
+        for j in range(n):
+            LO[d, j], HI[d, j] = s * LO[a, j], s * HI[a, j]
+    elif op == ENTER_MIRROR:
+        for i in range(3):
+            mirrored = c & (1 << i)
+            for j in range(n):
+                if mirrored:
+                    lo, hi = _abs_range(F[a, i, j] - F[a, 3 + i, j], F[a, i, j] + F[a, 3 + i, j])
+                    F[d, i, j], F[d, 3 + i, j] = (lo + hi) / 2, (hi - lo) / 2
+                else:
+                    F[d, i, j], F[d, 3 + i, j] = F[a, i, j], F[a, 3 + i, j]
+    elif op == LEAVE_MIRROR or op == OFFSET:
+        shift = params[o] if op == OFFSET else 0.0
+        for j in range(n):
+            LO[d, j], HI[d, j] = LO[a, j] - shift, HI[a, j] - shift
+    elif op == BOOLEAN:
+        _boolean_ranges(LO, HI, kids, a, b, c, params, o, d, n)
+    elif op == COMPLEMENT:
+        for j in range(n):
+            LO[d, j], HI[d, j] = -HI[a, j], -LO[a, j]
+    elif op == SHELL:
+        for j in range(n):
+            lo, hi = _abs_range(LO[a, j], HI[a, j])
+            LO[d, j], HI[d, j] = lo - params[o], hi - params[o]
+    else:  # MORPH
+        for j in range(n):
+            LO[d, j] = params[o] * LO[a, j] + params[o + 1] * LO[b, j]
+            HI[d, j] = params[o] * HI[a, j] + params[o + 1] * HI[b, j]
+
+
+@kernel(error_model="numpy")
+def ranges(ops, kids, params, rows, root, center, half, LO, HI, F, margin, low, high, mask):
+    """low[b] ≤ the tree's field ≤ high[b] over box b (centre, half-extent); where the root is a
+    boolean, mask[q, b] marks the children whose row can come within its smooth radius (+ margin)
+    of the smallest upper bound: those that may affect the box (``sdf.eval.prune.assess``)."""
+    top = ops.shape[0] - 1
+    boolean = ops[top, 0] == BOOLEAN
+    for start in range(0, center.shape[0], LO.shape[1]):
+        n = min(LO.shape[1], center.shape[0] - start)
+        for j in range(n):
+            for i in range(3):
+                F[0, i, j], F[0, 3 + i, j] = center[start + j, i], half[start + j, i]
+        for t in range(ops.shape[0]):
+            _step_ranges(ops, t, kids, params, rows, LO, HI, F, n)
+        for j in range(n):
+            low[start + j], high[start + j] = LO[root, j], HI[root, j]
+        if boolean:
+            s, count, kind, o = ops[top, 2], ops[top, 3], ops[top, 4], ops[top, 5]
+            for j in range(n):
+                highest = math.inf
+                for q in range(count):
+                    c = kids[s + q]
+                    highest = min(highest, -LO[c, j] if _sign(kind, q) < 0 else HI[c, j])
+                for q in range(count):
+                    c = kids[s + q]
+                    lo = -HI[c, j] if _sign(kind, q) < 0 else LO[c, j]
+                    mask[q, start + j] = lo <= highest + params[o] + margin
