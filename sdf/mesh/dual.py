@@ -351,9 +351,10 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     # not the far side of a thin wall: a neighbour's normal must not face against the patch's own
     mean = np.stack([np.bincount(p_rows, normals[:, a], patches) for a in range(3)], axis=1)
     mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-300)
+    # (and whether each row is one of the patch's own crossings: its grid edge one of its members)
     if ENABLED:
-        to, rows = dual_kernels.neighbour_rows(patches, q1, q2, row_start, crossing_edge, normals, mean, p_rows,
-                                               OPPOSED)
+        to, rows, own = dual_kernels.neighbour_rows(patches, q1, q2, row_start, crossing_edge, normals, mean, p_rows,
+                                                    OPPOSED)
     else:
         dst, src = np.concatenate([q1, q2, np.arange(patches)]), np.concatenate([q2, q1, np.arange(patches)])
         size = row_start[src + 1] - row_start[src]
@@ -364,6 +365,7 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
         n, m = normals[rows], mean[to]
         facing = n[:, 0] * m[:, 0] + n[:, 1] * m[:, 1] + n[:, 2] * m[:, 2] >= OPPOSED
         to, rows = to[facing | (p_rows[rows] == to)], rows[facing | (p_rows[rows] == to)]
+        own = _present(np.sort(p_rows * len(edge_keys) + crossing_edge), to * len(edge_keys) + crossing_edge[rows])
     cell_origin = np.stack([axes[a][cells[patch_cell, a]] for a in range(3)], axis=1)
     # A vertex may leave its cell into a face neighbour that has no crossing: a sharp edge or
     # corner that passes through such a cell has no patch of its own to carry it.
@@ -371,8 +373,6 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     for a in range(3):
         low[(cells[:, a] > 0) & ~_present(linear, linear - strides[a]), a] = INSIDE - 1
         high[(cells[:, a] < shape[a] - 2) & ~_present(linear, linear + strides[a]), a] = 2 - INSIDE
-    # the patch's own crossings: rows whose grid edge is one of the patch's members
-    own = _present(np.sort(p_rows * len(edge_keys) + crossing_edge), to * len(edge_keys) + crossing_edge[rows])
     inside, spare, has_spare, clamped = _patch_points(edge_pos, edge_normals, crossing_edge, rows, to, own,
                                                       cell_origin, step, low[patch_cell], high[patch_cell])
     p_id = len(edge_keys) + len(centre_cells) + np.arange(patches)

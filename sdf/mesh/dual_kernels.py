@@ -273,7 +273,8 @@ def neighbour_rows(patches, q1, q2, row_start, edge, normals, mean, patch_of_row
     """The crossings each patch's QEF sees: for every patch (ascending) the rows of its own and
     its neighbours' crossings (``q1[i]`` – ``q2[i]``), one per grid edge (ascending), the first in
     the order (pairs as q1 → q2, pairs as q2 → q1, itself): ``dual``'s np.unique, row for row;
-    then, as there, a neighbour's row only where its normal · the patch's ``mean`` ≥ ``opposed``."""
+    then, as there, a neighbour's row only where its normal · the patch's ``mean`` ≥ ``opposed``;
+    and whether each row's grid edge is one of the patch's own (``dual``'s ``own``)."""
     n = len(q1)
     start = np.zeros(patches + 1, np.int64)
     for i in range(n):
@@ -297,6 +298,7 @@ def neighbour_rows(patches, q1, q2, row_start, edge, normals, mean, patch_of_row
             total += row_start[source[s] + 1] - row_start[source[s]]
     to = np.empty(total, np.int64)
     rows = np.empty(total, np.int64)
+    is_own = np.zeros(total, np.bool_)
     most = 0
     for p in range(patches):
         size = 0
@@ -322,8 +324,10 @@ def neighbour_rows(patches, q1, q2, row_start, edge, normals, mean, patch_of_row
                 if dot >= opposed or patch_of_row[r] == p:
                     to[at] = p
                     rows[at] = r
+                    for mine in range(row_start[p], row_start[p + 1]):
+                        is_own[at] |= edge[mine] == edge[r]
                     at += 1
-    return to[:at], rows[:at]
+    return to[:at], rows[:at], is_own[:at]
 
 
 @kernel
