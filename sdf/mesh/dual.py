@@ -392,14 +392,16 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     def place(points):
         return _placed(edge_pos, centre_pos, cell_origin + points * step, bounds, step)
 
-    vertices, still = _unfold(node, grid.normal_eps, place, assembled()[1], p_id, inside, spare, has_spare, clamped)
+    first = assembled()
+    vertices, still = _unfold(node, grid.normal_eps, place, first[1], p_id, inside, spare, has_spare, clamped)
     use_fan &= ~still
     moved = np.any((inside < INSIDE) | (inside > 1 - INSIDE), axis=1)  # per patch
     held = cell_origin + np.clip(inside, INSIDE, 1 - INSIDE) * step  # where a moved vertex goes back
 
     last = None  # the previous round's faces: what stays unchanged is not tested again
-    for _ in range(32):
-        fan_side, faces, flip_of, origin, face_cells = assembled()
+    for round_ in range(32):
+        # (the first round's faces are those assembled above unless a patch went back to marching cubes)
+        fan_side, faces, flip_of, origin, face_cells = first if round_ == 0 and not still.any() else assembled()
         changed, degenerate, kept_pairs = _changes(last, vertices, faces, origin)
         degenerate[changed] = _degenerate(vertices, faces[changed])
         proven = (counts == 1) & (np.bincount(patch_cell, ~use_fan, len(cells)) == 0)  # one fanned patch
