@@ -118,3 +118,48 @@ def test_batched_gradients_equal_the_reference(monkeypatch):
         results = both_paths(monkeypatch, gradient, lambda: gradient._batched_gradient(children, rows, p))
         np.testing.assert_array_equal(results[0], results[1])
     assert not results[0][1].any()
+
+
+@pytest.mark.parametrize("smooth", [0.0, 0.15])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_masked_union_equals_each_group_on_its_own(smooth, dtype):
+    """One masked pass (each point in its own group's pruned union, or its one child) gives
+    each group's own values and gradients, bit for bit; the gradient path's groups come out
+    through ``sdf.eval.gradient`` as the mesher's normals would."""
+    from sdf.eval.gradient import gradient
+    from sdf.eval.point import evaluate
+    from sdf.eval.prune import restrict
+
+    rng = np.random.default_rng(3)
+    for children in _children(rng, 12):
+        root = n.Union(children=children, smooth=smooth)
+        keeps = [rng.random(len(children)) < f for f in (0.2, 0.5, 1.0)] + [np.eye(len(children), dtype=bool)[4]]
+        keeps = [k if k.any() else np.eye(len(children), dtype=bool)[0] for k in keeps]
+        trees = [restrict(root, k) for k in keeps]
+        start, members = batch.group_members(root, trees)
+        p = rng.uniform(-1.2, 1.2, (4 * 300, 3))
+        group = np.repeat(np.arange(4), 300)
+        values = batch.masked_union_values(root, p.astype(dtype), group, start, members)
+        grads = batch.masked_union_gradient(root, p, group, start, members)
+        for g, tree in enumerate(trees):
+            rows = slice(300 * g, 300 * (g + 1))
+            assert np.array_equal(values[rows], evaluate(tree, p[rows], dtype=dtype))
+            assert np.array_equal(grads[rows], gradient(tree, p[rows]))
+
+
+def test_union_assess_among_a_parents_children_keeps_the_bounds():
+    """Boxes weighed only over the children their parent box kept get the bounds and the mask
+    of the boxes weighed over all children."""
+    rng = np.random.default_rng(5)
+    spheres, _ = _children(rng, 40)
+    parent_c, parent_h = rng.uniform(-1, 1, (30, 3)), np.full((30, 3), 0.3)
+    _, _, kept = batch.union_assess(spheres, parent_c, parent_h, 0.1, 1e-6)
+    offsets = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) * 0.15
+    center = (parent_c[:, None, :] + offsets[None]).reshape(-1, 3)
+    half = np.full_like(center, 0.15)
+    among = np.repeat(kept, 8, axis=1)
+    full = batch.union_assess(spheres, center, half, 0.1, 1e-6)
+    limited = batch.union_assess(spheres, center, half, 0.1, 1e-6, among)
+    assert np.array_equal(full[0], limited[0]) and np.array_equal(full[1], limited[1])
+    assert np.array_equal(full[2], limited[2])
+    assert (~among).any(), "some children were left out"

@@ -143,17 +143,25 @@ def union_gradient(q, p, first, second, low, second_value, k, capsule, out):
 
 
 @kernel
-def union_assess(q, centre, reach, capsule, k, margin, low, high, mask):
+def union_assess(q, centre, reach, capsule, k, margin, among, low, high, mask):
     """``sdf.eval.prune.assess`` of a union of spheres or of capsules over boxes (float64):
     each child's range is its value at the box centre ± the box's half diagonal; low and high
     bound the (smooth) minimum as ``min_interval`` does, and mask[c, b] marks the children
-    whose range starts within k (+ margin) of the smallest upper bound."""
+    whose range starts within k (+ margin) of the smallest upper bound.
+
+    ``among`` (C, M), where it has rows, limits each box to the children it marks (those a box
+    around it kept): the others start more than k above its smallest upper bound, so they
+    change neither bound (their smooth-minimum weight clips to 0) and stay unmarked."""
     count = q.shape[0]
     lo = np.empty(count)
+    every = among.shape[0] == 0
     for b in range(centre.shape[0]):
         x, y, z, r = centre[b, 0], centre[b, 1], centre[b, 2], reach[b]
         lowest, highest = np.inf, np.inf
         for c in range(count):
+            if not (every or among[c, b]):
+                lo[c] = np.inf
+                continue
             v = _value(q, c, x, y, z, 0.0, 1.0, capsule)
             lo[c] = v - r
             hi = v + r
@@ -162,6 +170,8 @@ def union_assess(q, centre, reach, capsule, k, margin, low, high, mask):
         if k > 0:
             total = 0.0
             for c in range(count):
+                if lo[c] == np.inf:
+                    continue
                 bound = (k - (lo[c] - highest)) / k
                 bound = bound if bound > 0.0 else 0.0
                 bound = bound if bound < 1.0 else 1.0
@@ -178,3 +188,63 @@ def gradients(q, p, rows, capsule, out):
     """out[i]: ``_batched_gradient``'s unit vector of child rows[i] at point i (float64)."""
     for i in range(p.shape[0]):
         _unit_gradient(q, rows[i], p[i, 0], p[i, 1], p[i, 2], capsule, out, i, 1.0, False)
+
+
+@kernel
+def masked_union(q, p, group, start, members, unit, capsule, smooth, out):
+    """``union`` with each point's own children: point i takes the union of children
+    members[start[g] … start[g + 1] − 1] (ascending) for g = group[i], so the leaf groups of a
+    pruned union are evaluated in one pass, each bit for bit as its own restricted union (one
+    child alone comes out as that child: h = 0 where the second is inf)."""
+    zero, inf = unit[0], unit[2]
+    one = unit[1]
+    for i in range(p.shape[0]):
+        x, y, z = p[i, 0], p[i, 1], p[i, 2]
+        g = group[i]
+        lo, se = inf, inf
+        for s in range(start[g], start[g + 1]):
+            v = _value(q, members[s], x, y, z, zero, one, capsule)
+            hi = lo if lo > v else v
+            se = se if se < hi else hi
+            lo = lo if lo < v else v
+        if smooth.shape[0] and start[g + 1] - start[g] > 1:
+            h = smooth[0] - (se - lo)
+            h = (h if (h > zero or h != h) else zero) / smooth[0]
+            lo = lo - smooth[1] * (h * h)
+        out[i] = lo
+
+
+@kernel
+def masked_union_gradient(q, p, group, start, members, k, capsule, out):
+    """``argmin2`` and ``union_gradient`` with each point's own children (as ``masked_union``):
+    the gradient of its group's restricted union, or of its one child (float64)."""
+    for i in range(p.shape[0]):
+        x, y, z = p[i, 0], p[i, 1], p[i, 2]
+        g = group[i]
+        s0, s1 = start[g], start[g + 1]
+        a = members[s0]
+        if s1 - s0 == 1:
+            _unit_gradient(q, a, x, y, z, capsule, out, i, 1.0, False)
+            continue
+        b = members[s0 + 1]
+        lo = _value(q, a, x, y, z, 0.0, 1.0, capsule)
+        se = _value(q, b, x, y, z, 0.0, 1.0, capsule)
+        if se < lo:
+            lo, se, a, b = se, lo, b, a
+        for s in range(s0 + 2, s1):
+            c = members[s]
+            v = _value(q, c, x, y, z, 0.0, 1.0, capsule)
+            if v < lo:
+                se, b = lo, a
+                lo, a = v, c
+            elif v < se:
+                se, b = v, c
+        _unit_gradient(q, a, x, y, z, capsule, out, i, 1.0, False)
+        if k > 0:
+            h = k - (se - lo)
+            h = (h if (h > 0.0 or h != h) else 0.0) / k
+            if h > 0:
+                half = 0.5 * h
+                keep = 1.0 - half
+                out[i, 0], out[i, 1], out[i, 2] = keep * out[i, 0], keep * out[i, 1], keep * out[i, 2]
+                _unit_gradient(q, b, x, y, z, capsule, out, i, half, True)

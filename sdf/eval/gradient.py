@@ -136,7 +136,11 @@ def normals(node: n.Node, points: np.ndarray, eps: float) -> np.ndarray:
     tape = _tape(node)
     if tape is not None:
         return tape.gradients(np.asarray(points, dtype=np.float64), unit=True)[1]
-    g = gradient(node, points, eps)
+    return unit_normals(gradient(node, points, eps))
+
+
+def unit_normals(g: np.ndarray) -> np.ndarray:
+    """Gradients (N, 3) made unit length; zero ones (and NaN) become +z."""
     length = np.sqrt(_dot(g, g))
     flat = ~(length > 0)
     unit = g / np.where(flat, 1.0, length)[:, None]

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sdf.eval.batch import masked_union_values
 from sdf.eval.point import evaluate
 from sdf.eval.prune import primitive_count
 from sdf.jit import ENABLED
@@ -161,7 +162,7 @@ _SHARED_EDGES = _SharedEdges(LEAF_CELLS)
 
 
 def sample_leaves(groups: list, grid: Grid, axes, dtype, stats: SparseStats, origin: np.ndarray,
-                  size: int):
+                  size: int, fused=None):
     """Every sample of every leaf of one top block, (L, b + 1, b + 1, b + 1) for b = LEAF_CELLS,
     each evaluated once: a leaf evaluates its own b³ samples with its group's tree and copies its
     far faces from the neighbour leaves that own them (evaluating those itself only where the
@@ -178,16 +179,24 @@ def sample_leaves(groups: list, grid: Grid, axes, dtype, stats: SparseStats, ori
     values = np.empty((len(starts), b + 1, b + 1, b + 1), dtype=dtype)
     leaves = LeafTable(starts, origin, size)
     if ENABLED:
-        _sample_compiled(groups, grid, dtype, stats, leaves, first, axes_ext, values.reshape(-1))
+        _sample_compiled(groups, grid, dtype, stats, leaves, first, axes_ext, values.reshape(-1), fused)
     else:
         _sample_numpy(groups, grid, dtype, stats, leaves, first, axes_ext, values)
     _pad_leaves(values, starts, grid)
     return values, leaves, group_of
 
 
-def _sample_compiled(groups, grid, dtype, stats, leaves, first, axes_ext, flat) -> None:
-    """``_sample_numpy`` with its points, stores and copies in kernels (the same values)."""
+def _sample_compiled(groups, grid, dtype, stats, leaves, first, axes_ext, flat, fused=None) -> None:
+    """``_sample_numpy`` with its points, stores and copies in kernels (the same values).
+
+    ``fused`` = (root, start, members): the groups' trees are pruned forms of the fused union
+    ``root`` (sdf.eval.batch.group_members); then every leaf is sampled in one call, each point
+    in its own group's tree (the same values as group by group, without a call per group)."""
     near, b = leaves.near, LEAF_CELLS
+    if fused is not None:
+        _sample_fused(groups, grid, dtype, stats, leaves, first, axes_ext, flat, *fused)
+        kernels.copy_far(flat, near, _UPPER_AT, _FAR_ALL, _FAR_START, _SHIFT_ALL, (b + 1) ** 3)
+        return
     for g, (tree, _) in enumerate(groups):
         points, target = kernels.group_points(leaves.starts, first[g], first[g + 1], near, _UPPER_AT,
                                               _FAR_ALL, _FAR_START, *axes_ext, b)
@@ -197,6 +206,21 @@ def _sample_compiled(groups, grid, dtype, stats, leaves, first, axes_ext, flat) 
         band = result.dtype.type(ZERO_BAND * grid.step)  # nudge_zeros' band, in the result's dtype
         kernels.store(flat, result, first[g], first[g + 1], target, b, band)
     kernels.copy_far(flat, near, _UPPER_AT, _FAR_ALL, _FAR_START, _SHIFT_ALL, (b + 1) ** 3)
+
+
+def _sample_fused(groups, grid, dtype, stats, leaves, first, axes_ext, flat, root, start, members) -> None:
+    """Every leaf's own and lonely far samples in one masked-union pass (see ``_sample_compiled``)."""
+    b = LEAF_CELLS
+    points, target = kernels.group_points(leaves.starts, first[0], first[-1], leaves.near, _UPPER_AT,
+                                          _FAR_ALL, _FAR_START, *axes_ext, b)
+    leaf_group = np.repeat(np.arange(len(groups)), np.diff(first))
+    point_group = np.concatenate([np.repeat(leaf_group, b**3), leaf_group[target // (b + 1) ** 3]])
+    stats.samples += len(points)
+    counts = np.diff(start)
+    stats.primitive_evaluations += int(np.dot(np.bincount(point_group, minlength=len(groups)), counts))
+    result = masked_union_values(root, points.astype(dtype, copy=False), point_group, start, members)
+    band = result.dtype.type(ZERO_BAND * grid.step)
+    kernels.store(flat, result, first[0], first[-1], target, b, band)
 
 
 def _sample_numpy(groups, grid, dtype, stats, leaves, first, axes_ext, values) -> None:

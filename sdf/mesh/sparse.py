@@ -29,8 +29,9 @@ from itertools import zip_longest
 import numpy as np
 
 from sdf import nodes as n
-from sdf.eval.batch import homogeneous
+from sdf.eval.batch import group_members, homogeneous, masked_union_gradient, union_assess
 from sdf.eval.gradient import normals as field_normals
+from sdf.eval.gradient import unit_normals
 from sdf.eval.point import evaluate, widest
 from sdf.eval.prune import MARGIN, assess, flatten, primitive_count, prune_masks, restrict
 from sdf.eval.sampling import sampling
@@ -174,6 +175,8 @@ def find_leaves(node: n.Node, grid: Grid, stats: SparseStats, starts: np.ndarray
     limit = np.asarray(grid.padded_shape) - 1
     if starts is None:
         starts, size = top_blocks(grid)
+    if ENABLED and fused_union(node):
+        return _find_fused_leaves(node, grid, stats, starts, size, limit)
     band = ZERO_BAND * grid.step
     while True:
         center, half, pad = _box_of(starts, size, grid, probes=False)
@@ -196,6 +199,48 @@ def find_leaves(node: n.Node, grid: Grid, stats: SparseStats, starts: np.ndarray
         starts = _children(starts, size, limit)
 
 
+def _fused_groups(root: n.Node, groups: list):
+    """(root, start, members) where the groups' trees are pruned forms of a fused union of
+    spheres or capsules (sdf.eval.batch.group_members), for one masked pass over all of them
+    instead of calls per group; None otherwise (and without the kernels)."""
+    if not (ENABLED and fused_union(root)):
+        return None
+    members = group_members(root, [tree for tree, _ in groups])
+    return None if members is None else (root, *members)
+
+
+def _find_fused_leaves(node: n.Union, grid: Grid, stats: SparseStats, starts: np.ndarray, size: int,
+                       limit: np.ndarray) -> list:
+    """``find_leaves`` for a union of spheres or capsules: each level's boxes weigh only the
+    children their parent box kept (a child more than k above the smallest upper bound over a
+    box stays so over its sub-boxes; sdf.eval.batch.union_assess), and every level's boxes
+    reach the normals' probes, so the leaf level's mask is the pruning mask as it is."""
+    band = ZERO_BAND * grid.step
+    among = None
+    while True:
+        center, half, pad = _box_of(starts, size, grid)
+        stats.interval_boxes += len(starts)
+        lo, hi, mask = union_assess(node.children, center, half, node.smooth, MARGIN, among)
+        crossing = _may_cross(lo, hi, pad, band)
+        starts, mask = starts[crossing], mask[:, crossing]
+        stats.levels.append(len(starts))
+        if not len(starts):
+            return []
+        if size == LEAF_CELLS:
+            return _prune_leaves(node, starts, mask, grid, stats)
+        size //= 2
+        starts, parent = _children_of(starts, size, limit)
+        among = mask[:, parent]
+
+
+def _children_of(starts: np.ndarray, size: int, limit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``_children`` (in its order) and the index of each one's block."""
+    offsets = np.array([[i, j, k] for i in (0, size) for j in (0, size) for k in (0, size)])
+    kids = (starts[:, None, :] + offsets[None, :, :]).reshape(-1, 3)
+    inside = np.all(kids < limit, axis=1)
+    return kids[inside], np.repeat(np.arange(len(starts)), 8)[inside]
+
+
 def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
     """One top block, end to end: its leaves, their samples, one extraction (each vertex in one
     canonical leaf slot, so the block's surface comes out welded) and the normals (each vertex
@@ -209,12 +254,16 @@ def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
     if not groups:
         return None, None, stats
     axes = grid.axes()
+    fused = _fused_groups(root, groups)
     with sampling(axes):  # lattices look their samples' coordinates up on the axes
-        values, leaves, group_of = sample_leaves(groups, grid, axes, dtype, stats, start, size)
+        values, leaves, group_of = sample_leaves(groups, grid, axes, dtype, stats, start, size, fused)
     surface, leaf_of = extract_blocks(values, leaves.starts, grid, axes, leaves.canonical)
     if surface is None:
         return None, None, stats
-    if len(groups) == 1:
+    if fused is not None:  # every vertex in its own group's tree, in one pass
+        g = masked_union_gradient(root, surface.positions, group_of[leaf_of], *fused[1:])
+        surface.normals = unit_normals(g)
+    elif len(groups) == 1:
         surface.normals = field_normals(groups[0][0], surface.positions, grid.normal_eps)
     else:  # each group's vertices, ascending (a stable sort by group)
         vertex_group = group_of[leaf_of]
