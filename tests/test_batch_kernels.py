@@ -123,9 +123,8 @@ def test_batched_gradients_equal_the_reference(monkeypatch):
 @pytest.mark.parametrize("smooth", [0.0, 0.15])
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_masked_union_equals_each_group_on_its_own(smooth, dtype):
-    """One masked pass (each point in its own group's pruned union, or its one child) gives
-    each group's own values and gradients, bit for bit; the gradient path's groups come out
-    through ``sdf.eval.gradient`` as the mesher's normals would."""
+    """One masked pass (each point in its own group's kept children) gives each group's pruned
+    tree's own values and gradients (a union, or its one child), bit for bit."""
     from sdf.eval.gradient import gradient
     from sdf.eval.point import evaluate
     from sdf.eval.prune import restrict
@@ -136,7 +135,8 @@ def test_masked_union_equals_each_group_on_its_own(smooth, dtype):
         keeps = [rng.random(len(children)) < f for f in (0.2, 0.5, 1.0)] + [np.eye(len(children), dtype=bool)[4]]
         keeps = [k if k.any() else np.eye(len(children), dtype=bool)[0] for k in keeps]
         trees = [restrict(root, k) for k in keeps]
-        start, members = batch.group_members(root, trees)
+        start = np.concatenate([[0], np.cumsum([k.sum() for k in keeps])]).astype(np.int64)
+        members = np.concatenate([np.flatnonzero(k) for k in keeps]).astype(np.int64)
         p = rng.uniform(-1.2, 1.2, (4 * 300, 3))
         group = np.repeat(np.arange(4), 300)
         values = batch.masked_union_values(root, p.astype(dtype), group, start, members)
@@ -163,3 +163,7 @@ def test_union_assess_among_a_parents_children_keeps_the_bounds():
     assert np.array_equal(full[0], limited[0]) and np.array_equal(full[1], limited[1])
     assert np.array_equal(full[2], limited[2])
     assert (~among).any(), "some children were left out"
+    grown = batch.union_assess(spheres, center, half, 0.1, 1e-6, grow=0.02)  # the mask for wider boxes
+    wider = batch.union_assess(spheres, center, half + 0.02, 0.1, 1e-6)
+    assert np.array_equal(grown[0], full[0]) and np.array_equal(grown[1], full[1])
+    assert np.array_equal(grown[2], wider[2]) and (grown[2] & ~full[2]).any()

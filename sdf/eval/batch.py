@@ -145,10 +145,11 @@ def union_gradient(children: tuple[n.Node, ...], p: np.ndarray, first, second, l
 
 
 def union_assess(children: tuple[n.Node, ...], center: np.ndarray, half: np.ndarray, k: float, margin: float,
-                 among: np.ndarray | None = None):
+                 among: np.ndarray | None = None, grow: float = 0.0):
     """``prune.assess`` of a union of all spheres or all capsules, compiled: (low, high, mask)
     over the boxes; None where the children are not all of one batchable type. ``among``
-    (children, boxes) limits each box to the children a box around it kept."""
+    (children, boxes) limits each box to the children a box around it kept; ``grow`` widens
+    the boxes by that much on every side for the mask alone."""
     kind = homogeneous(children)
     if kind is None:
         return None
@@ -157,31 +158,17 @@ def union_assess(children: tuple[n.Node, ...], center: np.ndarray, half: np.ndar
     low, high = np.empty(len(center)), np.empty(len(center))
     mask = np.empty((len(children), len(center)), dtype=bool)
     among = np.zeros((0, 0), dtype=bool) if among is None else np.ascontiguousarray(among)
+    wide = np.sqrt(np.einsum("ij,ij->i", half + grow, half + grow)) if grow > 0 else np.zeros(0)
     batch_kernels.union_assess(_parameters(children), center, reach, kind is n.Capsule, float(k), float(margin),
-                               among, low, high, mask)
+                               among, wide, low, high, mask)
     return low, high, mask
-
-
-def group_members(root: n.Union, trees) -> tuple[np.ndarray, np.ndarray] | None:
-    """Which of a fused union's children each pruned tree keeps, as CSR (start, members): a
-    tree is the root itself, a union of some of its children (in order) or one of them. None
-    where a tree is anything else (a child replaced to carry the root's colour, say)."""
-    index = {id(c): i for i, c in enumerate(root.children)}
-    start, members = [0], []
-    for tree in trees:
-        kept = tree.children if isinstance(tree, n.Union) else (tree,)
-        rows = [index.get(id(c)) for c in kept]
-        if None in rows or (isinstance(tree, n.Union) and tree.smooth != root.smooth):
-            return None
-        members += rows
-        start.append(len(members))
-    return np.array(start, dtype=np.int64), np.array(members, dtype=np.int64)
 
 
 def masked_union_values(root: n.Union, p: np.ndarray, group: np.ndarray, start: np.ndarray,
                         members: np.ndarray) -> np.ndarray:
-    """Each point's value in its own pruned tree of the fused union ``root`` (``group_members``),
-    in one compiled pass: bit for bit each tree's own evaluation."""
+    """Each point's value in its own pruned form of the union ``root`` of spheres or capsules:
+    point i keeps the children members[start[g] … start[g + 1] − 1] for g = group[i]. One
+    compiled pass, bit for bit each restricted tree's own evaluation."""
     q = _parameters(root.children).astype(p.dtype, copy=False)
     k = root.smooth
     out = np.empty(len(p), dtype=p.dtype)

@@ -143,30 +143,34 @@ def union_gradient(q, p, first, second, low, second_value, k, capsule, out):
 
 
 @kernel
-def union_assess(q, centre, reach, capsule, k, margin, among, low, high, mask):
+def union_assess(q, centre, reach, capsule, k, margin, among, wide, low, high, mask):
     """``sdf.eval.prune.assess`` of a union of spheres or of capsules over boxes (float64):
     each child's range is its value at the box centre ± the box's half diagonal; low and high
     bound the (smooth) minimum as ``min_interval`` does, and mask[c, b] marks the children
     whose range starts within k (+ margin) of the smallest upper bound.
 
-    ``among`` (C, M), where it has rows, limits each box to the children it marks (those a box
-    around it kept): the others start more than k above its smallest upper bound, so they
-    change neither bound (their smooth-minimum weight clips to 0) and stay unmarked."""
+    ``wide`` (per box, where it has entries) is the half diagonal of a larger box about the same
+    centre for the mask alone: the mesher bounds a block's samples but prunes for its normals'
+    probes too. ``among`` (C, M), where it has rows, limits each box to the children it marks
+    (those a box around it kept): the others start more than k above its smallest upper bound,
+    so they change neither bound (their smooth-minimum weight clips to 0) and stay unmarked."""
     count = q.shape[0]
-    lo = np.empty(count)
-    every = among.shape[0] == 0
+    lo, wide_lo = np.empty(count), np.empty(count)
+    every, same = among.shape[0] == 0, wide.shape[0] == 0
     for b in range(centre.shape[0]):
         x, y, z, r = centre[b, 0], centre[b, 1], centre[b, 2], reach[b]
-        lowest, highest = np.inf, np.inf
+        w = r if same else wide[b]
+        lowest, highest, widest = np.inf, np.inf, np.inf
         for c in range(count):
             if not (every or among[c, b]):
-                lo[c] = np.inf
+                lo[c] = wide_lo[c] = np.inf
                 continue
             v = _value(q, c, x, y, z, 0.0, 1.0, capsule)
-            lo[c] = v - r
+            lo[c], wide_lo[c] = v - r, v - w
             hi = v + r
             lowest = lo[c] if lo[c] < lowest else lowest
             highest = hi if hi < highest else highest
+            widest = v + w if v + w < widest else widest
         if k > 0:
             total = 0.0
             for c in range(count):
@@ -179,7 +183,7 @@ def union_assess(q, centre, reach, capsule, k, margin, among, low, high, mask):
             sink = 0.25 * k * (total - 1.0 if total > 1.0 else 0.0)
             lowest = lowest - (sink if sink < 0.25 * k else 0.25 * k)
         for c in range(count):
-            mask[c, b] = lo[c] <= highest + k + margin
+            mask[c, b] = wide_lo[c] <= widest + k + margin
         low[b], high[b] = lowest, highest
 
 

@@ -189,9 +189,10 @@ def sample_leaves(groups: list, grid: Grid, axes, dtype, stats: SparseStats, ori
 def _sample_compiled(groups, grid, dtype, stats, leaves, first, axes_ext, flat, fused=None) -> None:
     """``_sample_numpy`` with its points, stores and copies in kernels (the same values).
 
-    ``fused`` = (root, start, members): the groups' trees are pruned forms of the fused union
-    ``root`` (sdf.eval.batch.group_members); then every leaf is sampled in one call, each point
-    in its own group's tree (the same values as group by group, without a call per group)."""
+    ``fused`` = (root, start, members, leaf_group): ``root`` is a union of spheres or capsules
+    and leaf l keeps its children members[start[g] … start[g + 1] − 1] for g = leaf_group[l];
+    then every leaf is sampled in one masked call, each point in its own leaf's pruned union
+    (the same values as a restricted tree's, without a call per group)."""
     near, b = leaves.near, LEAF_CELLS
     if fused is not None:
         _sample_fused(groups, grid, dtype, stats, leaves, first, axes_ext, flat, *fused)
@@ -208,16 +209,16 @@ def _sample_compiled(groups, grid, dtype, stats, leaves, first, axes_ext, flat, 
     kernels.copy_far(flat, near, _UPPER_AT, _FAR_ALL, _FAR_START, _SHIFT_ALL, (b + 1) ** 3)
 
 
-def _sample_fused(groups, grid, dtype, stats, leaves, first, axes_ext, flat, root, start, members) -> None:
+def _sample_fused(groups, grid, dtype, stats, leaves, first, axes_ext, flat, root, start, members,
+                  leaf_group) -> None:
     """Every leaf's own and lonely far samples in one masked-union pass (see ``_sample_compiled``)."""
     b = LEAF_CELLS
     points, target = kernels.group_points(leaves.starts, first[0], first[-1], leaves.near, _UPPER_AT,
                                           _FAR_ALL, _FAR_START, *axes_ext, b)
-    leaf_group = np.repeat(np.arange(len(groups)), np.diff(first))
     point_group = np.concatenate([np.repeat(leaf_group, b**3), leaf_group[target // (b + 1) ** 3]])
     stats.samples += len(points)
     counts = np.diff(start)
-    stats.primitive_evaluations += int(np.dot(np.bincount(point_group, minlength=len(groups)), counts))
+    stats.primitive_evaluations += int(np.dot(np.bincount(point_group, minlength=len(counts)), counts))
     result = masked_union_values(root, points.astype(dtype, copy=False), point_group, start, members)
     band = result.dtype.type(ZERO_BAND * grid.step)
     kernels.store(flat, result, first[0], first[-1], target, b, band)

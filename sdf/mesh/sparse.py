@@ -29,7 +29,7 @@ from itertools import zip_longest
 import numpy as np
 
 from sdf import nodes as n
-from sdf.eval.batch import group_members, homogeneous, masked_union_gradient, union_assess
+from sdf.eval.batch import homogeneous, masked_union_gradient, union_assess
 from sdf.eval.gradient import normals as field_normals
 from sdf.eval.gradient import unit_normals
 from sdf.eval.point import evaluate, widest
@@ -101,7 +101,9 @@ SHARED_TREE_LEAVES = 2  # the leaves of each block of this many leaves a side sh
                         # or more children, whose leaves would otherwise form many small groups.
 WIDE_TREE_LEAVES = 4    # 256³, 2 cores, sharing 1, 2, 4, 8: S5 (200 children) 2.53, 1.19, 0.89,
 WIDE_CHILDREN = 16      # 1.94 s; S3 (64) 0.89, 0.86, 0.74, 0.67; S5 at 512³ 4.66 s with 2, 3.17
-                        # with 4; but S2 0.33 → 0.35 and S4 0.72 → 0.76 from 2 to 4 (2 children)
+                        # with 4; but S2 0.33 → 0.35 and S4 0.72 → 0.76 from 2 to 4 (2 children).
+                        # (A root union of spheres or capsules shares nothing now: each leaf keeps
+                        # its own children, all evaluated in one masked pass: ``_fused_leaves``.)
 
 
 def _sharing(tree: n.Node) -> int:
@@ -199,38 +201,49 @@ def find_leaves(node: n.Node, grid: Grid, stats: SparseStats, starts: np.ndarray
         starts = _children(starts, size, limit)
 
 
-def _fused_groups(root: n.Node, groups: list):
-    """(root, start, members) where the groups' trees are pruned forms of a fused union of
-    spheres or capsules (sdf.eval.batch.group_members), for one masked pass over all of them
-    instead of calls per group; None otherwise (and without the kernels)."""
-    if not (ENABLED and fused_union(root)):
-        return None
-    members = group_members(root, [tree for tree, _ in groups])
-    return None if members is None else (root, *members)
+def _fused_leaves(root: n.Union, grid: Grid, stats: SparseStats, start: np.ndarray, size: int):
+    """For a root union of spheres or capsules: the block's leaves, each its own group with the
+    children its own mask keeps (no tree per group: one masked pass evaluates them all), as
+    (groups, fused) for ``sample_leaves``; (None, None) where no leaf may hold surface."""
+    limit = np.asarray(grid.padded_shape) - 1
+    starts, mask = _fused_leaf_masks(root, grid, stats, start[None, :], size, limit)
+    if not len(starts):
+        return None, None
+    counts = mask.sum(axis=0)
+    members = np.nonzero(mask.T)[1].astype(np.int64)  # leaf by leaf, children ascending
+    begin = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return [(root, starts)], (root, begin, members, np.arange(len(starts), dtype=np.int64))
+
+
+def _fused_leaf_masks(node: n.Union, grid: Grid, stats: SparseStats, starts: np.ndarray, size: int,
+                      limit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The leaves that may hold surface under a union of spheres or capsules and each one's
+    (children, leaves) pruning mask. Each level's boxes weigh only the children their parent
+    box kept (a child more than k above the smallest upper bound over a box stays so over its
+    sub-boxes; sdf.eval.batch.union_assess), and every level's masks hold out to the normals'
+    probes, so the leaf level's mask is the pruning mask as it is."""
+    band = ZERO_BAND * grid.step
+    among = None
+    while True:
+        center, half, pad = _box_of(starts, size, grid, probes=False)
+        stats.interval_boxes += len(starts)
+        lo, hi, mask = union_assess(node.children, center, half, node.smooth, MARGIN, among, grid.normal_eps)
+        crossing = _may_cross(lo, hi, pad, band)
+        starts, mask = starts[crossing], mask[:, crossing]
+        stats.levels.append(len(starts))
+        if size == LEAF_CELLS or not len(starts):
+            return starts, mask
+        size //= 2
+        starts, parent = _children_of(starts, size, limit)
+        among = mask[:, parent]
 
 
 def _find_fused_leaves(node: n.Union, grid: Grid, stats: SparseStats, starts: np.ndarray, size: int,
                        limit: np.ndarray) -> list:
-    """``find_leaves`` for a union of spheres or capsules: each level's boxes weigh only the
-    children their parent box kept (a child more than k above the smallest upper bound over a
-    box stays so over its sub-boxes; sdf.eval.batch.union_assess), and every level's boxes
-    reach the normals' probes, so the leaf level's mask is the pruning mask as it is."""
-    band = ZERO_BAND * grid.step
-    among = None
-    while True:
-        center, half, pad = _box_of(starts, size, grid)
-        stats.interval_boxes += len(starts)
-        lo, hi, mask = union_assess(node.children, center, half, node.smooth, MARGIN, among)
-        crossing = _may_cross(lo, hi, pad, band)
-        starts, mask = starts[crossing], mask[:, crossing]
-        stats.levels.append(len(starts))
-        if not len(starts):
-            return []
-        if size == LEAF_CELLS:
-            return _prune_leaves(node, starts, mask, grid, stats)
-        size //= 2
-        starts, parent = _children_of(starts, size, limit)
-        among = mask[:, parent]
+    """``find_leaves`` for a union of spheres or capsules (``_fused_leaf_masks``' leaves grouped
+    by their pruned trees)."""
+    starts, mask = _fused_leaf_masks(node, grid, stats, starts, size, limit)
+    return _prune_leaves(node, starts, mask, grid, stats) if len(starts) else []
 
 
 def _children_of(starts: np.ndarray, size: int, limit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -249,19 +262,22 @@ def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
     Returns the block's surface (or None), which of its vertices lie on the block's faces
     (the only ones another block can share) and the block's SparseStats."""
     stats = SparseStats()
-    groups = find_leaves(root, grid, stats, start[None, :], size)
-    stats.leaves = sum(len(leaf_starts) for _, leaf_starts in groups)
+    if ENABLED and fused_union(root):  # each leaf its own group, all in one masked pass
+        groups, fused = _fused_leaves(root, grid, stats, start, size)
+    else:
+        groups, fused = find_leaves(root, grid, stats, start[None, :], size), None
     if not groups:
         return None, None, stats
+    stats.leaves = sum(len(leaf_starts) for _, leaf_starts in groups)
     axes = grid.axes()
-    fused = _fused_groups(root, groups)
     with sampling(axes):  # lattices look their samples' coordinates up on the axes
         values, leaves, group_of = sample_leaves(groups, grid, axes, dtype, stats, start, size, fused)
     surface, leaf_of = extract_blocks(values, leaves.starts, grid, axes, leaves.canonical)
     if surface is None:
         return None, None, stats
-    if fused is not None:  # every vertex in its own group's tree, in one pass
-        g = masked_union_gradient(root, surface.positions, group_of[leaf_of], *fused[1:])
+    if fused is not None:  # every vertex in its own leaf's pruned union, in one pass
+        _, begin, members, leaf_group = fused
+        g = masked_union_gradient(root, surface.positions, leaf_group[leaf_of], begin, members)
         surface.normals = unit_normals(g)
     elif len(groups) == 1:
         surface.normals = field_normals(groups[0][0], surface.positions, grid.normal_eps)
