@@ -4,6 +4,7 @@ other nodes keep the node-by-node evaluators."""
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import json
 
@@ -159,3 +160,15 @@ def test_box_bounds_are_sound_and_prune_exactly(scene, seed):
         assert np.all(values >= low[b] - 1e-9) and np.all(values <= high[b] + 1e-9)
         if mask is not None and mask[:, b].any():
             _same(point.evaluate(restrict(node, mask[:, b]), inside), values)
+
+
+def test_a_subclass_with_its_own_evaluator_keeps_it():
+    """A node type derived from a taped one may register its own field: no tape for it."""
+
+    @dataclasses.dataclass(frozen=True, eq=False)
+    class Doubled(sdf.nodes.Sphere):
+        pass
+
+    assert tape_for(Doubled(radius=1.0), np.dtype(np.float64)) is None
+    assert tape_for(sdf.nodes.Union(children=(Doubled(radius=1.0), sdf.nodes.Box(size=(1, 1, 1)))),
+                    np.dtype(np.float64)) is None

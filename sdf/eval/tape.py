@@ -29,7 +29,8 @@ IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 PRIMITIVES = {n.Sphere: tk.SPHERE, n.Capsule: tk.CAPSULE, n.Box: tk.BOX, n.Cylinder: tk.CYLINDER,
               n.Torus: tk.TORUS, n.Plane: tk.PLANE}
 BOOLEAN_KINDS = {n.Union: tk.UNION, n.Intersection: tk.INTERSECTION, n.Difference: tk.DIFFERENCE}
-SUPPORTED = (*PRIMITIVES, *BOOLEAN_KINDS, n.Transform, n.Mirror, n.Complement, n.Offset, n.Shell, n.Morph)
+SUPPORTED = frozenset((*PRIMITIVES, *BOOLEAN_KINDS, n.Transform, n.Mirror, n.Complement, n.Offset, n.Shell,
+                       n.Morph))
 FUSED_UNION_MIN = 3  # a root union of this many spheres (or capsules) keeps its own fused kernel
 
 
@@ -82,8 +83,9 @@ class Tape:
 
 @lru_cache(maxsize=65536)  # pruned trees are new roots over the same subtrees
 def supported(node: n.Node) -> bool:
-    """Whether every node of the tree has an instruction."""
-    if not isinstance(node, SUPPORTED):
+    """Whether every node of the tree has an instruction (exactly these types: a subclass may
+    register evaluators of its own)."""
+    if type(node) not in SUPPORTED:
         return False
     if isinstance(node, n.Offset) and is_graded(node.distance):
         return False

@@ -335,7 +335,7 @@ def fused_union(node: n.Node) -> bool:
     """A union of all spheres or all capsules: its values, bounds and gradient are single
     compiled passes, so threads run it side by side (256³: S5 0.19 s on threads, 0.21 on
     processes; 384³ 0.42 and 0.50; S3 0.42 and 0.48 at 384³)."""
-    return isinstance(node, n.Union) and homogeneous(node.children) is not None
+    return type(node) is n.Union and homogeneous(node.children) is not None  # a subclass: its own field
 
 
 def taped(node: n.Node) -> bool:
