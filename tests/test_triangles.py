@@ -224,9 +224,20 @@ def test_one_scan_named_three_times_is_queried_once_per_points_array(monkeypatch
     monkeypatch.setattr(type(accel(node)), "query", lambda self, q: queried.append(len(q)) or original(self, q))
     values = sdf.evaluate(scene, p)
     assert queried == [len(p)]
-    moved = p + 0.01  # another array: asked again, and answered for its own points
+    moved = p + 0.01  # other points: asked again, and answered for their own points
     np.testing.assert_array_equal(sdf.evaluate(scene, moved), sdf.evaluate(scene, moved.copy()))
+    assert len(queried) == 2  # the copy holds equal points: answered from memory
+    moved[::2] += 0.02  # changed in place: asked again, and answered for the points it holds now
+    changed = sdf.evaluate(scene, moved)
     assert len(queried) == 3
+    np.testing.assert_array_equal(changed[:7], sdf.evaluate(scene, moved[:7]))  # a batch of its own
+    assert len(queried) == 4
+    center, half = p[:50], np.full((50, 3), 0.05)
+    lo, hi = interval(scene, center, half)
+    assert len(queried) == 5  # both nodes' bounds from one query at the centres
+    lo[:] = np.nan  # the bounds handed out are copies: the memory stays good
+    again = interval(scene, center.copy(), half.copy())
+    assert len(queried) == 5 and not np.isnan(again[0]).any()
     reference = np.abs(node(p)) - 0.025  # the shell
     np.testing.assert_array_equal(values, np.minimum(reference, np.maximum(node(p), sdf.evaluate(
         sdf.nodes.Sphere(radius=0.5), p))))

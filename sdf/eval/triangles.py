@@ -33,11 +33,13 @@ from collections import OrderedDict
 
 import numpy as np
 
+from sdf.eval import triangle_kernels
 from sdf.eval.bounds import bounds
 from sdf.eval.gradient import _vg
 from sdf.eval.interval import _interval
 from sdf.eval.point import field
 from sdf.eval.slope import lipschitz
+from sdf.jit import ENABLED as JIT
 from sdf.nodes.triangles import TriangleMesh
 
 CACHE_MESHES = 8  # meshes whose acceleration structures a process keeps (least recently used go)
@@ -65,6 +67,7 @@ class _Accel:
         length = np.linalg.norm(cross, axis=1)
         self.degenerate = ~(length > 0)
         self.normals = cross / np.where(self.degenerate, 1.0, length)[:, None]
+        self.search = triangle_kernels.Tree(self.v, self.f, self.degenerate)
         diagonal = float(np.linalg.norm(np.subtract(node.hi, node.lo)))
         self.on_surface = SURFACE_TOL * diagonal  # closer than this is on the triangles (rounding)
         self.sides = node.closed
@@ -194,9 +197,15 @@ class _Accel:
         return pierced
 
     def query(self, p: np.ndarray):
-        """Distance, closest face and closest point of each point (float64)."""
-        squared, face, closest = self.tree.squared_distance(self.v, self.f, p)
+        """Distance, closest face and closest point of each point (float64): the compiled
+        search of ``triangle_kernels`` (nogil: the mesher's threads query side by side), or its
+        numpy reference bounded by libigl's tree (the same bits, far slower)."""
+        squared, face, closest = triangle_kernels.closest(self.search, p, JIT, self._upper)
         return np.sqrt(squared), face, closest
+
+    def _upper(self, p: np.ndarray) -> np.ndarray:
+        """libigl's squared distances: a bound for the numpy search (its face's exact distance)."""
+        return self.tree.squared_distance(self.v, self.f, np.ascontiguousarray(p))[0]
 
     def inside(self, p: np.ndarray, d: np.ndarray, face: np.ndarray, closest: np.ndarray) -> np.ndarray:
         """w > 1/2 at each point, from its closest point (closed meshes) or the winding number."""
@@ -287,26 +296,39 @@ def accel(node: TriangleMesh) -> _Accel:
     return built
 
 
-_LAST = threading.local()  # per thread: the last query's mesh, points and answer
+_LAST = threading.local()  # per thread and kind of question: the last one's mesh, arrays and answer
+
+
+def remembered(kind: str, key: str, arrays: tuple, compute):
+    """``compute()``, or this thread's last answer to the same kind of question about the same
+    mesh at equal arrays (compared by content: kept as copies, so an array changed in place
+    since is asked again)."""
+    last = getattr(_LAST, kind, None)
+    if last is not None and last[0] == key and all(
+            a.shape == b.shape and np.array_equal(a, b) for a, b in zip(last[1], arrays)):
+        return last[2]
+    answer = compute()
+    setattr(_LAST, kind, (key, tuple(np.array(a, copy=True) for a in arrays), answer))
+    return answer
 
 
 def signed(node: TriangleMesh, p: np.ndarray):
     """Signed distance, closest face, closest point and the unsigned distance at points p.
 
     A scene often names one scan several times (a bone's shell, the bone that bounds its infill,
-    the infill's graded thickness), and its nodes see the very same points array; the last
-    answer of this thread is kept with its points, so the same mesh at the same array object is
-    answered once (femur_infill at 256³: 2.7 M queried points for 0.65 M samples before)."""
+    the infill's graded thickness), and its nodes see the same points, as one array or as
+    equal ones (a field pass and a gradient pass); the last answer of this thread is kept with
+    its points, so the same mesh at equal points is answered once (femur_infill at 256³: 2.7 M
+    queried points for 0.65 M samples before the first memo, 69 k of the rest in the normals)."""
     acc = accel(node)
     q = np.ascontiguousarray(p, dtype=np.float64)
-    last = getattr(_LAST, "answer", None)
-    if last is not None and last[0] == node.key and last[1] is q:
-        return last[2]
-    d, face, closest = acc.query(q)
-    inside = acc.inside(q, d, face, closest)
-    answer = (np.where(inside, -d, d), face, closest, d, acc)
-    _LAST.answer = (node.key, q, answer)  # holds q: its id cannot be reused while remembered
-    return answer
+
+    def answer():
+        d, face, closest = acc.query(q)
+        inside = acc.inside(q, d, face, closest)
+        return np.where(inside, -d, d), face, closest, d, acc
+
+    return remembered("signed", node.key, (q,), answer)
 
 
 @field.register
@@ -344,9 +366,18 @@ def _interval_rule(node: TriangleMesh, center, half):
     """d over the box is within d(c) ± |half| (a distance is 1-Lipschitz). The sign is fixed
     over a box that misses the triangles when: the mesh is closed (w is constant there), or the
     winding number at the centre is farther from 1/2 than it can move over the box
-    (``winding_drift``) plus twice ``WINDING_ERROR``. Otherwise the box gets ±(d + |half|)."""
+    (``winding_drift``) plus twice ``WINDING_ERROR``. Otherwise the box gets ±(d + |half|).
+
+    The scan named several times in a scene is bounded at the same boxes by each of its nodes:
+    the last boxes' bounds are kept (``remembered``), and each node gets copies of them."""
     if not len(center):
         return np.zeros(0), np.zeros(0)
+    lo, hi = remembered("interval", node.key, (center, half), lambda: _box_bounds(node, center, half))
+    return lo.copy(), hi.copy()
+
+
+def _box_bounds(node: TriangleMesh, center, half):
+    """``_interval_rule``'s bounds, computed."""
     acc = accel(node)
     c = np.ascontiguousarray(center, dtype=np.float64)
     d, face, closest = acc.query(c)
