@@ -399,9 +399,9 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     held = cell_origin + np.clip(inside, INSIDE, 1 - INSIDE) * step  # where a moved vertex goes back
 
     last = None  # the previous round's faces: what stays unchanged is not tested again
-    for round_ in range(32):
+    for attempt in range(32):
         # (the first round's faces are those assembled above unless a patch went back to marching cubes)
-        fan_side, faces, flip_of, origin, face_cells = first if round_ == 0 and not still.any() else assembled()
+        fan_side, faces, flip_of, origin, face_cells = first if attempt == 0 and not still.any() else assembled()
         changed, degenerate, kept_pairs = _changes(last, vertices, faces, origin)
         degenerate[changed] = _degenerate(vertices, faces[changed])
         proven = (counts == 1) & (np.bincount(patch_cell, ~use_fan, len(cells)) == 0)  # one fanned patch
