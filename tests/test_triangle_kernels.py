@@ -1,16 +1,20 @@
 """The compiled closest-point search (sdf.eval.triangle_kernels) against its numpy reference, to the
 last bit (squared distances, faces, closest points), on grid runs and scattered points, degenerate
-faces included; and both against brute force and libigl."""
+faces included; both against brute force and libigl; and the compiled pseudonormal sign against
+``_Accel.inside``'s numpy test."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import trimesh
+from jitkit import both_paths
 from test_triangles import MESHES, brute_distance
 
 from sdf.eval import triangle_kernels as tk
+from sdf.eval import triangles
 from sdf.jit import ENABLED
+from sdf.nodes import TriangleMesh
 
 pytestmark = pytest.mark.skipif(not ENABLED, reason="numba not installed or SDF_JIT=0")
 
@@ -117,3 +121,34 @@ def test_the_search_agrees_with_libigl():
     squared, _, _ = tk.closest(tree, p, True)
     theirs, _, _ = aabb.squared_distance(vertices, faces, p)
     np.testing.assert_allclose(np.sqrt(squared), np.sqrt(theirs), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["closed", "overlapping", "nested"])
+def test_the_compiled_sign_equals_the_numpy_test(name, monkeypatch):
+    """Points near faces, edges and vertices (and on them), where every branch of the test runs."""
+    node = TriangleMesh.of(*MESHES[name])
+    acc = triangles.accel(node)
+    rng = np.random.default_rng(3)
+    corners = node.vertices[node.faces]
+    on = [corners.mean(axis=1), corners[:, 0], (corners[:, 0] + corners[:, 1]) / 2]  # face, vertex, edge
+    p = np.concatenate(on + [q + rng.normal(scale=s, size=q.shape) for q in on for s in (1e-3, 0.05)]
+                       + [rng.uniform(-1.5, 1.5, (3000, 3))])
+    d, face, closest = acc.query(p)
+    run = lambda: sides(acc, p, d, face, closest)  # noqa: E731
+    (got, got_ok), (want, want_ok) = both_paths(monkeypatch, triangles, run)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got_ok, want_ok)
+    assert want_ok.mean() > 0.5 and 0 < want.mean() < 1
+    compiled, reference = both_paths(monkeypatch, triangles, lambda: acc.inside(p, d, face, closest))
+    np.testing.assert_array_equal(compiled, reference)
+
+
+def sides(acc, p, d, face, closest):
+    """The pseudonormal test's answer and trust, by the path ``triangles.JIT`` picks."""
+    if not triangles.JIT:
+        return acc._sides(p, d, face, closest)
+    result, ok = np.empty(len(p), dtype=bool), np.empty(len(p), dtype=bool)
+    tk.pseudonormal_sides(p, d, face, closest, acc.rows, acc.normals, acc.edge_normals, acc.edge_ok,
+                          acc.vertex_normals, acc.vertex_ok, acc.f, acc.on_surface, triangles.BARY_TOL,
+                          result, ok)
+    return result, ok

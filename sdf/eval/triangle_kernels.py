@@ -335,6 +335,7 @@ def listed_nearest(px, py, pz, face, corners, degenerate, tri_lo, tri_hi, listed
     ``near``: each listed face's box distance from the run's centre, ascending; ``off``: p's
     distance from that centre. A face's box is at least near − off from p, so once that exceeds
     the best distance (+ slack) no later face can be nearer."""
+    first = face
     bx, by, bz = closest_on_triangle(px, py, pz, corners[face], degenerate[face])
     best = squared(px, py, pz, bx, by, bz)
     radius = math.sqrt(best) + slack
@@ -343,6 +344,8 @@ def listed_nearest(px, py, pz, face, corners, degenerate, tri_lo, tri_hi, listed
         if near[j] - off > radius:
             break
         f = listed[j]
+        if f == first:  # measured already
+            continue
         if box_squared(px, py, pz, tri_lo, tri_hi, f) > reach:
             continue
         t = corners[f]
@@ -562,3 +565,41 @@ def closest_points_numpy(tree: Tree, p: np.ndarray, upper=None):
         face[first + rows[chosen]] = faces[chosen]
         near[first + rows[chosen]] = c[chosen]
     return sq, face, near
+
+
+# --- the sign of a closed mesh ------------------------------------------------------------------------
+
+
+@kernel
+def pseudonormal_sides(p, d, face, closest, rows, normals, edge_normals, edge_ok, vertex_normals, vertex_ok,
+                       faces, on_surface, tol, result, ok):
+    """``_Accel.inside``'s pseudonormal test per point, its operations in its order: whether the
+    point is behind its closest feature (face, edge or vertex) into ``result`` (w ≥ 1) and
+    whether that may be trusted into ``ok`` (the rest go to the winding number)."""
+    for i in range(p.shape[0]):
+        g = face[i]
+        r0, r1, r2 = closest[i, 0] - rows[g, 3], closest[i, 1] - rows[g, 4], closest[i, 2] - rows[g, 5]
+        v = r0 * rows[g, 6] + r1 * rows[g, 7] + r2 * rows[g, 8]
+        w = r0 * rows[g, 9] + r1 * rows[g, 10] + r2 * rows[g, 11]
+        u = 1.0 - v - w
+        o0, o1, o2 = p[i, 0] - closest[i, 0], p[i, 1] - closest[i, 1], p[i, 2] - closest[i, 2]
+        good = rows[g, 13] > 0
+        if u > tol and v > tol and w > tol:
+            side = o0 * rows[g, 0] + o1 * rows[g, 1] + o2 * rows[g, 2]
+        else:
+            on_u, on_v, on_w = u <= tol, v <= tol, w <= tol
+            zeros = int(on_u) + int(on_v) + int(on_w)
+            n0, n1, n2 = normals[g, 0], normals[g, 1], normals[g, 2]
+            good = good and math.isfinite(u) and math.isfinite(v) and math.isfinite(w)
+            if zeros == 1:
+                k = 0 if on_u else (1 if on_v else 2)
+                n0, n1, n2 = edge_normals[g, k, 0], edge_normals[g, k, 1], edge_normals[g, k, 2]
+                good = good and edge_ok[g, k]
+            elif zeros >= 2:
+                k = 0 if not on_u else (1 if not on_v else (2 if not on_w else 0))
+                corner = faces[g, k]
+                n0, n1, n2 = vertex_normals[corner, 0], vertex_normals[corner, 1], vertex_normals[corner, 2]
+                good = good and vertex_ok[corner]
+            side = o0 * n0 + o1 * n1 + o2 * n2
+        result[i] = rows[g, 12] + (1.0 if side < 0 else 0.0) > 0
+        ok[i] = good and (side != 0 or d[i] <= on_surface)

@@ -211,6 +211,21 @@ class _Accel:
         """w > 1/2 at each point, from its closest point (closed meshes) or the winding number."""
         if not self.sides:
             return self.winding(p) > 0.5
+        if JIT:
+            result, ok = np.empty(len(p), dtype=bool), np.empty(len(p), dtype=bool)
+            triangle_kernels.pseudonormal_sides(
+                p, d, face, closest, self.rows, self.normals, self.edge_normals, self.edge_ok,
+                self.vertex_normals, self.vertex_ok, self.f, self.on_surface, BARY_TOL, result, ok)
+        else:
+            result, ok = self._sides(p, d, face, closest)
+        rest = np.flatnonzero(~ok)
+        if len(rest):
+            result[rest] = self.winding(p[rest]) > 0.5
+        return result
+
+    def _sides(self, p: np.ndarray, d: np.ndarray, face: np.ndarray, closest: np.ndarray):
+        """``inside``'s pseudonormal test in numpy (the reference of ``pseudonormal_sides``):
+        behind the closest feature, and whether that may be trusted."""
         row = np.take(self.rows, face, axis=0)  # one gather: normal, corner, bary, front, ok
         r0, r1, r2 = (closest[:, k] - row[:, 3 + k] for k in range(3))
         v = r0 * row[:, 6] + r1 * row[:, 7] + r2 * row[:, 8]
@@ -244,10 +259,7 @@ class _Accel:
             ok[rows] = good
         result = row[:, 12] + (side < 0) > 0  # w = front + 1 behind: w > 1/2 is w ≥ 1
         ok &= (side != 0) | (d <= self.on_surface)  # on the surface either sign will do
-        rest = np.flatnonzero(~ok)
-        if len(rest):
-            result[rest] = self.winding(p[rest]) > 0.5
-        return result
+        return result, ok
 
 
 def _barycentric_rows(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
