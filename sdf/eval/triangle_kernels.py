@@ -25,6 +25,7 @@ SLACK = 1e-10  # a box is skipped only this much (a fraction of the mesh's diago
 CHUNK = 1 << 14  # points per step of the numpy reference
 GROUP = 64  # points per run of the compiled query (the sparse mesher's leaves: 4³ neighbours)
 MOST = 256  # a run with more faces than this to look at walks the tree per point
+SPREAD = 4.0  # so does a run wider (half-diagonal) than this many times its first point's distance
 
 
 # --- the tree -------------------------------------------------------------------------------------
@@ -87,9 +88,13 @@ def _sorted_within(order: np.ndarray, centroid: np.ndarray, first: np.ndarray, e
     c = centroid[order[slots]]
     bounds = np.cumsum(lengths) - lengths
     extent = np.maximum.reduceat(c, bounds, axis=0) - np.minimum.reduceat(c, bounds, axis=0)
-    key = c[np.arange(len(slots)), np.argmax(extent, axis=1)[owner]]
+    axis = np.argmax(extent, axis=1)
+    low = np.minimum.reduceat(c, bounds, axis=0)[np.arange(len(first)), axis]
+    width = np.maximum(extent[np.arange(len(first)), axis], np.finfo(float).tiny)
+    # One sort: the range's number plus the position along its axis scaled into [0, 0.5].
+    key = owner + 0.5 * (c[np.arange(len(slots)), axis[owner]] - low[owner]) / width[owner]
     out = order.copy()
-    out[slots] = order[slots[np.lexsort((key, owner))]]
+    out[slots] = order[slots[np.argsort(key, kind="stable")]]
     return out
 
 
@@ -386,7 +391,8 @@ def closest_points(p, corners, degenerate, lo, hi, start, size, left, right, ord
     distance d and half-diagonal r, can only have nearest faces among those whose boxes lie
     within d + r (+ slack) of it; each point of the run takes the nearest of that list (sorted
     by distance from the centre), from the previous point's face. A run with more than ``most``
-    such faces (scattered points, or far from the triangles) walks the tree per point."""
+    such faces (far from the triangles), or wider than ``SPREAD`` times its first point's distance
+    (scattered points: its centre could be far from everything), walks the tree per point."""
     stack = np.empty(256, dtype=np.int64)
     listed = np.empty(len(order), dtype=np.int64)
     near = np.empty(len(order))
@@ -396,14 +402,21 @@ def closest_points(p, corners, degenerate, lo, hi, start, size, left, right, ord
     for first in range(0, n, group):
         end = min(first + group, n)
         cx, cy, cz, r = run_box(p, first, end, blo, bhi)
-        best, face, _, _, _ = nearest(cx, cy, cz, face, corners, degenerate, lo, hi, start, size, left,
-                                      right, order, slack, stack)
-        bound = math.sqrt(best) + r + 2.0 * slack
-        count = gather(blo, bhi, bound * bound, lo, hi, start, size, left, right, order, tri_lo, tri_hi,
-                       stack, listed, most)
-        if count <= most:
-            by_distance(cx, cy, cz, tri_lo, tri_hi, listed, count, near)
-        for i in range(first, end):
+        best, face, bx, by, bz = nearest(p[first, 0], p[first, 1], p[first, 2], face, corners, degenerate,
+                                         lo, hi, start, size, left, right, order, slack, stack)
+        out_sq[first], out_face[first] = best, face
+        out_closest[first, 0], out_closest[first, 1], out_closest[first, 2] = bx, by, bz
+        count = most + 1
+        if r <= SPREAD * math.sqrt(best):  # a run of neighbours: one list for all its points
+            best, face, _, _, _ = nearest(cx, cy, cz, face, corners, degenerate, lo, hi, start, size, left,
+                                          right, order, slack, stack)
+            bound = math.sqrt(best) + r + 2.0 * slack
+            count = gather(blo, bhi, bound * bound, lo, hi, start, size, left, right, order, tri_lo, tri_hi,
+                           stack, listed, most)
+            if count <= most:
+                by_distance(cx, cy, cz, tri_lo, tri_hi, listed, count, near)
+        face = out_face[first]
+        for i in range(first + 1, end):
             px, py, pz = p[i, 0], p[i, 1], p[i, 2]
             if count > most:
                 best, face, bx, by, bz = nearest(px, py, pz, face, corners, degenerate, lo, hi, start, size,
