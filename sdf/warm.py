@@ -41,6 +41,9 @@ SPHERES = {"type": "union", "children": [  # a root union of spheres: its compil
 CSG = {"type": "difference", "children": [  # every node on a tape (sdf.eval.tape): its kernels
     {"type": "intersection", "children": [{"type": "box", "size": [1.2, 1.2, 1.2]}, {"type": "sphere", "radius": 0.8}]},
     {"type": "transform", "rotate": {"euler": [0, 90, 0]}, "child": {"type": "cylinder", "radius": 0.3, "height": 2.0}}]}
+SCAN = {"type": "shell", "thickness": 0.05, "child": {  # a mesh node: its closest-point search and signs
+    "type": "mesh", "vertices": [[-0.5, -0.5, -0.5], [0.6, -0.4, -0.5], [-0.4, 0.6, -0.5], [-0.5, -0.4, 0.6]],
+    "faces": [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]}}
 LATTICE = {"type": "intersection", "children": [  # dual's undo loop runs several rounds on it
     {"type": "gyroid", "period": 0.7, "thickness": 0.07}, {"type": "sphere", "radius": 1.0}]}
 
@@ -57,6 +60,7 @@ def warm() -> float:
             mesh(csg, RESOLUTION, method=method, dtype=dtype)
         mesh(node, RESOLUTION, extractor="dual", dtype=dtype)
         mesh(spheres, RESOLUTION, dtype=dtype)
+    mesh(load(SCAN), RESOLUTION)
     lattice = mesh(load(LATTICE), 2 * RESOLUTION, extractor="dual")
     _ = (lattice.volume, lattice.area)  # the face measures every service answer reports
     return time.perf_counter() - start

@@ -181,7 +181,7 @@ def sample_leaves(groups: list, grid: Grid, axes, dtype, stats: SparseStats, ori
     if ENABLED:
         _sample_compiled(groups, grid, dtype, stats, leaves, first, axes_ext, values.reshape(-1), fused)
     else:
-        _sample_numpy(groups, grid, dtype, stats, leaves, first, axes_ext, values)
+        _sample_numpy(groups, grid, dtype, stats, leaves, first, axes_ext, values, fused)
     _pad_leaves(values, starts, grid)
     return values, leaves, group_of
 
@@ -215,18 +215,24 @@ def _sample_fused(groups, grid, dtype, stats, leaves, first, axes_ext, flat, roo
     b = LEAF_CELLS
     points, target = kernels.group_points(leaves.starts, first[0], first[-1], leaves.near, _UPPER_AT,
                                           _FAR_ALL, _FAR_START, *axes_ext, b)
-    point_group = np.concatenate([np.repeat(leaf_group, b**3), leaf_group[target // (b + 1) ** 3]])
-    stats.samples += len(points)
-    counts = np.diff(start)
-    stats.primitive_evaluations += int(np.dot(np.bincount(point_group, minlength=len(counts)), counts))
-    result = masked_union_values(root, points.astype(dtype, copy=False), point_group, start, members)
+    point_leaf = np.concatenate([np.repeat(np.arange(len(leaves.starts)), b**3), target // (b + 1) ** 3])
+    result = _masked_values(root, points, leaf_group[point_leaf], start, members, dtype, stats)
     band = result.dtype.type(ZERO_BAND * grid.step)
     kernels.store(flat, result, first[0], first[-1], target, b, band)
 
 
-def _sample_numpy(groups, grid, dtype, stats, leaves, first, axes_ext, values) -> None:
-    """Each leaf's own and lonely far samples evaluated by its group, then the far faces that a
-    neighbour owns copied from it (the reference of ``_sample_compiled``)."""
+def _masked_values(root, points, point_group, start, members, dtype, stats) -> np.ndarray:
+    """The points' values, each in its group's children of the union ``root`` (counted in stats)."""
+    counts = np.diff(start)
+    stats.samples += len(points)
+    stats.primitive_evaluations += int(np.dot(np.bincount(point_group, minlength=len(counts)), counts))
+    return masked_union_values(root, points.astype(dtype, copy=False), point_group, start, members)
+
+
+def _sample_numpy(groups, grid, dtype, stats, leaves, first, axes_ext, values, fused=None) -> None:
+    """Each leaf's own and lonely far samples evaluated by its group (or, with ``fused``, each in
+    its leaf's children: ``_sample_compiled``), then the far faces that a neighbour owns copied
+    from it (the reference of ``_sample_compiled``)."""
     b, starts = LEAF_CELLS, leaves.starts
     flat, m3 = values.reshape(-1), (b + 1) ** 3
     neighbours = leaves.neighbours()
@@ -241,9 +247,15 @@ def _sample_numpy(groups, grid, dtype, stats, leaves, first, axes_ext, values) -
         points = _own_points(leaf_starts, axes_ext)
         if len(leaf):
             points = np.concatenate([points, _points(starts[leaf] + _LOCAL[local], axes_ext)])
-        stats.samples += len(points)
-        stats.primitive_evaluations += len(points) * primitive_count(tree)
-        result = nudge_zeros(evaluate(tree, points, dtype=dtype), grid)
+        if fused is not None:  # (one group: every leaf)
+            root, start, members, leaf_group = fused
+            point_leaf = np.concatenate([np.repeat(np.arange(len(leaf_starts)), b**3), leaf])
+            result = nudge_zeros(_masked_values(root, points, leaf_group[point_leaf], start, members, dtype, stats),
+                                 grid)
+        else:
+            stats.samples += len(points)
+            stats.primitive_evaluations += len(points) * primitive_count(tree)
+            result = nudge_zeros(evaluate(tree, points, dtype=dtype), grid)
         own = len(leaf_starts) * b**3
         values[first[g] : first[g + 1], :b, :b, :b] = result[:own].reshape(-1, b, b, b)
         flat[leaf * m3 + local] = result[own:]

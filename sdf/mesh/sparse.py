@@ -177,7 +177,7 @@ def find_leaves(node: n.Node, grid: Grid, stats: SparseStats, starts: np.ndarray
     limit = np.asarray(grid.padded_shape) - 1
     if starts is None:
         starts, size = top_blocks(grid)
-    if ENABLED and fused_union(node):
+    if fused_union(node):
         return _find_fused_leaves(node, grid, stats, starts, size, limit)
     band = ZERO_BAND * grid.step
     while True:
@@ -262,7 +262,7 @@ def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
     Returns the block's surface (or None), which of its vertices lie on the block's faces
     (the only ones another block can share) and the block's SparseStats."""
     stats = SparseStats()
-    if ENABLED and fused_union(root):  # each leaf its own group, all in one masked pass
+    if fused_union(root):  # each leaf its own group, all in one masked pass (batch kernels)
         groups, fused = _fused_leaves(root, grid, stats, start, size)
     else:
         groups, fused = find_leaves(root, grid, stats, start[None, :], size), None
