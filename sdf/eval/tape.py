@@ -3,8 +3,8 @@
 A CSG tree evaluated by numpy makes a call per node and per temporary on every chunk: at 256³
 the benchmark's CSG part spent most of its sampling and nearly all of its normals in those small
 calls. ``tape_for(node, dtype)`` lists the nodes children first, each with its constants made by
-the same numpy operations as its reference evaluator, and the kernels run that list point by
-point. The values and gradients are the references' to the last bit, so a tape may stand in for
+the same numpy operations as its reference evaluator, and the kernels run that list over a block
+of points at a time. The values and gradients are the references' to the last bit, so a tape may stand in for
 them anywhere (the dense grid, the sparse leaves, the normals, dual's Hermite data) and sparse
 still equals dense.
 
@@ -14,8 +14,8 @@ graded parameters, meshes) keep the numpy evaluators: ``tape_for`` returns None.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
@@ -32,6 +32,24 @@ BOOLEAN_KINDS = {n.Union: tk.UNION, n.Intersection: tk.INTERSECTION, n.Differenc
 SUPPORTED = frozenset((*PRIMITIVES, *BOOLEAN_KINDS, n.Transform, n.Mirror, n.Complement, n.Offset, n.Shell,
                        n.Morph))
 FUSED_UNION_MIN = 3  # a root union of this many spheres (or capsules) keeps its own fused kernel
+
+
+def _memo_by_node(fn):
+    """``fn(node, *rest)`` remembered for as long as ``node`` lives (weakly: a service's scenes,
+    mesh nodes with their big arrays among them, must not outlive their requests in a cache)."""
+    memo: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+    def cached(node, *rest):
+        answers = memo.get(node)
+        if answers is None:
+            answers = memo.setdefault(node, {})
+        if rest not in answers:
+            answers[rest] = fn(node, *rest)
+        return answers[rest]
+
+    cached.__wrapped__ = fn
+    cached.__doc__ = fn.__doc__
+    return cached
 
 
 @dataclass(frozen=True)
@@ -81,7 +99,7 @@ class Tape:
         return values, out
 
 
-@lru_cache(maxsize=65536)  # pruned trees are new roots over the same subtrees
+@_memo_by_node  # pruned trees are new roots over the same subtrees
 def supported(node: n.Node) -> bool:
     """Whether every node of the tree has an instruction (exactly these types: a subclass may
     register evaluators of its own)."""
@@ -94,7 +112,7 @@ def supported(node: n.Node) -> bool:
     return all(supported(c) for c in node.children_nodes())
 
 
-@lru_cache(maxsize=512)
+@_memo_by_node
 def tape_for(node: n.Node, dtype) -> Tape | None:
     """The tree's tape in ``dtype`` (float32 or float64), or None where a node has no
     instruction or where the root is a union that ``sdf.eval.batch`` fuses already."""
@@ -107,7 +125,7 @@ def tape_for(node: n.Node, dtype) -> Tape | None:
     return builder.tape(root)
 
 
-@lru_cache(maxsize=65536)
+@_memo_by_node
 def _node_constants(node: n.Node, dtype: np.dtype) -> np.ndarray:
     """A primitive's or a transform's constants in ``dtype``, made as its reference evaluator
     makes them (cached: pruned trees share their leaves and transforms)."""
