@@ -101,10 +101,10 @@ def argmin2(q, p, unit, capsule, first, second, low, second_value):
         first[i], second[i], low[i], second_value[i] = a, b, lo, se
 
 
-@kernel(inline="always")  # no call (nor reference counts) in the loops that use it
-def _unit_gradient(q, c, x, y, z, capsule, out, i, weight, add):
+@kernel(inline="always")
+def _unit_vector(q, c, x, y, z, capsule):
     """``_batched_gradient`` of child c at one point (float64): its unit vector from the centre
-    or the closest point of the segment (0 on it), times ``weight``, written (or added) to out[i]."""
+    or the closest point of the segment (0 on it)."""
     dx, dy, dz = x - q[c, 0], y - q[c, 1], z - q[c, 2]
     if capsule:
         h = (dx * q[c, 3] + dy * q[c, 4] + dz * q[c, 5]) * q[c, 6]
@@ -113,9 +113,14 @@ def _unit_gradient(q, c, x, y, z, capsule, out, i, weight, add):
         dx, dy, dz = dx - h * q[c, 3], dy - h * q[c, 4], dz - h * q[c, 5]
     length = math.sqrt(dx * dx + dy * dy + dz * dz)
     if length > 0:
-        ux, uy, uz = dx / length, dy / length, dz / length
-    else:
-        ux, uy, uz = 0.0, 0.0, 0.0
+        return dx / length, dy / length, dz / length
+    return 0.0, 0.0, 0.0
+
+
+@kernel(inline="always")  # no call (nor reference counts) in the loops that use it
+def _unit_gradient(q, c, x, y, z, capsule, out, i, weight, add):
+    """``_unit_vector`` times ``weight``, written (or added) to out[i]."""
+    ux, uy, uz = _unit_vector(q, c, x, y, z, capsule)
     if add:
         out[i, 0] += weight * ux
         out[i, 1] += weight * uy

@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from sdf.eval.batch_kernels import _capsule, _sphere
+from sdf.eval.batch_kernels import _capsule, _sphere, _unit_vector
 from sdf.eval.primitive_kernels import _max, _min
 from sdf.jit import kernel
 
@@ -261,29 +261,12 @@ def _torus_gradient(F, a, params, o, G, d, j):
 
 
 @kernel(inline="always")
-def _round_gradient(rows, b, x, y, z, capsule):
-    """``batch_kernels._unit_gradient`` returned: the unit vector from the sphere's centre or
-    the capsule segment's closest point (0 on it)."""
-    dx, dy, dz = x - rows[b, 0], y - rows[b, 1], z - rows[b, 2]
-    if capsule:
-        h = (dx * rows[b, 3] + dy * rows[b, 4] + dz * rows[b, 5]) * rows[b, 6]
-        h = h if (h > 0.0 or h != h) else 0.0  # np.clip(·, 0, 1): numpy's maximum, then minimum
-        h = h if (h < 1.0 or h != h) else 1.0
-        dx, dy, dz = dx - h * rows[b, 3], dy - h * rows[b, 4], dz - h * rows[b, 5]
-    length = math.sqrt(dx * dx + dy * dy + dz * dz)
-    if length > 0:
-        return dx / length, dy / length, dz / length
-    return 0.0, 0.0, 0.0
-
-
-@kernel(inline="always")
 def _primitive_gradients(op, F, a, b, o, rows, params, G, d, n):
     """G[d, :, :n] = one primitive's gradients at frame a."""
     if op == SPHERE or op == CAPSULE:
         capsule = op == CAPSULE
         for j in range(n):
-            G[d, 0, j], G[d, 1, j], G[d, 2, j] = _round_gradient(rows, b, F[a, 0, j], F[a, 1, j], F[a, 2, j],
-                                                                 capsule)
+            G[d, 0, j], G[d, 1, j], G[d, 2, j] = _unit_vector(rows, b, F[a, 0, j], F[a, 1, j], F[a, 2, j], capsule)
     elif op == BOX:
         for j in range(n):
             _box_gradient(F, a, params, o, G, d, j)
