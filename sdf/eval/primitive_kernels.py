@@ -24,27 +24,40 @@ def _min(a, b):
     return a if (a < b or a != a) else b
 
 
+@kernel(inline="always")
+def box_at(x, y, z, cx, cy, cz, hx, hy, hz, rounding, zero):
+    """The rounded box's field at one point: q = |p − c| − half, |max(q, 0)| + min(max q, 0) − r."""
+    qx = abs(x - cx) - hx
+    qy = abs(y - cy) - hy
+    qz = abs(z - cz) - hz
+    ox, oy, oz = _max(qx, zero), _max(qy, zero), _max(qz, zero)
+    inside = _min(_max(_max(qx, qy), qz), zero)
+    return math.sqrt(ox * ox + oy * oy + oz * oz) + inside - rounding
+
+
 @kernel
 def box(p, centre, half, rounding, zero, out):
-    """out[i] = the rounded box's field: q = |p − c| − half, |max(q, 0)| + min(max q, 0) − r."""
+    """out[i] = ``box_at`` point i."""
     for i in range(p.shape[0]):
-        qx = abs(p[i, 0] - centre[0]) - half[0]
-        qy = abs(p[i, 1] - centre[1]) - half[1]
-        qz = abs(p[i, 2] - centre[2]) - half[2]
-        ox, oy, oz = _max(qx, zero), _max(qy, zero), _max(qz, zero)
-        inside = _min(_max(_max(qx, qy), qz), zero)
-        out[i] = math.sqrt(ox * ox + oy * oy + oz * oz) + inside - rounding
+        out[i] = box_at(p[i, 0], p[i, 1], p[i, 2], centre[0], centre[1], centre[2], half[0], half[1], half[2],
+                        rounding, zero)
+
+
+@kernel(inline="always")
+def cylinder_at(x, y, z, cx, cy, cz, radius, half_height, zero):
+    """The capped cylinder's field (axis z) at one point, as ``_cylinder`` computes it."""
+    qx, qy, qz = x - cx, y - cy, z - cz
+    dx = math.sqrt(qx * qx + qy * qy) - radius
+    dz = abs(qz) - half_height
+    ex, ez = _max(dx, zero), _max(dz, zero)
+    return _min(_max(dx, dz), zero) + math.sqrt(ex * ex + ez * ez)
 
 
 @kernel
 def cylinder(p, centre, radius, half_height, zero, out):
-    """out[i] = the capped cylinder's field (axis z), as ``_cylinder`` computes it."""
+    """out[i] = ``cylinder_at`` point i."""
     for i in range(p.shape[0]):
-        qx, qy, qz = p[i, 0] - centre[0], p[i, 1] - centre[1], p[i, 2] - centre[2]
-        dx = math.sqrt(qx * qx + qy * qy) - radius
-        dz = abs(qz) - half_height
-        ex, ez = _max(dx, zero), _max(dz, zero)
-        out[i] = _min(_max(dx, dz), zero) + math.sqrt(ex * ex + ez * ez)
+        out[i] = cylinder_at(p[i, 0], p[i, 1], p[i, 2], centre[0], centre[1], centre[2], radius, half_height, zero)
 
 
 @kernel

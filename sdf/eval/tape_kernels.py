@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from sdf.eval.batch_kernels import _capsule, _sphere, _unit_vector
-from sdf.eval.primitive_kernels import _max, _min
+from sdf.eval.primitive_kernels import _max, _min, box_at, cylinder_at
 from sdf.jit import kernel
 
 BLOCK = 128  # points per block: the scratch rows stay in the L1 cache
@@ -72,27 +72,6 @@ def _boolean_values(V, kids, start, count, kind, params, o, d, n):
 
 
 @kernel(inline="always")
-def _box(x, y, z, params, o, zero):
-    """``sdf.eval.point._box``: q = |p − c| − half, |max(q, 0)| + min(max q, 0) − r."""
-    qx = abs(x - params[o]) - params[o + 3]
-    qy = abs(y - params[o + 1]) - params[o + 4]
-    qz = abs(z - params[o + 2]) - params[o + 5]
-    ox, oy, oz = _max(qx, zero), _max(qy, zero), _max(qz, zero)
-    inside = _min(_max(_max(qx, qy), qz), zero)
-    return math.sqrt(ox * ox + oy * oy + oz * oz) + inside - params[o + 6]
-
-
-@kernel(inline="always")
-def _cylinder(x, y, z, params, o, zero):
-    """``sdf.eval.point._cylinder`` (axis z, capped)."""
-    qx, qy, qz = x - params[o], y - params[o + 1], z - params[o + 2]
-    dx = math.sqrt(qx * qx + qy * qy) - params[o + 3]
-    dz = abs(qz) - params[o + 4]
-    ex, ez = _max(dx, zero), _max(dz, zero)
-    return _min(_max(dx, dz), zero) + math.sqrt(ex * ex + ez * ez)
-
-
-@kernel(inline="always")
 def _torus(x, y, z, params, o):
     """``sdf.eval.point._torus``."""
     qx, qy, qz = x - params[o], y - params[o + 1], z - params[o + 2]
@@ -112,10 +91,12 @@ def _primitive_values(op, F, a, b, o, rows, params, V, d, n):
             V[d, j] = _capsule(rows, b, F[a, 0, j], F[a, 1, j], F[a, 2, j], zero, one)
     elif op == BOX:
         for j in range(n):
-            V[d, j] = _box(F[a, 0, j], F[a, 1, j], F[a, 2, j], params, o, zero)
+            V[d, j] = box_at(F[a, 0, j], F[a, 1, j], F[a, 2, j], params[o], params[o + 1], params[o + 2],
+                             params[o + 3], params[o + 4], params[o + 5], params[o + 6], zero)
     elif op == CYLINDER:
         for j in range(n):
-            V[d, j] = _cylinder(F[a, 0, j], F[a, 1, j], F[a, 2, j], params, o, zero)
+            V[d, j] = cylinder_at(F[a, 0, j], F[a, 1, j], F[a, 2, j], params[o], params[o + 1], params[o + 2],
+                                  params[o + 3], params[o + 4], zero)
     elif op == TORUS:
         for j in range(n):
             V[d, j] = _torus(F[a, 0, j], F[a, 1, j], F[a, 2, j], params, o)
