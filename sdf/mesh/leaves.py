@@ -189,10 +189,10 @@ def sample_leaves(groups: list, grid: Grid, axes, dtype, stats: SparseStats, ori
 def _sample_compiled(groups, grid, dtype, stats, leaves, first, axes_ext, flat, fused=None) -> None:
     """``_sample_numpy`` with its points, stores and copies in kernels (the same values).
 
-    ``fused`` = (root, start, members, leaf_group): ``root`` is a union of spheres or capsules
-    and leaf l keeps its children members[start[g] … start[g + 1] − 1] for g = leaf_group[l];
-    then every leaf is sampled in one masked call, each point in its own leaf's pruned union
-    (the same values as a restricted tree's, without a call per group)."""
+    ``fused`` = (root, start, members): ``root`` is a union of spheres or capsules and leaf l
+    keeps its children members[start[l] … start[l + 1] − 1]; then every leaf is sampled in one
+    masked call, each point in its own leaf's pruned union (the same values as a restricted
+    tree's, without a call per group)."""
     near, b = leaves.near, LEAF_CELLS
     if fused is not None:
         _sample_fused(groups, grid, dtype, stats, leaves, first, axes_ext, flat, *fused)
@@ -209,24 +209,23 @@ def _sample_compiled(groups, grid, dtype, stats, leaves, first, axes_ext, flat, 
     kernels.copy_far(flat, near, _UPPER_AT, _FAR_ALL, _FAR_START, _SHIFT_ALL, (b + 1) ** 3)
 
 
-def _sample_fused(groups, grid, dtype, stats, leaves, first, axes_ext, flat, root, start, members,
-                  leaf_group) -> None:
+def _sample_fused(groups, grid, dtype, stats, leaves, first, axes_ext, flat, root, start, members) -> None:
     """Every leaf's own and lonely far samples in one masked-union pass (see ``_sample_compiled``)."""
     b = LEAF_CELLS
     points, target = kernels.group_points(leaves.starts, first[0], first[-1], leaves.near, _UPPER_AT,
                                           _FAR_ALL, _FAR_START, *axes_ext, b)
     point_leaf = np.concatenate([np.repeat(np.arange(len(leaves.starts)), b**3), target // (b + 1) ** 3])
-    result = _masked_values(root, points, leaf_group[point_leaf], start, members, dtype, stats)
+    result = _masked_values(root, points, point_leaf, start, members, dtype, stats)
     band = result.dtype.type(ZERO_BAND * grid.step)
     kernels.store(flat, result, first[0], first[-1], target, b, band)
 
 
-def _masked_values(root, points, point_group, start, members, dtype, stats) -> np.ndarray:
-    """The points' values, each in its group's children of the union ``root`` (counted in stats)."""
+def _masked_values(root, points, point_leaf, start, members, dtype, stats) -> np.ndarray:
+    """The points' values, each in its leaf's children of the union ``root`` (counted in stats)."""
     counts = np.diff(start)
     stats.samples += len(points)
-    stats.primitive_evaluations += int(np.dot(np.bincount(point_group, minlength=len(counts)), counts))
-    return masked_union_values(root, points.astype(dtype, copy=False), point_group, start, members)
+    stats.primitive_evaluations += int(np.dot(np.bincount(point_leaf, minlength=len(counts)), counts))
+    return masked_union_values(root, points.astype(dtype, copy=False), point_leaf, start, members)
 
 
 def _sample_numpy(groups, grid, dtype, stats, leaves, first, axes_ext, values, fused=None) -> None:
@@ -248,10 +247,9 @@ def _sample_numpy(groups, grid, dtype, stats, leaves, first, axes_ext, values, f
         if len(leaf):
             points = np.concatenate([points, _points(starts[leaf] + _LOCAL[local], axes_ext)])
         if fused is not None:  # (one group: every leaf)
-            root, start, members, leaf_group = fused
+            root, start, members = fused
             point_leaf = np.concatenate([np.repeat(np.arange(len(leaf_starts)), b**3), leaf])
-            result = nudge_zeros(_masked_values(root, points, leaf_group[point_leaf], start, members, dtype, stats),
-                                 grid)
+            result = nudge_zeros(_masked_values(root, points, point_leaf, start, members, dtype, stats), grid)
         else:
             stats.samples += len(points)
             stats.primitive_evaluations += len(points) * primitive_count(tree)

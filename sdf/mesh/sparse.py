@@ -212,7 +212,7 @@ def _fused_leaves(root: n.Union, grid: Grid, stats: SparseStats, start: np.ndarr
     counts = mask.sum(axis=0)
     members = np.nonzero(mask.T)[1].astype(np.int64)  # leaf by leaf, children ascending
     begin = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    return [(root, starts)], (root, begin, members, np.arange(len(starts), dtype=np.int64))
+    return [(root, starts)], (root, begin, members)
 
 
 def _fused_leaf_masks(node: n.Union, grid: Grid, stats: SparseStats, starts: np.ndarray, size: int,
@@ -276,8 +276,8 @@ def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
     if surface is None:
         return None, None, stats
     if fused is not None:  # every vertex in its own leaf's pruned union, in one pass
-        _, begin, members, leaf_group = fused
-        g = masked_union_gradient(root, surface.positions, leaf_group[leaf_of], begin, members)
+        _, begin, members = fused
+        g = masked_union_gradient(root, surface.positions, np.asarray(leaf_of, dtype=np.int64), begin, members)
         surface.normals = unit_normals(g)
     elif len(groups) == 1:
         surface.normals = field_normals(groups[0][0], surface.positions, grid.normal_eps)
