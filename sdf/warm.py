@@ -1,7 +1,7 @@
 """Every compiled kernel loaded (or compiled, the first time) before the first real request.
 
 ``warm()`` meshes a small scene through every path that runs kernels — both extractors, both
-sample dtypes, sparse and dense — so numba's dispatchers hold machine code for the argument types
+sample dtypes, sparse and dense, dual's simplify — so numba's dispatchers hold machine code for the argument types
 that real meshes use. The service calls it once in the fork server its workers come from (so
 each worker inherits loaded kernels), and the Docker image's build runs ``python -m sdf warm`` to
 leave the compiled cache in the image (sdf/jit.py: ``SDF_JIT_SEED``). Without numba, or with
@@ -62,5 +62,6 @@ def warm() -> float:
         mesh(spheres, RESOLUTION, dtype=dtype)
     mesh(load(SCAN), RESOLUTION)
     lattice = mesh(load(LATTICE), 2 * RESOLUTION, extractor="dual")
+    mesh(csg, 2 * RESOLUTION, extractor="dual", simplify=0.1)  # manifold3d's result checked for crossings
     _ = (lattice.volume, lattice.area)  # the face measures every service answer reports
     return time.perf_counter() - start
