@@ -1,8 +1,11 @@
 """Lattices on a mesher's grid (sdf.eval.sampling, sdf.eval.lattice_kernels) against numpy's
 direct evaluation, to the last bit: every lattice type, sheets and networks, both dtypes, signed
-zeros, points off the grid mixed in; and whole meshes with and without the kernels."""
+zeros, points off the grid mixed in; their values and gradients at vertices on grid edges; and
+whole meshes with and without the kernels."""
 
 from __future__ import annotations
+
+import importlib
 
 import numpy as np
 import pytest
@@ -13,6 +16,7 @@ from sdf import nodes as n
 from sdf.eval import point
 from sdf.eval.sampling import grid_axes, sampling
 from sdf.jit import ENABLED
+from sdf.nodes.lattices import LATTICE_GRADIENT
 from sdf.mesh import mesh
 
 pytestmark = pytest.mark.skipif(not ENABLED, reason="numba not installed or SDF_JIT=0")
@@ -51,12 +55,43 @@ def test_the_hint_is_per_thread_and_scoped():
     assert grid_axes() is None
 
 
+def _edge_points(rng) -> np.ndarray:
+    """Marching cubes' vertices: two coordinates on their axes, one between two axis values
+    (and some points with none, one or three on the axes)."""
+    p = _grid_points(rng, np.float64)
+    axis = rng.integers(0, 3, len(p))
+    rows = np.arange(len(p))
+    p[rows, axis] += rng.uniform(0.0, 2.2 / 96, len(p)) * (rng.random(len(p)) < 0.9)
+    p[-50:] = rng.uniform(-1.1, 1.1, (50, 3))
+    return p
+
+
+@pytest.mark.parametrize("lattice", LATTICES + [n.Diamond(period=0.7), n.Gyroid(period=0.6, offset=0.3)],
+                         ids=lambda node: type(node).__name__)
+def test_lattice_gradients_on_the_axes_equal_numpy(lattice):
+    gradient_module = importlib.import_module("sdf.eval.gradient")
+    p = _edge_points(np.random.default_rng(8))
+    want = gradient_module.value_gradient(lattice, p)
+    with sampling(AXES):
+        got = gradient_module.value_gradient(lattice, p)
+    for a, b in zip(got, want):
+        np.testing.assert_array_equal(a.view(np.uint64), b.view(np.uint64))
+    np.testing.assert_array_equal(got[0], sdf.evaluate(lattice, p))  # the same values as the field's
+    assert np.all(np.linalg.norm(got[1], axis=1) <= np.sqrt(3) / LATTICE_GRADIENT[type(lattice)] + 1e-9)
+
+
 @pytest.mark.parametrize("method", ["sparse", "dense"])
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_lattice_meshes_equal_the_numpy_path(method, dtype, monkeypatch):
     scene = sdf.load({"type": "intersection", "children": [
         {"type": "diamond", "period": 0.6, "thickness": 0.08}, {"type": "sphere", "radius": 1.0}]})
-    results = both_paths(monkeypatch, point, lambda: mesh(scene, 48, method=method, dtype=dtype))
+    gradient_module = importlib.import_module("sdf.eval.gradient")
+
+    def both():  # the values' kernels and the normals' together
+        monkeypatch.setattr(gradient_module, "JIT", point.JIT)
+        return mesh(scene, 48, method=method, dtype=dtype)
+
+    results = both_paths(monkeypatch, point, both)
     for name in ("vertices", "faces", "normals"):
         np.testing.assert_array_equal(getattr(results[0], name), getattr(results[1], name))
 

@@ -1,6 +1,7 @@
 """The tape (sdf.eval.tape): values, gradients and normals equal to the node-by-node evaluators
-to the last bit, in float32 and float64, on random trees of every node type it has; trees with
-other nodes keep the node-by-node evaluators."""
+to the last bit, in float32 and float64, on random trees of every node type it has and of
+lattices (its inputs) at the trees' own frame; trees with other nodes keep the node-by-node
+evaluators."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from trees import EXACT, plane, property_settings, rotation, size, sizes, vec
 import sdf
 from sdf.bench import DEFAULT_SCENES
 from sdf.eval.prune import assess, flatten, restrict
-from sdf.eval.tape import supported, tape_for
+from sdf.eval.tape import EXTERNAL, supported, tape_for
 from sdf.jit import ENABLED
 
 point = importlib.import_module("sdf.eval.point")  # the modules (sdf.eval exports functions of these names)
@@ -29,7 +30,9 @@ pytestmark = pytest.mark.skipif(not ENABLED, reason="the tape is compiled (numba
 TAPED_LEAVES = st.one_of(*(EXACT[k] for k in ("sphere", "box", "cylinder", "capsule", "torus")))
 
 
-def _operators(children):
+def _operators(children, frames: bool = True):
+    """Every taped operator over ``children``; without ``frames``, none that moves the points
+    (transforms, mirrors): what may sit above a lattice."""
     two = st.lists(children, min_size=2, max_size=4)
     smooth = st.sampled_from([0.0, 0.0, 0.1, 0.3])
     return st.one_of(
@@ -41,6 +44,8 @@ def _operators(children):
                   st.floats(0, 1)),
         st.builds(lambda c, t: {"type": "shell", "child": c, "thickness": t}, children, st.floats(0.02, 0.3)),
         st.builds(lambda c, d: {"type": "offset", "child": c, "distance": d}, children, st.floats(-0.1, 0.3)),
+    ) if not frames else st.one_of(
+        _operators(children, frames=False),
         st.builds(lambda c, t, r, s: {"type": "transform", "child": c, "translate": t,
                                       **({"rotate": r} if r else {}), **({"scale": s} if s else {})},
                   children, vec, st.one_of(st.none(), rotation),
@@ -51,6 +56,12 @@ def _operators(children):
 
 
 taped_trees = st.recursive(TAPED_LEAVES, _operators, max_leaves=6)
+GRADED_THICKNESS = {"field": {"type": "sphere", "radius": 1.0}, "from": [0, -1], "to": [0.05, 0.2]}
+LATTICES = st.builds(lambda kind, period, thickness, offset: {"type": kind, "period": period, "thickness": thickness,
+                                                             "offset": offset},
+                     st.sampled_from(["gyroid", "schwarz_p", "diamond"]), st.floats(0.3, 1.5),
+                     st.sampled_from([0.0, 0.05, 0.2, GRADED_THICKNESS]), st.sampled_from([0.0, 0.3]))
+lattice_trees = st.recursive(st.one_of(LATTICES, taped_trees), lambda c: _operators(c, frames=False), max_leaves=5)
 
 
 def _points(seed: int) -> np.ndarray:
@@ -71,10 +82,11 @@ def _same(a: np.ndarray, b: np.ndarray) -> None:
 
 
 @property_settings(120)
-@given(taped_trees, st.integers(0, 2**32 - 1))
+@given(st.one_of(taped_trees, lattice_trees), st.integers(0, 2**32 - 1))
 def test_values_equal_the_node_evaluators_bit_for_bit(scene, seed):
     node = sdf.load(scene)
-    assert tape_for(node, np.dtype(np.float64)) is not None or isinstance(node, sdf.nodes.Union)
+    assert (tape_for(node, np.dtype(np.float64)) is not None or isinstance(node, sdf.nodes.Union)
+            or type(node) in EXTERNAL)
     p = _points(seed)
     mp = pytest.MonkeyPatch()
     try:
@@ -86,7 +98,7 @@ def test_values_equal_the_node_evaluators_bit_for_bit(scene, seed):
 
 
 @property_settings(120)
-@given(taped_trees, st.integers(0, 2**32 - 1))
+@given(st.one_of(taped_trees, lattice_trees), st.integers(0, 2**32 - 1))
 def test_gradients_and_normals_equal_the_node_rules_bit_for_bit(scene, seed):
     node = sdf.load(scene)
     p = _points(seed)
@@ -108,8 +120,12 @@ def test_a_union_of_many_spheres_keeps_its_fused_kernel():
 
 
 @pytest.mark.parametrize("scene", [
-    {"type": "intersection", "children": [{"type": "gyroid", "period": 0.5, "thickness": 0.05},
-                                          {"type": "sphere", "radius": 1.0}]},
+    {"type": "intersection", "children": [  # a lattice is an input at the tree's own frame only
+        {"type": "transform", "translate": [0.1, 0, 0], "child": {"type": "gyroid", "period": 0.5}},
+        {"type": "sphere", "radius": 1.0}]},
+    {"type": "mirror", "axes": ["x"], "child": {"type": "union", "children": [
+        {"type": "diamond", "period": 0.5}, {"type": "sphere", "radius": 1.0}]}},
+    {"type": "gyroid", "period": 0.5},  # alone: its own evaluators
     {"type": "twist", "child": {"type": "box", "size": [1, 1, 1]}, "rate": 30},
     {"type": "offset", "child": {"type": "sphere", "radius": 1.0},
      "distance": {"field": {"type": "sphere", "radius": 1.0}, "from": [-1, 1], "to": [0.0, 0.1]}},
@@ -118,10 +134,12 @@ def test_trees_with_other_nodes_keep_the_node_evaluators(scene):
     assert tape_for(sdf.load(scene), np.dtype(np.float64)) is None
 
 
-def test_the_benchmark_csg_part_meshes_the_same_on_tapes(monkeypatch):
-    """S2's tree runs on a tape, and its mesh (sparse and dense: pruned trees, the leaves'
-    samples, the normals) is the node-by-node one to the last bit."""
-    request = json.loads((DEFAULT_SCENES / "S2_csg.json").read_text())
+@pytest.mark.parametrize("name", ["S2_csg", "S4_gyroid"])
+def test_the_benchmark_scenes_mesh_the_same_on_tapes(monkeypatch, name):
+    """S2's tree runs on a tape, and S4's with its gyroid as an input; their meshes (sparse and
+    dense: pruned trees, the leaves' samples on the grid's axes, the normals) are the
+    node-by-node ones to the last bit."""
+    request = json.loads((DEFAULT_SCENES / f"{name}.json").read_text())
     node = sdf.load(request["scene"])
     assert tape_for(node, np.dtype(np.float64)) is not None
 
@@ -140,7 +158,7 @@ def test_the_benchmark_csg_part_meshes_the_same_on_tapes(monkeypatch):
 
 
 @property_settings(80)
-@given(taped_trees, st.integers(0, 2**32 - 1))
+@given(st.one_of(taped_trees, lattice_trees), st.integers(0, 2**32 - 1))
 def test_box_bounds_are_sound_and_prune_exactly(scene, seed):
     """The tape's bounds over boxes hold at points inside them, agree with the node-by-node
     bounds, and the children its mask drops leave every value inside the box unchanged."""

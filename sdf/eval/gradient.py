@@ -19,11 +19,14 @@ from functools import singledispatch
 import numpy as np
 
 from sdf import nodes as n
-from sdf.eval import batch_kernels
+from sdf.eval import batch_kernels, lattice_kernels
 from sdf.eval.batch import BATCH_EVALUATORS, _parameters, smallest_two_indexed, union_gradient
 from sdf.eval.point import (
     IDENTITY,
+    LATTICE_AXES_MIN_POINTS,
+    LATTICE_KINDS,
     TAU,
+    axis_tables,
     boolean_rows,
     child_values,
     chunk_size,
@@ -34,6 +37,7 @@ from sdf.eval.point import (
     reduce_min,
     smooth_min,
 )
+from sdf.eval.sampling import grid_axes
 from sdf.eval.segments import skeleton_gradient
 from sdf.eval.tape import tape_for
 from sdf.jit import ENABLED as JIT
@@ -69,7 +73,7 @@ def value_gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> tuple
     p = np.asarray(points, dtype=np.float64)
     tape = _tape(node)
     if tape is not None:
-        return tape.gradients(p)
+        return tape.gradients(p, eps=eps)
     values, grads = np.empty(len(p)), np.empty_like(p)
     chunk = chunk_size(node)
     for start in range(0, len(p), chunk):
@@ -123,7 +127,7 @@ def gradient(node: n.Node, points: np.ndarray, eps: float = 1e-4) -> np.ndarray:
     p = np.asarray(points, dtype=np.float64)
     tape = _tape(node)
     if tape is not None:
-        return tape.gradients(p)[1]
+        return tape.gradients(p, eps=eps)[1]
     grads = np.empty_like(p)
     chunk = chunk_size(node)
     for start in range(0, len(p), chunk):
@@ -135,8 +139,13 @@ def normals(node: n.Node, points: np.ndarray, eps: float) -> np.ndarray:
     """Unit outward normals from the field gradient (zero gradients fall back to +z)."""
     tape = _tape(node)
     if tape is not None:
-        return tape.gradients(np.asarray(points, dtype=np.float64), unit=True)[1]
+        return tape.gradients(np.asarray(points, dtype=np.float64), unit=True, eps=eps)[1]
     return unit_normals(gradient(node, points, eps))
+
+
+def leaf_value_gradient(node: n.Node, p: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
+    """A tape's input (sdf.eval.tape.EXTERNAL) at float64 points: its own value and gradient rule."""
+    return _vg(node, p, eps)
 
 
 def unit_normals(g: np.ndarray) -> np.ndarray:
@@ -266,12 +275,30 @@ def _lattice(node: n.Lattice, p, eps):
     if node.graded:
         return _graded_lattice(node, p, eps)
     w = TAU / node.period
+    if JIT and len(p) >= LATTICE_AXES_MIN_POINTS and p.dtype == np.float64 and grid_axes() is not None:
+        return _lattice_on_axes(node, p, w, grid_axes())
     g, grad = _lattice_function_gradient(node, w * p[:, 0], w * p[:, 1], w * p[:, 2])
     f = (g - node.offset) / (LATTICE_GRADIENT[type(node)] * w)  # as sdf.evaluate's _lattice
     grad = grad / LATTICE_GRADIENT[type(node)]
     if node.thickness > 0:
         return np.abs(f) - node.thickness * 0.5, grad * np.where(f < 0, -1.0, 1.0)[:, None]
     return f, grad
+
+
+def _lattice_on_axes(node: n.Lattice, p: np.ndarray, w: float, axes: list[np.ndarray]):
+    """``_lattice``'s value and gradient, bit for bit, with the sines and cosines of coordinates
+    that are the sampled grid's axis values looked up (sdf.eval.lattice_kernels): at a vertex on
+    a grid edge, one coordinate of three is computed."""
+    p = np.ascontiguousarray(p)
+    bits, axis_bits, origin, inverse, tables = axis_tables(p, w, axes)
+    index, off = np.empty((len(p), 3), dtype=np.int64), np.empty(3 * len(p))
+    count = lattice_kernels.off_axes(p, bits, *axis_bits, origin, inverse, index, off)
+    off_sin, off_cos = lattice_trig(w * off[:count])
+    value, grad = np.empty(len(p)), np.empty((len(p), 3))
+    lattice_kernels.value_gradient(LATTICE_KINDS[type(node)], index, *tables, off_sin, off_cos, float(node.offset),
+                                   LATTICE_GRADIENT[type(node)] * w, LATTICE_GRADIENT[type(node)],
+                                   node.thickness * 0.5, node.thickness > 0, value, grad)
+    return value, grad
 
 
 def _parameter_vg(value, p, eps):

@@ -288,25 +288,33 @@ def _lattice_on_axes(node: n.Lattice, p: np.ndarray, w: float, axes: list[np.nda
     sines and cosines of the sampled grid's axis values (sdf.eval.lattice_kernels); points off
     the grid are computed by numpy."""
     p = np.ascontiguousarray(p)
-    ints = np.int64 if p.itemsize == 8 else np.int32
-    on_axes = [np.ascontiguousarray(axis, dtype=p.dtype) for axis in axes]
-    cosine_only = isinstance(node, n.SchwarzP)
-    tables = []
-    for axis in on_axes:
-        sin, cos = lattice_trig(w * axis, not cosine_only)
-        tables += [cos if cosine_only else sin, cos]
-    origin = np.array([axis[0] for axis in axes])
-    inverse = np.array([(len(axis) - 1) / (axis[-1] - axis[0]) if len(axis) > 1 else 0.0 for axis in axes])
+    bits, axis_bits, origin, inverse, tables = axis_tables(p, w, axes, not isinstance(node, n.SchwarzP))
     scalar = p.dtype.type
     out, missed = np.empty(len(p), dtype=p.dtype), np.empty(len(p), dtype=np.int64)
     missing = lattice_kernels.on_axes(
-        LATTICE_KINDS[type(node)], p, p.view(ints), *(axis.view(ints) for axis in on_axes), origin, inverse,
+        LATTICE_KINDS[type(node)], p, bits, *axis_bits, origin, inverse,
         *tables, scalar(node.offset), scalar(LATTICE_GRADIENT[type(node)] * w),
         scalar(node.thickness * 0.5 if sheet else 0.0), sheet, out, missed)
     if missing:
         rest = missed[:missing]
         out[rest] = _uniform_lattice(node, p[rest], w) if sheet else _network(node, p[rest], w)
     return out
+
+
+def axis_tables(p: np.ndarray, w: float, axes: list[np.ndarray], need_sin: bool = True):
+    """What the lattice kernels look a point (C-contiguous ``p``) up with: its coordinates' bits,
+    each axis's values' bits in p's dtype, each axis's first value and cells per unit, and the
+    sines and cosines of w · each axis value (lattice_trig; cosines again in the sines' place
+    where ``need_sin`` is false)."""
+    ints = np.int64 if p.itemsize == 8 else np.int32
+    on_axes = [np.ascontiguousarray(axis, dtype=p.dtype) for axis in axes]
+    tables = []
+    for axis in on_axes:
+        sin, cos = lattice_trig(w * axis, need_sin)
+        tables += [sin if need_sin else cos, cos]
+    origin = np.array([axis[0] for axis in axes])
+    inverse = np.array([(len(axis) - 1) / (axis[-1] - axis[0]) if len(axis) > 1 else 0.0 for axis in axes])
+    return p.view(ints), [axis.view(ints) for axis in on_axes], origin, inverse, tables
 
 
 # --- graded parameters (SPEC §6.2) ----------------------------------------------------------

@@ -8,8 +8,12 @@ of points at a time. The values and gradients are the references' to the last bi
 them anywhere (the dense grid, the sparse leaves, the normals, dual's Hermite data) and sparse
 still equals dense.
 
-Trees with a node outside ``SUPPORTED`` (lattices, blends, skeletons, warps that bend space,
-graded parameters, meshes) keep the numpy evaluators: ``tape_for`` returns None.
+Lattices (``EXTERNAL``) that sit in the tree's own frame (under no transform or mirror) are the
+tape's inputs: their own evaluators (the grid's axis tables, numpy's trigonometry) compute their
+values, gradients or box bounds for a chunk of points first, and the tape does the rest of the
+tree around them (S4's gyroid cut by a sphere). Trees with any other node outside ``SUPPORTED``
+(blends, skeletons, warps that bend space, graded parameters, meshes) keep the numpy evaluators:
+``tape_for`` returns None.
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ PRIMITIVES = {n.Sphere: tk.SPHERE, n.Capsule: tk.CAPSULE, n.Box: tk.BOX, n.Cylin
 BOOLEAN_KINDS = {n.Union: tk.UNION, n.Intersection: tk.INTERSECTION, n.Difference: tk.DIFFERENCE}
 SUPPORTED = frozenset((*PRIMITIVES, *BOOLEAN_KINDS, n.Transform, n.Mirror, n.Complement, n.Offset, n.Shell,
                        n.Morph))
+EXTERNAL = frozenset((n.Gyroid, n.SchwarzP, n.Diamond))  # inputs, at the tree's own frame only
+EXTERNAL_CHUNK = 1 << 16  # points per pass where a tape has inputs: bounded memory for them
 FUSED_UNION_MIN = 3  # a root union of this many spheres (or capsules) keeps its own fused kernel
 
 
@@ -55,8 +61,9 @@ def _memo_by_node(fn):
 @dataclass(frozen=True)
 class Tape:
     """A tree's instructions (``ops``, children lists ``kids``), constants in one dtype
-    (``params``; sphere and capsule rows in ``rows``), the slot of the root's value and the
-    numbers of value slots and point frames the kernels need."""
+    (``params``; sphere and capsule rows in ``rows``), the slot of the root's value, the
+    numbers of value slots and point frames the kernels need, and the leaves whose values come
+    in from their own evaluators (``externals``, EXTERNAL instruction e reads row e)."""
 
     ops: np.ndarray
     kids: np.ndarray
@@ -65,14 +72,26 @@ class Tape:
     root: int
     slots: int
     frames: int
+    externals: tuple = ()
+
+    def _parts(self, count: int):
+        """Slices of the points, each one kernel call (one whole call where there are no inputs)."""
+        step = EXTERNAL_CHUNK if self.externals else max(count, 1)
+        return [slice(start, min(start + step, count)) for start in range(0, max(count, 1), step)]
 
     def values(self, points: np.ndarray) -> np.ndarray:
         """The field at ``points`` (N, 3) of the tape's dtype."""
+        from sdf.eval.point import field
+
         p = np.ascontiguousarray(points, dtype=self.params.dtype)
         out = np.empty(len(p), dtype=p.dtype)
         block = min(tk.BLOCK, max(len(p), 1))
-        tk.values(self.ops, self.kids, self.params, self.rows, self.root, p,
-                  np.empty((self.slots, block), p.dtype), np.empty((self.frames, 3, block), p.dtype), out)
+        V, F = np.empty((self.slots, block), p.dtype), np.empty((self.frames, 3, block), p.dtype)
+        for part in self._parts(len(p)):
+            X = np.empty((len(self.externals), part.stop - part.start), p.dtype)
+            for e, leaf in enumerate(self.externals):
+                X[e] = field(leaf, p[part])
+            tk.values(self.ops, self.kids, self.params, self.rows, self.root, p[part], X, V, F, out[part])
         return out
 
     def ranges(self, center: np.ndarray, half: np.ndarray, margin: float):
@@ -85,38 +104,60 @@ class Tape:
         boolean = self.ops[-1, 0] == tk.BOOLEAN
         low, high = np.empty(m), np.empty(m)
         mask = np.empty((self.ops[-1, 3] if boolean else 0, m), dtype=bool)
-        tk.ranges(self.ops, self.kids, self.params, self.rows, self.root, center, half, np.empty((self.slots, block)),
-                  np.empty((self.slots, block)), np.empty((self.frames, 7, block)), float(margin), low, high, mask)
+        XLO, XHI = np.empty((len(self.externals), m)), np.empty((len(self.externals), m))
+        if self.externals:
+            from sdf.eval.interval import interval
+
+            for e, leaf in enumerate(self.externals):
+                XLO[e], XHI[e] = interval(leaf, center, half)
+        tk.ranges(self.ops, self.kids, self.params, self.rows, self.root, center, half, XLO, XHI,
+                  np.empty((self.slots, block)), np.empty((self.slots, block)), np.empty((self.frames, 7, block)),
+                  float(margin), low, high, mask)
         return low, high, (mask if boolean else None)
 
-    def gradients(self, points: np.ndarray, unit: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """The field and its gradient (unit normals with ``unit``) at ``points``; a float64 tape."""
+    def gradients(self, points: np.ndarray, unit: bool = False,
+                  eps: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+        """The field and its gradient (unit normals with ``unit``) at ``points``; a float64 tape.
+        ``eps``: the step of central differences where an input's evaluator needs them."""
+        from sdf.eval.gradient import leaf_value_gradient
+
         p = np.ascontiguousarray(points, dtype=np.float64)
         values, out = np.empty(len(p)), np.empty((len(p), 3))
         block = min(tk.BLOCK, max(len(p), 1))
-        tk.gradients(self.ops, self.kids, self.params, self.rows, self.root, p, np.empty((self.slots, block)),
-                     np.empty((self.slots, 3, block)), np.empty((self.frames, 3, block)), unit, values, out)
+        V, G, F = np.empty((self.slots, block)), np.empty((self.slots, 3, block)), np.empty((self.frames, 3, block))
+        for part in self._parts(len(p)):
+            count = part.stop - part.start
+            X, XG = np.empty((len(self.externals), count)), np.empty((len(self.externals), count, 3))
+            for e, leaf in enumerate(self.externals):
+                X[e], XG[e] = leaf_value_gradient(leaf, p[part], eps)
+            tk.gradients(self.ops, self.kids, self.params, self.rows, self.root, p[part], X, XG, V, G, F, unit,
+                         values[part], out[part])
         return values, out
 
 
 @_memo_by_node  # pruned trees are new roots over the same subtrees
-def supported(node: n.Node) -> bool:
+def supported(node: n.Node, moved: bool = False) -> bool:
     """Whether every node of the tree has an instruction (exactly these types: a subclass may
-    register evaluators of its own)."""
+    register evaluators of its own), or is an input at the tree's own frame (``moved``: under a
+    transform or a mirror)."""
+    if type(node) in EXTERNAL:
+        return not moved
     if type(node) not in SUPPORTED:
         return False
     if isinstance(node, n.Offset) and is_graded(node.distance):
         return False
     if isinstance(node, n.Shell) and is_graded(node.thickness):
         return False
-    return all(supported(c) for c in node.children_nodes())
+    inner = moved or type(node) in (n.Transform, n.Mirror)
+    return all(supported(c, inner) for c in node.children_nodes())
 
 
 @_memo_by_node
 def tape_for(node: n.Node, dtype) -> Tape | None:
     """The tree's tape in ``dtype`` (float32 or float64), or None where a node has no
-    instruction or where the root is a union that ``sdf.eval.batch`` fuses already."""
-    if not supported(node):
+    instruction, where the root is an input itself or where the root is a union that
+    ``sdf.eval.batch`` fuses already."""
+    if type(node) in EXTERNAL or not supported(node):
         return None
     if isinstance(node, n.Union) and len(node.children) >= FUSED_UNION_MIN and homogeneous(node.children):
         return None
@@ -157,11 +198,13 @@ class _Builder:
         self.rows: list[tuple[float, ...]] = []
         self.slots = 0
         self.frames = 1
+        self.externals: list[n.Node] = []
 
     def tape(self, root: int) -> Tape:
         rows = np.array(self.rows or [(0.0,) * 8], dtype=np.float64).astype(self.dtype)
         return Tape(np.array(self.ops, dtype=np.int64).reshape(-1, 6), np.array(self.kids or [0], dtype=np.int64),
-                    np.concatenate(self.params), np.ascontiguousarray(rows), root, self.slots, self.frames)
+                    np.concatenate(self.params), np.ascontiguousarray(rows), root, self.slots, self.frames,
+                    tuple(self.externals))
 
     def _constants(self, *values) -> int:
         """Appends Python numbers, each rounded to the dtype (as numpy rounds a Python operand);
@@ -188,6 +231,9 @@ class _Builder:
         kind = type(node)
         if kind in PRIMITIVES:
             return self._primitive(node, frame)
+        if kind in EXTERNAL:  # frame 0 (supported): its values are the points' own
+            self.externals.append(node)
+            return self._op(tk.EXTERNAL, len(self.externals) - 1, 0, 0, 0)
         if kind in BOOLEAN_KINDS:
             slots = [self.emit(c, frame) for c in node.children]
             start = len(self.kids)

@@ -14,7 +14,8 @@ the same numpy operations the reference performs on them; ``params[0:4]`` are 0,
 
 An instruction is a row of ``ops``: (opcode, destination, a, b, c, parameter offset). Scratch:
 values V (slots, BLOCK), gradients G (slots, 3, BLOCK), point frames F (frames, 3, BLOCK); frame 0
-is the points themselves.
+is the points themselves. External leaves' values X (inputs, N), gradients XG (inputs, N, 3) and
+box bounds XLO, XHI (inputs, M) come in whole, computed by their own evaluators at frame 0.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ BLOCK = 128  # points per block: the scratch rows stay in the L1 cache
 SPHERE, CAPSULE, BOX, CYLINDER, TORUS, PLANE = 0, 1, 2, 3, 4, 5  # (slot, frame, row or params)
 ENTER_TRANSFORM, LEAVE_TRANSFORM, ENTER_MIRROR, LEAVE_MIRROR = 6, 7, 8, 9
 BOOLEAN, COMPLEMENT, OFFSET, SHELL, MORPH = 10, 11, 12, 13, 14
+EXTERNAL = 15  # (slot, input row): a leaf evaluated outside the tape (a lattice), its values passed in
 UNION, INTERSECTION, DIFFERENCE = 0, 1, 2  # a BOOLEAN's kind (column c)
 ROTATED, SCALED = 1, 2  # a transform's flags (column c)
 
@@ -131,8 +133,9 @@ def _enter_mirror(F, d, a, axes, n):
 
 
 @kernel(inline="always")
-def _step_values(ops, t, kids, params, rows, V, F, n):
-    """Runs instruction t over the block's first n points (values only)."""
+def _step_values(ops, t, kids, params, rows, V, F, n, X, start):
+    """Runs instruction t over the block's first n points (values only); the block starts at
+    point ``start`` of the external inputs X."""
     op, d, a, b, c, o = ops[t, 0], ops[t, 1], ops[t, 2], ops[t, 3], ops[t, 4], ops[t, 5]
     if op <= PLANE:
         _primitive_values(op, F, a, b, o, rows, params, V, d, n)
@@ -156,6 +159,9 @@ def _step_values(ops, t, kids, params, rows, V, F, n):
         shift = params[o]
         for j in range(n):
             V[d, j] = (V[a, j] if op == OFFSET else abs(V[a, j])) - shift
+    elif op == EXTERNAL:
+        for j in range(n):
+            V[d, j] = X[a, start + j]
     else:  # MORPH: (1 − t)·a + t·b
         wa, wb = params[o], params[o + 1]
         for j in range(n):
@@ -163,14 +169,14 @@ def _step_values(ops, t, kids, params, rows, V, F, n):
 
 
 @kernel(error_model="numpy")  # a division by 0 gives inf or NaN, as in numpy
-def values(ops, kids, params, rows, root, p, V, F, out):
+def values(ops, kids, params, rows, root, p, X, V, F, out):
     """out[i] = the tree's value at point i."""
     for start in range(0, p.shape[0], V.shape[1]):
         n = min(V.shape[1], p.shape[0] - start)
         for j in range(n):
             F[0, 0, j], F[0, 1, j], F[0, 2, j] = p[start + j, 0], p[start + j, 1], p[start + j, 2]
         for t in range(ops.shape[0]):
-            _step_values(ops, t, kids, params, rows, V, F, n)
+            _step_values(ops, t, kids, params, rows, V, F, n, X, start)
         for j in range(n):
             out[start + j] = V[root, j]
 
@@ -327,9 +333,9 @@ def _leave_transform_gradients(G, d, a, flags, params, o, n):
 
 
 @kernel(inline="always")
-def _step_gradients(ops, t, kids, params, rows, V, G, F, n, S, L):
+def _step_gradients(ops, t, kids, params, rows, V, G, F, n, S, L, X, XG, start):
     """Runs instruction t over the block's first n points: values, then gradients."""
-    _step_values(ops, t, kids, params, rows, V, F, n)
+    _step_values(ops, t, kids, params, rows, V, F, n, X, start)
     op, d, a, b, c, o = ops[t, 0], ops[t, 1], ops[t, 2], ops[t, 3], ops[t, 4], ops[t, 5]
     if op <= PLANE:
         _primitive_gradients(op, F, a, b, o, rows, params, G, d, n)
@@ -358,10 +364,14 @@ def _step_gradients(ops, t, kids, params, rows, V, G, F, n, S, L):
         for i in range(3):
             for j in range(n):
                 G[d, i, j] = params[o] * G[a, i, j] + params[o + 1] * G[b, i, j]
+    elif op == EXTERNAL:
+        for i in range(3):
+            for j in range(n):
+                G[d, i, j] = XG[a, start + j, i]
 
 
 @kernel(error_model="numpy")
-def gradients(ops, kids, params, rows, root, p, V, G, F, unit, out_values, out):
+def gradients(ops, kids, params, rows, root, p, X, XG, V, G, F, unit, out_values, out):
     """out[i] = the tree's gradient at point i (float64) and out_values[i] its value; with
     ``unit``, ``sdf.eval.gradient.normals``' unit normal instead (+z where the gradient is 0)."""
     S, L = np.empty((2, V.shape[1]), dtype=np.int64), np.empty(V.shape[1])  # booleans' scratch
@@ -370,7 +380,7 @@ def gradients(ops, kids, params, rows, root, p, V, G, F, unit, out_values, out):
         for j in range(n):
             F[0, 0, j], F[0, 1, j], F[0, 2, j] = p[start + j, 0], p[start + j, 1], p[start + j, 2]
         for t in range(ops.shape[0]):
-            _step_gradients(ops, t, kids, params, rows, V, G, F, n, S, L)
+            _step_gradients(ops, t, kids, params, rows, V, G, F, n, S, L, X, XG, start)
         for j in range(n):
             x, y, z = G[root, 0, j], G[root, 1, j], G[root, 2, j]
             out_values[start + j] = V[root, j]
@@ -434,7 +444,7 @@ def _boolean_ranges(LO, HI, kids, start, count, kind, params, o, d, n):
 
 
 @kernel(inline="always")
-def _step_ranges(ops, t, kids, params, rows, LO, HI, F, n):
+def _step_ranges(ops, t, kids, params, rows, LO, HI, F, n, XLO, XHI, start):
     """Runs instruction t over the block's first n boxes (frames: centre and half-extent)."""
     op, d, a, b, c, o = ops[t, 0], ops[t, 1], ops[t, 2], ops[t, 3], ops[t, 4], ops[t, 5]
     if op <= PLANE:  # exact distances: the centre's value ± the half diagonal
@@ -471,6 +481,9 @@ def _step_ranges(ops, t, kids, params, rows, LO, HI, F, n):
         for j in range(n):
             lo, hi = _abs_range(LO[a, j], HI[a, j])
             LO[d, j], HI[d, j] = lo - params[o], hi - params[o]
+    elif op == EXTERNAL:
+        for j in range(n):
+            LO[d, j], HI[d, j] = XLO[a, start + j], XHI[a, start + j]
     else:  # MORPH
         for j in range(n):
             LO[d, j] = params[o] * LO[a, j] + params[o + 1] * LO[b, j]
@@ -478,7 +491,7 @@ def _step_ranges(ops, t, kids, params, rows, LO, HI, F, n):
 
 
 @kernel(error_model="numpy")
-def ranges(ops, kids, params, rows, root, center, half, LO, HI, F, margin, low, high, mask):
+def ranges(ops, kids, params, rows, root, center, half, XLO, XHI, LO, HI, F, margin, low, high, mask):
     """low[b] ≤ the tree's field ≤ high[b] over box b (centre, half-extent); where the root is a
     boolean, mask[q, b] marks the children whose row can come within its smooth radius (+ margin)
     of the smallest upper bound: those that may affect the box (``sdf.eval.prune.assess``)."""
@@ -490,7 +503,7 @@ def ranges(ops, kids, params, rows, root, center, half, LO, HI, F, margin, low, 
             for i in range(3):
                 F[0, i, j], F[0, 3 + i, j] = center[start + j, i], half[start + j, i]
         for t in range(ops.shape[0]):
-            _step_ranges(ops, t, kids, params, rows, LO, HI, F, n)
+            _step_ranges(ops, t, kids, params, rows, LO, HI, F, n, XLO, XHI, start)
         for j in range(n):
             low[start + j], high[start + j] = LO[root, j], HI[root, j]
         if boolean:

@@ -18,6 +18,7 @@ import numpy as np
 from sdf import nodes as n
 from sdf.eval.color import colors as field_colors
 from sdf.eval.gradient import normals as field_normals
+from sdf.eval.sampling import sampling
 from sdf.mesh import redistance as _redistance  # noqa: F401 - registers its rules
 from sdf.mesh.caps import capped, on_bounds
 from sdf.mesh.dense import mesh_dense
@@ -159,5 +160,6 @@ def _extract(node: n.Node, grid: Grid, settings: MeshSettings, progress, executo
     if len(faces) == 0:
         return Mesh.empty()
     if normals is None:
-        normals = field_normals(node, vertices, grid.normal_eps)
+        with sampling(grid.axes()):  # marching cubes' vertices: two coordinates of three are axis values
+            normals = field_normals(node, vertices, grid.normal_eps)
     return Mesh(vertices=vertices, faces=faces, normals=normals)

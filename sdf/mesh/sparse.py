@@ -275,28 +275,34 @@ def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
     surface, leaf_of = extract_blocks(values, leaves.starts, grid, axes, leaves.canonical)
     if surface is None:
         return None, None, stats
-    if fused is not None:  # every vertex in its own leaf's pruned union, in one pass
-        _, begin, members = fused
-        g = masked_union_gradient(root, surface.positions, np.asarray(leaf_of, dtype=np.int64), begin, members)
-        surface.normals = unit_normals(g)
-    elif len(groups) == 1:
-        surface.normals = field_normals(groups[0][0], surface.positions, grid.normal_eps)
-    else:  # each group's vertices, ascending (a stable sort by group)
-        vertex_group = group_of[leaf_of]
-        if ENABLED:
-            order, cut = kernels.by_group(vertex_group, len(groups))
-        else:
-            order = np.argsort(vertex_group, kind="stable")
-            cut = np.searchsorted(vertex_group[order], np.arange(len(groups) + 1))
-        surface.normals = np.empty_like(surface.positions)
-        for g, (tree, _) in enumerate(groups):
-            mine = order[cut[g] : cut[g + 1]]
-            if len(mine):
-                surface.normals[mine] = field_normals(tree, surface.positions[mine], grid.normal_eps)
+    with sampling(axes):  # and so do the normals' vertices, two of whose coordinates are axis values
+        surface.normals = _normals(root, groups, fused, surface, leaf_of, group_of, grid)
     high = np.minimum(start + size, np.asarray(grid.padded_shape) - 1)
     seam = on_faces(surface, start, high, grid)
     surface.samples = None  # the parent needs keys, positions, normals and faces only
     return surface, seam, stats
+
+
+def _normals(root: n.Node, groups, fused, surface, leaf_of, group_of, grid: Grid) -> np.ndarray:
+    """The block's vertex normals, each from its leaf's pruned tree."""
+    if fused is not None:  # every vertex in its own leaf's pruned union, in one pass
+        _, begin, members = fused
+        g = masked_union_gradient(root, surface.positions, np.asarray(leaf_of, dtype=np.int64), begin, members)
+        return unit_normals(g)
+    if len(groups) == 1:
+        return field_normals(groups[0][0], surface.positions, grid.normal_eps)
+    vertex_group = group_of[leaf_of]  # each group's vertices, ascending (a stable sort by group)
+    if ENABLED:
+        order, cut = kernels.by_group(vertex_group, len(groups))
+    else:
+        order = np.argsort(vertex_group, kind="stable")
+        cut = np.searchsorted(vertex_group[order], np.arange(len(groups) + 1))
+    normals = np.empty_like(surface.positions)
+    for g, (tree, _) in enumerate(groups):
+        mine = order[cut[g] : cut[g + 1]]
+        if len(mine):
+            normals[mine] = field_normals(tree, surface.positions[mine], grid.normal_eps)
+    return normals
 
 
 PROCESS_MIN_SAMPLES = 200**3  # grids below this run on threads: forking and shipping the blocks
