@@ -284,13 +284,19 @@ def _block_task(root: n.Node, start: np.ndarray, size: int, grid: Grid, dtype):
 
 
 def _normals(root: n.Node, groups, fused, surface, leaf_of, group_of, grid: Grid) -> np.ndarray:
-    """The block's vertex normals, each from its leaf's pruned tree."""
+    """The block's vertex normals, each from its leaf's pruned tree — or all from the root's
+    tape where it is short: a pruned tree's gradient is the whole tree's inside its leaves (the
+    dense mesher takes the whole tree's, and sparse equals dense), and one pass over all the
+    vertices costs less than sorting them into groups (S4 at 256³: 9 % of the CPU time)."""
     if fused is not None:  # every vertex in its own leaf's pruned union, in one pass
         _, begin, members = fused
         g = masked_union_gradient(root, surface.positions, np.asarray(leaf_of, dtype=np.int64), begin, members)
         return unit_normals(g)
     if len(groups) == 1:
         return field_normals(groups[0][0], surface.positions, grid.normal_eps)
+    tape = tape_for(root, np.dtype(np.float64)) if ENABLED else None
+    if tape is not None and len(tape.ops) <= ROOT_NORMALS_MAX_OPS:
+        return field_normals(root, surface.positions, grid.normal_eps)
     vertex_group = group_of[leaf_of]  # each group's vertices, ascending (a stable sort by group)
     if ENABLED:
         order, cut = kernels.by_group(vertex_group, len(groups))
@@ -304,6 +310,9 @@ def _normals(root: n.Node, groups, fused, surface, leaf_of, group_of, grid: Grid
             normals[mine] = field_normals(tree, surface.positions[mine], grid.normal_eps)
     return normals
 
+
+ROOT_NORMALS_MAX_OPS = 16  # a taped root this short gives every vertex its normal (S2: 12 instructions,
+                          # the same time as per group at 256³; S4: 3, 6 % faster)
 
 PROCESS_MIN_SAMPLES = 200**3  # grids below this run on threads: forking and shipping the blocks
                               # back cost more than the GIL does, now that extraction and sampling
