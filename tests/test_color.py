@@ -206,7 +206,9 @@ def test_colours_are_those_of_the_final_vertices(options):
     mesh = sdf.mesh(node, 40, **options)
     assert mesh.colors.shape == mesh.vertices.shape
     np.testing.assert_array_equal(mesh.colors, colors(node, mesh.vertices))
-    assert (mesh.colors[:, 2] > 0.99).mean() > 0.1 and (mesh.colors[:, 0] > 0.99).mean() > 0.3
+    # both colours are there: the box's blue on the cut (7 % of the vertices where manifold3d 4.0
+    # keeps fewer vertices on flat faces than 3.5's 11 %) and the sphere's red
+    assert (mesh.colors[:, 2] > 0.99).mean() > 0.05 and (mesh.colors[:, 0] > 0.99).mean() > 0.3
 
 
 # -- every format, read back by a reader nobody here wrote -----------------------------------------
