@@ -16,8 +16,8 @@ from sdf import nodes as n
 from sdf.eval import point
 from sdf.eval.sampling import grid_axes, sampling
 from sdf.jit import ENABLED
-from sdf.nodes.lattices import LATTICE_GRADIENT
 from sdf.mesh import mesh
+from sdf.nodes.lattices import LATTICE_GRADIENT
 
 pytestmark = pytest.mark.skipif(not ENABLED, reason="numba not installed or SDF_JIT=0")
 LATTICES = [n.Gyroid(period=0.73, thickness=0.07), n.SchwarzP(period=0.5, thickness=0.0, offset=0.2),
@@ -66,8 +66,12 @@ def _edge_points(rng) -> np.ndarray:
     return p
 
 
-@pytest.mark.parametrize("lattice", LATTICES + [n.Diamond(period=0.7), n.Gyroid(period=0.6, offset=0.3)],
-                         ids=lambda node: type(node).__name__)
+GRADED_THICKNESS = [sdf.load({"type": kind, "period": 0.7, "offset": 0.1, "thickness": {  # 0 outside: networks
+    "field": {"type": "sphere", "radius": 1}, "from": [-1, 1], "to": [0.3, 0.0]}}) for kind in ("gyroid", "diamond")]
+
+
+@pytest.mark.parametrize("lattice", LATTICES + [n.Diamond(period=0.7), n.Gyroid(period=0.6, offset=0.3)]
+                         + GRADED_THICKNESS, ids=lambda node: type(node).__name__)
 def test_lattice_gradients_on_the_axes_equal_numpy(lattice):
     gradient_module = importlib.import_module("sdf.eval.gradient")
     p = _edge_points(np.random.default_rng(8))
@@ -77,7 +81,10 @@ def test_lattice_gradients_on_the_axes_equal_numpy(lattice):
     for a, b in zip(got, want):
         np.testing.assert_array_equal(a.view(np.uint64), b.view(np.uint64))
     np.testing.assert_array_equal(got[0], sdf.evaluate(lattice, p))  # the same values as the field's
-    assert np.all(np.linalg.norm(got[1], axis=1) <= np.sqrt(3) / LATTICE_GRADIENT[type(lattice)] + 1e-9)
+    if not lattice.graded:
+        assert np.all(np.linalg.norm(got[1], axis=1) <= np.sqrt(3) / LATTICE_GRADIENT[type(lattice)] + 1e-9)
+    else:
+        assert 0.1 < (np.asarray(got[0]) < 0).mean() < 0.9
 
 
 @pytest.mark.parametrize("method", ["sparse", "dense"])

@@ -285,10 +285,10 @@ def _lattice(node: n.Lattice, p, eps):
     return f, grad
 
 
-def _lattice_on_axes(node: n.Lattice, p: np.ndarray, w: float, axes: list[np.ndarray]):
-    """``_lattice``'s value and gradient, bit for bit, with the sines and cosines of coordinates
-    that are the sampled grid's axis values looked up (sdf.eval.lattice_kernels): at a vertex on
-    a grid edge, one coordinate of three is computed."""
+def _lattice_on_axes(node: n.Lattice, p: np.ndarray, w: float, axes: list[np.ndarray], sheet: bool = True):
+    """``_lattice``'s value and gradient (without ``sheet``, the network's: f before |·|), bit for
+    bit, with the sines and cosines of coordinates that are the sampled grid's axis values looked
+    up (sdf.eval.lattice_kernels): at a vertex on a grid edge, one coordinate of three is computed."""
     p = np.ascontiguousarray(p)
     bits, axis_bits, origin, inverse, tables = axis_tables(p, w, axes)
     index, off = np.empty((len(p), 3), dtype=np.int64), np.empty(3 * len(p))
@@ -297,7 +297,8 @@ def _lattice_on_axes(node: n.Lattice, p: np.ndarray, w: float, axes: list[np.nda
     value, grad = np.empty(len(p)), np.empty((len(p), 3))
     lattice_kernels.value_gradient(LATTICE_KINDS[type(node)], index, *tables, off_sin, off_cos, float(node.offset),
                                    LATTICE_GRADIENT[type(node)] * w, LATTICE_GRADIENT[type(node)],
-                                   node.thickness * 0.5, node.thickness > 0, value, grad)
+                                   node.thickness * 0.5 if sheet else 0.0, sheet and node.thickness > 0,
+                                   value, grad)
     return value, grad
 
 
@@ -313,6 +314,9 @@ def _parameter_vg(value, p, eps):
 def _graded_lattice(node: n.Lattice, p, eps):
     """f = P·(g(θ) − O)/(2π·LG) with θ = 2πp/P and ∇g taken in the angles:
     ∇f = ∇g/LG + ∇P·((g − O) − θ·∇g)/(2π·LG) − ∇O·P/(2π·LG); a sheet: ±∇f − ∇T/2."""
+    if (JIT and not is_graded(node.period) and not is_graded(node.offset) and len(p) >= LATTICE_AXES_MIN_POINTS
+            and p.dtype == np.float64 and grid_axes() is not None):
+        return _graded_thickness_on_axes(node, p, eps)
     (period, d_period), (thickness, d_thickness), (offset, d_offset) = (
         _parameter_vg(k, p, eps) for k in (node.period, node.thickness, node.offset))
     value = graded_lattice(node, p, period, thickness, offset)  # the field, bit for bit
@@ -331,6 +335,17 @@ def _graded_lattice(node: n.Lattice, p, eps):
     if d_thickness is not None:
         out = out - np.where(sheet[:, None], 0.5 * d_thickness, 0.0)
     return value, out
+
+
+def _graded_thickness_on_axes(node: n.Lattice, p: np.ndarray, eps: float):
+    """``_graded_lattice`` where only the thickness varies, bit for bit: the network's value and
+    gradient on the grid's axes, then the sheet as ``graded_lattice`` and the rule above make it."""
+    thickness, d_thickness = _parameter_vg(node.thickness, p, eps)
+    f, grad = _lattice_on_axes(node, p, TAU / node.period, grid_axes(), sheet=False)
+    sheet = thickness > 0
+    value = np.where(sheet, np.abs(f) - (thickness * 0.5).astype(f.dtype, copy=False), f)
+    out = np.where(sheet[:, None], grad * np.where(f < 0, -1.0, 1.0)[:, None], grad)
+    return value, out - np.where(sheet[:, None], 0.5 * d_thickness, 0.0)
 
 
 # --- operators --------------------------------------------------------------------------------
