@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+import importlib
+
 import numpy as np
 import pytest
 from test_sparse import assert_same_mesh
@@ -70,3 +73,22 @@ def test_default_bounds_leave_the_scene_as_it_was():
 
     node = sdf.load({"type": "sphere", "radius": 1})
     assert capped(node, *mesh_bounds(node, 64)) is node
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_on_bounds_leaves_a_mesh_well_inside_alone_and_snaps_any_other(compiled, monkeypatch):
+    """A mesh with every vertex beyond the snap's reach is returned as it is (no copy); one
+    vertex within reach of a plane, beyond one, or NaN, and every vertex is snapped as before."""
+    caps = importlib.import_module("sdf.mesh.caps")
+    monkeypatch.setattr(caps, "JIT", compiled and caps.JIT)
+    lo, hi, step = np.array([-1.0, -1.0, -1.0]), np.array([1.0, 1.0, 1.0]), 0.1
+    tol = caps.SNAP_CELLS * step
+    inside = sdf.mesh(sdf.load({"type": "sphere", "radius": 0.5}), 16)
+    assert caps.on_bounds(inside, lo, hi, step) is inside
+    for bad in (hi[0] - tol / 2, lo[1] + tol / 4, 1.5, np.nan):
+        vertices = inside.vertices.copy()
+        vertices[3, 1] = bad
+        mesh = dataclasses.replace(inside, vertices=vertices)
+        snapped = caps.on_bounds(mesh, lo, hi, step)
+        assert snapped is not mesh
+        np.testing.assert_array_equal(snapped.vertices, caps.snap_to_bounds(vertices.copy(), lo, hi, step))

@@ -71,6 +71,18 @@ def rigid(p, translate, r, out):
 
 
 @kernel
+def well_inside(vertices, lo, hi, tol):
+    """Whether ``snap`` would change nothing: every coordinate more than ``tol`` from both
+    planes (``snap``'s own test) and between them; False at the first that is not (or a NaN)."""
+    for i in range(vertices.shape[0]):
+        for a in range(3):
+            x = vertices[i, a]
+            if not (abs(x - lo[a]) > tol and abs(x - hi[a]) > tol and lo[a] <= x <= hi[a]):
+                return False
+    return True
+
+
+@kernel
 def snap(vertices, lo, hi, tol):
     """``sdf.mesh.caps.snap_to_bounds`` in one pass (in place): coordinates within ``tol`` of a
     bounds plane put on it, then clipped as np.clip does (numpy's maximum, then minimum)."""
