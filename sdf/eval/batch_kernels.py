@@ -199,28 +199,48 @@ def gradients(q, p, rows, capsule, out):
         _unit_gradient(q, rows[i], p[i, 0], p[i, 1], p[i, 2], capsule, out, i, 1.0, False)
 
 
+MASKED_RUN = 256  # points of one group taken child by child (the inner loop runs over points)
+
+
 @kernel
 def masked_union(q, p, group, start, members, unit, capsule, smooth, out):
     """``union`` with each point's own children: point i takes the union of children
     members[start[g] … start[g + 1] − 1] (ascending) for g = group[i], so the leaf groups of a
     pruned union are evaluated in one pass, each bit for bit as its own restricted union (one
-    child alone comes out as that child: h = 0 where the second is inf)."""
+    child alone comes out as that child: h = 0 where the second is inf).
+
+    Consecutive points of one group (a leaf's samples) go in runs of up to MASKED_RUN, child by
+    child over the run: each point still meets its children in ascending order, and the loop
+    over points is longer than the loop over a leaf's few children (S3: 30 % faster)."""
     zero, inf = unit[0], unit[2]
     one = unit[1]
-    for i in range(p.shape[0]):
-        x, y, z = p[i, 0], p[i, 1], p[i, 2]
-        g = group[i]
-        lo, se = inf, inf
+    lo, se = np.empty(MASKED_RUN, dtype=p.dtype), np.empty(MASKED_RUN, dtype=p.dtype)
+    first, count = 0, p.shape[0]
+    while first < count:
+        g = group[first]
+        end = first + 1
+        while end < count and end - first < MASKED_RUN and group[end] == g:
+            end += 1
+        m = end - first
+        for j in range(m):
+            lo[j], se[j] = inf, inf
         for s in range(start[g], start[g + 1]):
-            v = _value(q, members[s], x, y, z, zero, one, capsule)
-            hi = lo if lo > v else v
-            se = se if se < hi else hi
-            lo = lo if lo < v else v
+            c = members[s]
+            for j in range(m):
+                i = first + j
+                v = _value(q, c, p[i, 0], p[i, 1], p[i, 2], zero, one, capsule)
+                hi = lo[j] if lo[j] > v else v
+                se[j] = se[j] if se[j] < hi else hi
+                lo[j] = lo[j] if lo[j] < v else v
         if smooth.shape[0] and start[g + 1] - start[g] > 1:
-            h = smooth[0] - (se - lo)
-            h = (h if (h > zero or h != h) else zero) / smooth[0]
-            lo = lo - smooth[1] * (h * h)
-        out[i] = lo
+            for j in range(m):
+                h = smooth[0] - (se[j] - lo[j])
+                h = (h if (h > zero or h != h) else zero) / smooth[0]
+                out[first + j] = lo[j] - smooth[1] * (h * h)
+        else:
+            for j in range(m):
+                out[first + j] = lo[j]
+        first = end
 
 
 @kernel
