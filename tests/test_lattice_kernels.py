@@ -115,3 +115,22 @@ def test_graded_thickness_on_the_axes_equals_numpy(dtype):
         with sampling(AXES):
             got = sdf.evaluate(node, p, dtype=dtype)
         np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("lattice", [LATTICES[0], n.SchwarzP(period=0.5, thickness=0.06), LATTICES[2],
+                                     n.Gyroid(period=0.4, offset=0.1)], ids=lambda node: type(node).__name__)
+def test_lattice_groups_sampled_from_their_indices_equal_the_points_path(lattice, monkeypatch):
+    """The sparse mesher samples a group whose tree is a lattice straight from its leaves' axis
+    indices (leaves._lattice_group): the same mesh, to the last bit, as making its points and
+    evaluating them; the lattice's interior leaves, pruned of the sphere, are such a group."""
+    leaves = importlib.import_module("sdf.mesh.leaves")
+    scene = n.Intersection(children=(lattice, n.Sphere(radius=1.0)))
+    calls = []
+    group = leaves._lattice_group
+    monkeypatch.setattr(leaves, "_lattice_group", lambda *a: calls.append(1) or group(*a))
+    direct = mesh(scene, 48, method="sparse")
+    assert calls  # the path ran
+    monkeypatch.setattr(leaves, "_lattice_alone", lambda tree, dtype: False)
+    points = mesh(scene, 48, method="sparse")
+    for name in ("vertices", "faces", "normals"):
+        np.testing.assert_array_equal(getattr(direct, name), getattr(points, name))

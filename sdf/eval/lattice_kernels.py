@@ -50,15 +50,21 @@ def on_axes(kind, p, bits, x_bits, y_bits, z_bits, origin, inverse, sx, cx, sy, 
             missed[missing] = i
             missing += 1
             continue
-        if kind == 0:
-            g = sx[a] * cy[b] + sy[b] * cz[c] + sz[c] * cx[a]
-        elif kind == 1:
-            g = cx[a] + cy[b] + cz[c]
-        else:
-            g = sx[a] * sy[b] * sz[c] + sx[a] * cy[b] * cz[c] + cx[a] * sy[b] * cz[c] + cx[a] * cy[b] * sz[c]
-        f = (g - offset) / denom
-        out[i] = abs(f) - half_thickness if sheet else f
+        out[i] = _field(kind, a, b, c, sx, cx, sy, cy, sz, cz, offset, denom, half_thickness, sheet)
     return missing
+
+
+@kernel(inline="always")
+def _field(kind, a, b, c, sx, cx, sy, cy, sz, cz, offset, denom, half_thickness, sheet):
+    """The lattice's field at the axis values of indices a, b, c (``on_axes``' formula)."""
+    if kind == 0:
+        g = sx[a] * cy[b] + sy[b] * cz[c] + sz[c] * cx[a]
+    elif kind == 1:
+        g = cx[a] + cy[b] + cz[c]
+    else:
+        g = sx[a] * sy[b] * sz[c] + sx[a] * cy[b] * cz[c] + cx[a] * sy[b] * cz[c] + cx[a] * cy[b] * sz[c]
+    f = (g - offset) / denom
+    return abs(f) - half_thickness if sheet else f
 
 
 @kernel

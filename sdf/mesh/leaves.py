@@ -14,13 +14,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sdf import nodes as n
 from sdf.eval.batch import masked_union_values
-from sdf.eval.point import evaluate
+from sdf.eval.point import LATTICE_KINDS, TAU, evaluate, lattice_trig
 from sdf.eval.prune import primitive_count
 from sdf.jit import ENABLED
 from sdf.mesh import leaves_kernels as kernels
 from sdf.mesh.extract import ZERO_BAND, nudge_zeros
 from sdf.mesh.grid import Grid
+from sdf.nodes.lattices import LATTICE_GRADIENT
 
 if TYPE_CHECKING:
     from sdf.mesh.sparse import SparseStats
@@ -199,14 +201,39 @@ def _sample_compiled(groups, grid, dtype, stats, leaves, first, axes_ext, flat, 
         kernels.copy_far(flat, near, _UPPER_AT, _FAR_ALL, _FAR_START, _SHIFT_ALL, (b + 1) ** 3)
         return
     for g, (tree, _) in enumerate(groups):
-        points, target = kernels.group_points(leaves.starts, first[g], first[g + 1], near, _UPPER_AT,
-                                              _FAR_ALL, _FAR_START, *axes_ext, b)
-        stats.samples += len(points)
-        stats.primitive_evaluations += len(points) * primitive_count(tree)
-        result = np.ascontiguousarray(evaluate(tree, points, dtype=dtype))  # one kernel signature
+        if _lattice_alone(tree, dtype):  # its values straight from the leaves' axis indices
+            result, target = _lattice_group(tree, leaves, first[g], first[g + 1], axes_ext)
+            stats.samples += len(result)
+            stats.primitive_evaluations += len(result)
+        else:
+            points, target = kernels.group_points(leaves.starts, first[g], first[g + 1], near, _UPPER_AT,
+                                                  _FAR_ALL, _FAR_START, *axes_ext, b)
+            stats.samples += len(points)
+            stats.primitive_evaluations += len(points) * primitive_count(tree)
+            result = np.ascontiguousarray(evaluate(tree, points, dtype=dtype))  # one kernel signature
         band = result.dtype.type(ZERO_BAND * grid.step)  # nudge_zeros' band, in the result's dtype
         kernels.store(flat, result, first[g], first[g + 1], target, b, band)
     kernels.copy_far(flat, near, _UPPER_AT, _FAR_ALL, _FAR_START, _SHIFT_ALL, (b + 1) ** 3)
+
+
+def _lattice_alone(tree, dtype) -> bool:
+    """A group whose tree is one uniform lattice, sampled in float64 (``_lattice_group``)."""
+    return type(tree) in LATTICE_KINDS and not tree.graded and np.dtype(dtype) == np.float64
+
+
+def _lattice_group(tree, leaves, lo: int, hi: int, axes_ext):
+    """A lattice group's values in ``group_points``' order, bit for bit ``evaluate``'s: each
+    sample's coordinates are axis values, whose sines and cosines are taken once per axis value
+    (as ``sdf.eval.point._lattice_on_axes`` takes them), so the kernel indexes them directly."""
+    w = TAU / tree.period
+    sheet = tree.thickness > 0
+    tables = []
+    for axis in axes_ext:
+        sin, cos = lattice_trig(w * np.ascontiguousarray(axis, dtype=np.float64), not isinstance(tree, n.SchwarzP))
+        tables += [cos if sin is None else sin, cos]
+    return kernels.lattice_group(LATTICE_KINDS[type(tree)], leaves.starts, lo, hi, leaves.near, _UPPER_AT, _FAR_ALL,
+                                 _FAR_START, *tables, float(tree.offset), LATTICE_GRADIENT[type(tree)] * w,
+                                 tree.thickness * 0.5 if sheet else 0.0, sheet, LEAF_CELLS)
 
 
 def _sample_fused(groups, grid, dtype, stats, leaves, first, axes_ext, flat, root, start, members) -> None:

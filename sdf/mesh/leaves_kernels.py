@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sdf.eval.lattice_kernels import _field
 from sdf.jit import kernel
 
 
@@ -50,6 +51,48 @@ def group_points(starts, lo, hi, near, upper, far, far_start, ax0, ax1, ax2, b):
                 p += 1
                 t += 1
     return points, target
+
+
+@kernel
+def lattice_group(kind, starts, lo, hi, near, upper, far, far_start, sx, cx, sy, cy, sz, cz, offset, denom,
+                  half_thickness, sheet, b):
+    """``group_points`` for a group whose tree is a uniform lattice, with each point's value in
+    its place: the lattice's field (``lattice_kernels.on_axes``' formula) from the sines and
+    cosines of the extended axes' values (tables indexed like them), so no point array is made
+    and no coordinate looked up. Also the lonely far samples' flat indices (``target``)."""
+    m = b + 1
+    lonely = 0
+    for leaf in range(lo, hi):
+        for u in range(len(upper)):
+            if near[leaf, upper[u]] < 0:
+                lonely += far_start[u + 1] - far_start[u]
+    own = (hi - lo) * b * b * b
+    values = np.empty(own + lonely, dtype=np.float64)
+    target = np.empty(lonely, dtype=np.int64)
+    p = 0
+    for leaf in range(lo, hi):
+        x, y, z = starts[leaf, 0], starts[leaf, 1], starts[leaf, 2]
+        for i in range(b):
+            for j in range(b):
+                for k in range(b):
+                    values[p] = _field(kind, x + i, y + j, z + k, sx, cx, sy, cy, sz, cz, offset, denom,
+                                       half_thickness, sheet)
+                    p += 1
+    t = 0
+    for leaf in range(lo, hi):
+        x, y, z = starts[leaf, 0], starts[leaf, 1], starts[leaf, 2]
+        for u in range(len(upper)):
+            if near[leaf, upper[u]] >= 0:
+                continue
+            for f in range(far_start[u], far_start[u + 1]):
+                local = far[f]
+                i, j, k = local // (m * m), (local // m) % m, local % m
+                values[p] = _field(kind, x + i, y + j, z + k, sx, cx, sy, cy, sz, cz, offset, denom,
+                                   half_thickness, sheet)
+                target[t] = leaf * m * m * m + local
+                p += 1
+                t += 1
+    return values, target
 
 
 @kernel
