@@ -62,6 +62,7 @@ def warm() -> float:
         mesh(spheres, RESOLUTION, dtype=dtype)
     mesh(load(SCAN), RESOLUTION)
     lattice = mesh(load(LATTICE), 2 * RESOLUTION, extractor="dual")
+    mesh(load(LATTICE), 4 * RESOLUTION)  # fine enough that inner leaves prune the sphere: a lattice group
     mesh(csg, 2 * RESOLUTION, extractor="dual", simplify=0.1)  # manifold3d's result checked for crossings
     _ = (lattice.volume, lattice.area)  # the face measures every service answer reports
     return time.perf_counter() - start
