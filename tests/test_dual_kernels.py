@@ -30,6 +30,7 @@ def _numpy_path(monkeypatch):
 def _cases():
     request = json.loads(S2.read_text())
     yield "S2", sdf.load(request["scene"]), 40, request["bounds"]
+    yield "S2 at its own bounds", sdf.load(request["scene"]), 32, None  # faces on the caps' planes
     yield "gyroid tile", sdf.load({"type": "gyroid", "period": 1}), 32, {"min": [-1, -0.7, -0.5],
                                                                          "max": [1, 0.7, 0.5]}
     for seed in (1, 6, 14, 18, 42):
@@ -77,6 +78,92 @@ def test_pairs_intersect_compiled_equals_numpy(monkeypatch):
             reference = crossing.pairs_intersect(v, faces, pairs)
         assert np.array_equal(compiled, reference)
     assert reference.any()
+
+
+def test_exact_zeros_are_decided_by_the_kernel(monkeypatch):
+    """Meshed at its own bounds (plus 3 cells), S2's box faces lie on grid planes, so its mesh
+    is full of exactly coplanar and collinear points (on axis planes and off them): the kernel
+    decides every such pair exactly, none is left to the numpy path, and that path agrees."""
+    request = json.loads(S2.read_text())
+    mesh = sdf.mesh(sdf.load(request["scene"]), 48, extractor="dual")
+    vertices, faces = mesh.vertices, mesh.faces.astype(np.int64)
+    pairs = crossing.candidate_pairs(vertices, faces)
+    left = []
+    with monkeypatch.context() as m:
+        m.setattr(crossing, "_meet", lambda X, f, p: left.append(len(p)) or np.zeros(len(p), dtype=bool))
+        compiled = crossing.pairs_intersect(vertices, faces, pairs)
+    assert left == [0]
+    with monkeypatch.context() as m:
+        _numpy_path(m)
+        zeros = []
+        exact = crossing._orient3d_exact
+        m.setattr(crossing, "_orient3d_exact", lambda *a: zeros.append(int((exact(*a) == 0).sum())) or exact(*a))
+        reference = crossing.pairs_intersect(vertices, faces, pairs)
+    assert sum(zeros) > 1000 and np.array_equal(compiled, reference)
+
+
+def _orient3d_by_fractions(a, b, c, d) -> int:
+    from fractions import Fraction
+    rows = [[Fraction(x) - Fraction(y) for x, y in zip(p, d)] for p in (a, b, c)]
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = rows
+    det = a0 * (b1 * c2 - b2 * c1) - a1 * (b0 * c2 - b2 * c0) + a2 * (b0 * c1 - b1 * c0)
+    return (det > 0) - (det < 0)
+
+
+def test_exact_orient3d_kernel_matches_fractions():
+    """Parallelograms off the axes (exactly coplanar, which the filter cannot prove), the same
+    an ulp off their plane, near-coplanar points of very different magnitudes, and points the
+    kernel leaves to numpy (out of its range): its signs are the exact ones (Python's fractions)."""
+    rng = np.random.default_rng(5)
+    points = []
+    for _ in range(300):
+        a, u, w = rng.uniform(-1, 1, 3), rng.uniform(-0.05, 0.05, 3), rng.uniform(-0.05, 0.05, 3)
+        u, w = np.round(u * 2 ** 20) / 2 ** 20, np.round(w * 2 ** 20) / 2 ** 20  # exact sums
+        a = np.round(a * 2 ** 30) / 2 ** 30
+        b, c, d = a + u, a + w, a + u + w
+        points += [(a, b, c, d), (a, b, c, np.nextafter(d, d + 1))]
+        scale = 2.0 ** rng.integers(-20, 20)
+        points.append((a * scale, b, c / scale, d))
+        points.append((a * 1e-40, b, c, d))  # out of the kernel's range
+    X = np.array([p for row in points for p in row])
+    signs = []
+    for r in range(len(points)):
+        sign = dual_kernels._orient_sign(X, 4 * r, 4 * r + 1, 4 * r + 2, 4 * r + 3)
+        signs.append(crossing.orient3d(*(X[4 * r + i][None] for i in range(4)))[0] if sign == dual_kernels.UNSURE
+                     else sign)
+    exact = np.array([_orient3d_by_fractions(*p) for p in points])
+    assert np.array_equal(signs, exact)
+    assert (exact == 0).sum() > 200 and (exact != 0).sum() > 200
+
+
+def _orient2d_by_fractions(a, b, c) -> int:
+    from fractions import Fraction
+    (ax, ay), (bx, by), (cx, cy) = ((Fraction(x), Fraction(y)) for x, y in (a, b, c))
+    det = (ax - cx) * (by - cy) - (ay - cy) * (bx - cx)
+    return (det > 0) - (det < 0)
+
+
+def test_exact_orient2d_kernel_matches_fractions():
+    """Collinear points off the axes (exact zeros the filter cannot prove), points an ulp off
+    such lines, and coordinates of very different magnitudes: the kernel's expansion sign is
+    the exact sign (Python's fractions) and crossing.orient2d's."""
+    rng = np.random.default_rng(11)
+    rows = []
+    for _ in range(400):
+        a, step = rng.uniform(-1, 1, 2), rng.uniform(-0.05, 0.05, 2)
+        i, j = rng.integers(1, 40, 2)
+        b, c = a + i * step, a + (i + j) * step  # collinear in exact arithmetic only sometimes
+        rows.append((a, b, c))
+        rows.append((a, np.nextafter(b, b + 1), c))
+        scale = 2.0 ** rng.integers(-30, 30)
+        rows.append((a * scale, b, c / scale))
+        k = rng.integers(0, 3)
+        rows.append((np.array([0.125, 0.25]) * k, np.array([0.375, 0.75]) * k, np.array([0.5, 1.0])))
+    a, b, c = (np.array([r[n] for r in rows]) for n in range(3))
+    compiled = np.array([dual_kernels._orient2_exact(p[0], p[1], q[0], q[1], r[0], r[1]) for p, q, r in rows])
+    exact = np.array([_orient2d_by_fractions(*r) for r in rows])
+    assert np.array_equal(compiled, exact) and np.array_equal(crossing.orient2d(a, b, c), exact)
+    assert (exact == 0).sum() > 100 and (exact != 0).sum() > 100
 
 
 def test_degenerate_faces_compiled_equals_numpy(monkeypatch):

@@ -39,10 +39,23 @@ def _sign(values: np.ndarray) -> np.ndarray:
     return (values > 0).astype(np.int8) - (values < 0).astype(np.int8)
 
 
+def _on_axis_plane(first: np.ndarray, *others: np.ndarray) -> np.ndarray:
+    """Rows whose points all share one coordinate exactly: their orientation is exactly 0 (a
+    column of zero differences), with no exact arithmetic (the caps' faces on a bounds plane)."""
+    same = np.ones(first.shape, dtype=bool)
+    for other in others:
+        same &= other == first
+    return same.any(axis=1)
+
+
 def _orient3d_exact(a, b, c, d) -> np.ndarray:
-    a, b, c, d = _exact_integers(a, b, c, d)
-    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = ((p - d).T for p in (a, b, c))
-    return _sign(ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx))
+    sign = np.zeros(len(a), dtype=np.int8)
+    rest = np.flatnonzero(~_on_axis_plane(d, a, b, c))
+    if len(rest):
+        a, b, c, d = _exact_integers(a[rest], b[rest], c[rest], d[rest])
+        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = ((p - d).T for p in (a, b, c))
+        sign[rest] = _sign(ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx) + az * (bx * cy - by * cx))
+    return sign
 
 
 def orient3d(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, exact: bool = True) -> np.ndarray:
@@ -72,6 +85,9 @@ def orient2d(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     det = left - right
     sign = np.sign(det).astype(np.int8)
     unsure = np.flatnonzero(np.abs(det) <= _O2_BOUND * (np.abs(left) + np.abs(right)))
+    collinear = _on_axis_plane(c[unsure], a[unsure], b[unsure])
+    sign[unsure[collinear]] = 0
+    unsure = unsure[~collinear]
     if len(unsure):
         (ax, ay), (bx, by), (cx, cy) = (p.T for p in _exact_integers(a[unsure], b[unsure], c[unsure]))
         sign[unsure] = _sign((ax - cx) * (by - cy) - (ay - cy) * (bx - cx))
@@ -159,7 +175,19 @@ def pairs_intersect(vertices: np.ndarray, faces: np.ndarray, pairs: np.ndarray) 
 
 
 def _meet(X: np.ndarray, faces: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-    """``pairs_intersect`` for pairs that its plane-side filter did not settle."""
+    """``pairs_intersect`` for pairs that its plane-side filter did not settle. Triangles whose
+    bounding boxes are apart do not meet: that settles degenerate ones too (a triangle whose
+    corners lie on a line has no plane to project along)."""
+    corners1, corners2 = X[faces[pairs[:, 0]]], X[faces[pairs[:, 1]]]
+    apart = ((corners1.max(axis=1) < corners2.min(axis=1)) | (corners2.max(axis=1) < corners1.min(axis=1))).any(axis=1)
+    out = np.zeros(len(pairs), dtype=bool)
+    near = np.flatnonzero(~apart)
+    out[near] = _meet_near(X, faces, pairs[near])
+    return out
+
+
+def _meet_near(X: np.ndarray, faces: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """``_meet`` for pairs whose bounding boxes meet."""
     f1, f2 = faces[pairs[:, 0]], faces[pairs[:, 1]]
     in2 = (f1[:, :, None] == f2[:, None, :]).any(axis=2)  # (N, 3): vertex k of f1 is in f2
     in1 = (f2[:, :, None] == f1[:, None, :]).any(axis=2)

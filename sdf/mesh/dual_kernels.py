@@ -20,6 +20,8 @@ from sdf.jit import kernel
 STAR_MARGIN = 1e-9  # as crossing.STAR_MARGIN
 STAR_TURN_TOLERANCE = 1e-6  # as crossing.STAR_TURN_TOLERANCE
 O3_BOUND = (7.0 + 56.0 * (np.finfo(np.float64).eps / 2)) * (np.finfo(np.float64).eps / 2)
+O2_BOUND = (3.0 + 16.0 * (np.finfo(np.float64).eps / 2)) * (np.finfo(np.float64).eps / 2)
+UNSURE = 2  # an orient3d sign that needs exact arithmetic (left to crossing._meet)
 THREADS = max(1, min(os.cpu_count() or 1, 8))
 
 
@@ -349,18 +351,218 @@ def degenerate(X, faces):
 
 
 @kernel
-def _segment_meets(X, p, q, a, b, c):
-    """``crossing.segment_meets_triangle`` where the filter decides every sign: 1 or 0; −1
-    where it does not (touching, coplanar or too close to call: the exact path decides)."""
-    sp, sq = _orient(X, a, b, c, p), _orient(X, a, b, c, q)
-    if sp == 0 or sq == 0:
-        return -1
-    if sp == sq:
+def _orient_sign(X, a, b, c, d):
+    """``crossing.orient3d``'s exact sign: 0 where the four points share a coordinate
+    (``crossing._on_axis_plane``), the filter's where it decides, else the exact expansion;
+    ``UNSURE`` only for coordinates too large or small for it (the exact numpy path decides)."""
+    for k in range(3):
+        if X[a, k] == X[d, k] and X[b, k] == X[d, k] and X[c, k] == X[d, k]:
+            return 0
+    sign = _orient(X, a, b, c, d)
+    if sign != 0:
+        return sign
+    if not (_safe(X, a) and _safe(X, b) and _safe(X, c) and _safe(X, d)):
+        return UNSURE
+    return _orient3_exact(X, a, b, c, d)
+
+
+@kernel
+def _safe(X, i):
+    """Point i's coordinates are 0 or within 1e-30 … 1e30 in magnitude, where no product of the
+    exact expansions below can underflow or overflow."""
+    for k in range(3):
+        m = abs(X[i, k])
+        if m != 0.0 and not (1e-30 <= m <= 1e30):
+            return False
+    return True
+
+
+@kernel
+def _two_sum(a, b):
+    """a + b as x + y exactly (Knuth's error-free sum; needs IEEE rounding, no fast-math)."""
+    x = a + b
+    bv = x - a
+    av = x - bv
+    return x, (a - av) + (b - bv)
+
+
+@kernel
+def _two_product(a, b):
+    """a · b as x + y exactly (Dekker's product by splitting each factor in halves)."""
+    x = a * b
+    c = 134217729.0 * a  # 2^27 + 1
+    ahi = c - (c - a)
+    alo = a - ahi
+    c = 134217729.0 * b
+    bhi = c - (c - b)
+    blo = b - bhi
+    return x, alo * blo - (((x - ahi * bhi) - alo * bhi) - ahi * blo)
+
+
+@kernel
+def _exact_sign(terms, n):
+    """The exact sign of the sum of ``terms[:n]``: Shewchuk's grow-expansion turns them into
+    non-overlapping components in order of magnitude, whose largest non-zero one has the sum's
+    sign. Zero components are dropped as they appear (most terms' tails are zero)."""
+    parts = np.zeros(n, np.float64)
+    m = 0
+    for i in range(n):
+        q = terms[i]
+        if q == 0.0:
+            continue
+        kept = 0
+        for j in range(m):
+            q, h = _two_sum(q, parts[j])
+            if h != 0.0:
+                parts[kept] = h
+                kept += 1
+        if q != 0.0:
+            parts[kept] = q
+            kept += 1
+        m = kept
+    for j in range(m - 1, -1, -1):
+        if parts[j] != 0.0:
+            return 1 if parts[j] > 0.0 else -1
+    return 0
+
+
+@kernel
+def _orient2_exact(au, av, bu, bv, cu, cv):
+    """The exact sign of (a − c) × (b − c) in 2-D: each difference split exactly into two
+    floats, the eight products of the expansion each into two, summed exactly."""
+    x1, x1t = _two_sum(au, -cu)
+    y1, y1t = _two_sum(bv, -cv)
+    x2, x2t = _two_sum(av, -cv)
+    y2, y2t = _two_sum(bu, -cu)
+    terms = np.empty(16, np.float64)
+    at = 0
+    for p, q, sign in ((x1, y1, 1.0), (x1, y1t, 1.0), (x1t, y1, 1.0), (x1t, y1t, 1.0),
+                       (x2, y2, -1.0), (x2, y2t, -1.0), (x2t, y2, -1.0), (x2t, y2t, -1.0)):
+        hi, lo = _two_product(p, q)
+        terms[at], terms[at + 1] = sign * hi, sign * lo
+        at += 2
+    return _exact_sign(terms, 16)
+
+
+@kernel
+def _orient3_exact(X, a, b, c, d):
+    """The exact sign of det[a − d, b − d, c − d]: each difference split exactly into two
+    floats (their tails are mostly zero: nearby points subtract exactly), every product of the
+    determinant's six terms into floats that sum to it exactly, and the sum's sign."""
+    hi = np.empty((3, 3), np.float64)
+    lo = np.empty((3, 3), np.float64)
+    for row in range(3):
+        p = a if row == 0 else (b if row == 1 else c)
+        for k in range(3):
+            hi[row, k], lo[row, k] = _two_sum(X[p, k], -X[d, k])
+    terms = np.empty(192, np.float64)
+    n = 0
+    for i, j, k, sign in ((0, 1, 2, 1.0), (0, 2, 1, -1.0), (1, 0, 2, -1.0), (1, 2, 0, 1.0),
+                          (2, 0, 1, 1.0), (2, 1, 0, -1.0)):  # det = Σ sign · a_i b_j c_k
+        for x in (hi[0, i], lo[0, i]):
+            if x == 0.0:
+                continue
+            for y in (hi[1, j], lo[1, j]):
+                if y == 0.0:
+                    continue
+                xy_hi, xy_lo = _two_product(x, y)
+                for z in (hi[2, k], lo[2, k]):
+                    if z == 0.0:
+                        continue
+                    for w in (xy_hi, xy_lo):
+                        if w != 0.0:
+                            t_hi, t_lo = _two_product(w, z)
+                            terms[n], terms[n + 1] = sign * t_hi, sign * t_lo
+                            n += 2
+    return _exact_sign(terms, n)
+
+
+@kernel
+def _orient2(X, a, b, c, u, v):
+    """``crossing.orient2d`` of points a, b, c projected on coordinates (u, v), exactly: 0 where
+    they share a coordinate, the filter's sign, else the exact expansion (``UNSURE`` for
+    coordinates out of its range)."""
+    if (X[a, u] == X[c, u] and X[b, u] == X[c, u]) or (X[a, v] == X[c, v] and X[b, v] == X[c, v]):
         return 0
-    s1, s2, s3 = _orient(X, p, q, a, b), _orient(X, p, q, b, c), _orient(X, p, q, c, a)
-    if s1 == 0 or s2 == 0 or s3 == 0:
+    left = (X[a, u] - X[c, u]) * (X[b, v] - X[c, v])
+    right = (X[a, v] - X[c, v]) * (X[b, u] - X[c, u])
+    det = left - right
+    if abs(det) > O2_BOUND * (abs(left) + abs(right)):
+        return 1 if det > 0 else -1
+    if not (_safe(X, a) and _safe(X, b) and _safe(X, c)):
+        return UNSURE
+    return _orient2_exact(X[a, u], X[a, v], X[b, u], X[b, v], X[c, u], X[c, v])
+
+
+@kernel
+def _kept_axes(X, a, b, c):
+    """``crossing._drop_axis`` and ``_project``: the two coordinates kept when triangle abc is
+    projected along its normal's largest component (the first of equal ones, as np.argmax)."""
+    p0, p1, p2 = X[b, 0] - X[a, 0], X[b, 1] - X[a, 1], X[b, 2] - X[a, 2]
+    q0, q1, q2 = X[c, 0] - X[a, 0], X[c, 1] - X[a, 1], X[c, 2] - X[a, 2]
+    n0, n1, n2 = abs(p1 * q2 - p2 * q1), abs(p2 * q0 - p0 * q2), abs(p0 * q1 - p1 * q0)
+    if n0 >= n1 and n0 >= n2:
+        return 1, 2
+    if n1 >= n2:
+        return 0, 2
+    return 0, 1
+
+
+@kernel
+def _inside2(X, p, a, b, c, u, v):
+    """``crossing._inside_2d``: point p in the closed triangle abc, projected on (u, v)."""
+    o1, o2, o3 = _orient2(X, a, b, p, u, v), _orient2(X, b, c, p, u, v), _orient2(X, c, a, p, u, v)
+    return (o1 >= 0 and o2 >= 0 and o3 >= 0) or (o1 <= 0 and o2 <= 0 and o3 <= 0)
+
+
+@kernel
+def _segments_meet2(X, p, q, a, b, u, v):
+    """``crossing._segments_meet_2d``: the closed segments pq and ab, projected on (u, v), meet."""
+    d1, d2 = _orient2(X, p, q, a, u, v), _orient2(X, p, q, b, u, v)
+    d3, d4 = _orient2(X, a, b, p, u, v), _orient2(X, a, b, q, u, v)
+    if not (d1 * d2 <= 0 and d3 * d4 <= 0):
+        return False
+    if not (d1 == 0 and d2 == 0):
+        return True
+    for k in (u, v):  # collinear: they meet where their boxes overlap
+        if min(X[p, k], X[q, k]) > max(X[a, k], X[b, k]) or min(X[a, k], X[b, k]) > max(X[p, k], X[q, k]):
+            return False
+    return True
+
+
+@kernel
+def _segment_meets(X, p, q, a, b, c):
+    """``crossing.segment_meets_triangle`` where no sign needs exact arithmetic: 1 or 0; −1
+    where one does (the exact path decides). Coplanar pairs (caps on a bounds plane) are
+    decided in the triangle's projection."""
+    sp, sq = _orient_sign(X, a, b, c, p), _orient_sign(X, a, b, c, q)
+    if sp == UNSURE or sq == UNSURE:
         return -1
-    return 1 if s1 == s2 and s2 == s3 else 0
+    if sp == 0 and sq == 0:
+        u, v = _kept_axes(X, a, b, c)
+        meet = (_inside2(X, p, a, b, c, u, v) or _inside2(X, q, a, b, c, u, v)
+                or _segments_meet2(X, p, q, a, b, u, v) or _segments_meet2(X, p, q, b, c, u, v)
+                or _segments_meet2(X, p, q, c, a, u, v))
+        return 1 if meet else 0
+    if sp * sq > 0:
+        return 0
+    s1, s2, s3 = _orient_sign(X, p, q, a, b), _orient_sign(X, p, q, b, c), _orient_sign(X, p, q, c, a)
+    if s1 == UNSURE or s2 == UNSURE or s3 == UNSURE:
+        return -1
+    return 1 if (s1 >= 0 and s2 >= 0 and s3 >= 0) or (s1 <= 0 and s2 <= 0 and s3 <= 0) else 0
+
+
+@kernel
+def _boxes_apart(X, f1, f2):
+    """The two triangles' bounding boxes are disjoint along some axis (exact comparisons)."""
+    for k in range(3):
+        lo1 = min(X[f1[0], k], X[f1[1], k], X[f1[2], k])
+        hi1 = max(X[f1[0], k], X[f1[1], k], X[f1[2], k])
+        lo2 = min(X[f2[0], k], X[f2[1], k], X[f2[2], k])
+        hi2 = max(X[f2[0], k], X[f2[1], k], X[f2[2], k])
+        if hi1 < lo2 or hi2 < lo1:
+            return True
+    return False
 
 
 @kernel
@@ -371,6 +573,9 @@ def meet_in_range(X, faces, pairs, out, first, last):
     in2 = np.zeros(3, np.bool_)
     for r in range(first, last):
         f1, f2 = faces[pairs[r, 0]], faces[pairs[r, 1]]
+        if _boxes_apart(X, f1, f2):  # closed triangles inside disjoint boxes cannot meet
+            out[r] = 0
+            continue
         for k in range(3):
             in2[k] = f1[k] == f2[0] or f1[k] == f2[1] or f1[k] == f2[2]
             in1[k] = f2[k] == f1[0] or f2[k] == f1[1] or f2[k] == f1[2]
@@ -398,8 +603,13 @@ def meet_in_range(X, faces, pairs, out, first, last):
         else:  # an edge shared: only a coplanar fold meets beyond it
             ka = 0 if not in2[0] else (1 if not in2[1] else 2)
             kc = 0 if not in1[0] else (1 if not in1[1] else 2)
-            if _orient(X, f1[(ka + 1) % 3], f1[(ka + 2) % 3], f1[ka], f2[kc]) == 0:
+            a, c, pu, pv = f1[ka], f2[kc], f1[(ka + 1) % 3], f1[(ka + 2) % 3]
+            flat = _orient_sign(X, pu, pv, a, c)
+            if flat == UNSURE:
                 result = -1
+            elif flat == 0:  # coplanar: a fold if both lie on one side of the shared edge
+                u, v = _kept_axes(X, pu, pv, a)
+                result = int(_orient2(X, pu, pv, a, u, v) == _orient2(X, pu, pv, c, u, v))
         out[r] = result
 
 
