@@ -51,6 +51,19 @@ def at(scene: dict, points) -> np.ndarray:
 # -- the rules, one small scene each -----------------------------------------------------------
 
 
+def test_srgb_of_repeated_rows_is_converted_once_per_run_with_the_same_result():
+    """Runs of equal rows (converted once each) give the rows' own conversion, as do rows
+    that all differ, values past 0..1 (clipped), a NaN, and a flat array."""
+    rng = np.random.default_rng(2)
+    palette = np.r_[rng.uniform(0, 1, (6, 3)), [[-0.5, 0.002, 1.5], [np.nan, 0.5, 0.5]]]
+    runs = np.repeat(palette[rng.integers(0, len(palette), 300)], rng.integers(1, 9, 300), axis=0)
+    mixed = rng.uniform(-0.1, 1.1, (500, 3))
+    for linear in (runs, mixed, runs[:1], runs.ravel()):
+        clipped = np.clip(linear, 0.0, 1.0)
+        expected = np.where(clipped <= 0.0031308, clipped * 12.92, 1.055 * clipped ** (1 / 2.4) - 0.055)
+        assert np.array_equal(color.linear_to_srgb(linear), expected, equal_nan=True)
+
+
 def test_sharp_union_takes_the_winner():
     scene = {"type": "union", "children": [sphere(1, (-0.8, 0, 0), RED), sphere(1, (0.8, 0, 0), BLUE)]}
     np.testing.assert_allclose(at(scene, [[-1.8, 0, 0], [1.8, 0, 0], [-0.8, 1, 0]]),

@@ -44,8 +44,21 @@ def srgb_to_linear(c) -> np.ndarray:
 
 
 def linear_to_srgb(c) -> np.ndarray:
-    """Linear light in 0..1 → sRGB (the inverse of :func:`srgb_to_linear`), clipped to 0..1."""
+    """Linear light in 0..1 → sRGB (the inverse of :func:`srgb_to_linear`), clipped to 0..1.
+
+    Rows (N, 3) that repeat the row before them (a mesh's vertices in one node's colour follow
+    each other) are converted once per run: the power is the costly part, and the result is
+    the same, row for row."""
     c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
+    if c.ndim == 2 and c.shape[1] == 3 and len(c) > 1:
+        differs = c[1:] != c[:-1]
+        heads = np.flatnonzero(np.r_[True, differs[:, 0] | differs[:, 1] | differs[:, 2]])
+        if len(heads) <= len(c) // 2:
+            return np.repeat(_to_srgb(c[heads]), np.diff(np.r_[heads, len(c)]), axis=0)
+    return _to_srgb(c)
+
+
+def _to_srgb(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055)
 
 
