@@ -30,11 +30,18 @@ def _numpy_path(monkeypatch):
 def _cases():
     request = json.loads(S2.read_text())
     yield "S2", sdf.load(request["scene"]), 40, request["bounds"]
-    yield "S2 at its own bounds", sdf.load(request["scene"]), 32, None  # faces on the caps' planes
+    yield "S2 with its faces on grid planes", sdf.load(request["scene"]), 32, _faces_on_grid_planes(32)
     yield "gyroid tile", sdf.load({"type": "gyroid", "period": 1}), 32, {"min": [-1, -0.7, -0.5],
                                                                          "max": [1, 0.7, 0.5]}
     for seed in (1, 6, 14, 18, 42):
         yield f"seed {seed}", sdf.load(sharp_scene(seed)), 32, None
+
+
+def _faces_on_grid_planes(resolution: int) -> dict:
+    """Bounds that put S2's box faces (±0.75) exactly on grid planes: its own bounds plus 3 whole
+    cells (the default margin is 3.5 cells, which keeps such faces between samples)."""
+    margin = 1.5 * 3 / (resolution - 6)
+    return {"min": [-0.75 - margin] * 3, "max": [0.75 + margin] * 3}
 
 
 @pytest.mark.parametrize("case", list(_cases()), ids=lambda c: c[0])
@@ -81,11 +88,11 @@ def test_pairs_intersect_compiled_equals_numpy(monkeypatch):
 
 
 def test_exact_zeros_are_decided_by_the_kernel(monkeypatch):
-    """Meshed at its own bounds (plus 3 cells), S2's box faces lie on grid planes, so its mesh
-    is full of exactly coplanar and collinear points (on axis planes and off them): the kernel
-    decides every such pair exactly, none is left to the numpy path, and that path agrees."""
+    """With S2's box faces on grid planes, its mesh is full of exactly coplanar and collinear
+    points (on axis planes and off them): the kernel decides every such pair exactly, none is
+    left to the numpy path, and that path agrees."""
     request = json.loads(S2.read_text())
-    mesh = sdf.mesh(sdf.load(request["scene"]), 48, extractor="dual")
+    mesh = sdf.mesh(sdf.load(request["scene"]), 48, _faces_on_grid_planes(48), extractor="dual")
     vertices, faces = mesh.vertices, mesh.faces.astype(np.int64)
     pairs = crossing.candidate_pairs(vertices, faces)
     left = []

@@ -49,7 +49,7 @@ def mesh(node: n.Node, resolution: int = 128, bounds=None, method: str = "auto",
     resolution : int
         Cells along the longest side of the bounds, at least 2.
     bounds : dict or pair of vectors, optional
-        ``{"min": [x, y, z], "max": [x, y, z]}``; by default the scene's own bounds plus 3 cells.
+        ``{"min": [x, y, z], "max": [x, y, z]}``; by default the scene's own bounds plus 3.5 cells.
         The surface is capped where it leaves them.
     method : {"auto", "sparse", "dense"}
         ``"sparse"`` (and ``"auto"``) prunes by interval bounds and gives the same mesh as

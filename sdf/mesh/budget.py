@@ -50,7 +50,7 @@ def sparse_peak_bytes(node: n.Node, resolution: int, bounds=None, threads: int |
 
     >>> sphere = n.Sphere(center=(0.0, 0.0, 0.0), radius=1.0)
     >>> [round(sparse_peak_bytes(sphere, 256, threads=1, extractor=e) / 2**20) for e in CELL_BYTES]  # MiB
-    [370, 3755]
+    [368, 3691]
     """
     return (blocks_peak_bytes(node, resolution, bounds, threads)
             + int(CELL_BYTES[extractor] * surface_cells(node, resolution, bounds)))

@@ -60,7 +60,7 @@ class MeshSettings:
     # and so the work and the triangle count, grow with its square.
     resolution: int = 128
     # The box to mesh, ((x, y, z), (x, y, z)); the surface is capped where it leaves the box.
-    # None: the scene's own conservative bounds plus 3 cells a side (an unbounded scene needs one).
+    # None: the scene's own conservative bounds plus 3.5 cells a side (an unbounded scene needs one).
     bounds: Box | None = None
     # "sparse" prunes by interval bounds and is O(surface); "dense" samples every grid point and
     # is O(volume); both give the same mesh bit for bit. "auto" is "sparse".
