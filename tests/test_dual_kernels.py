@@ -104,7 +104,12 @@ def test_exact_zeros_are_decided_by_the_kernel(monkeypatch):
         _numpy_path(m)
         zeros = []
         exact = crossing._orient3d_exact
-        m.setattr(crossing, "_orient3d_exact", lambda *a: zeros.append(int((exact(*a) == 0).sum())) or exact(*a))
+        def counted(*points):
+            signs = exact(*points)
+            zeros.append(int((signs == 0).sum()))
+            return signs
+
+        m.setattr(crossing, "_orient3d_exact", counted)
         reference = crossing.pairs_intersect(vertices, faces, pairs)
     assert sum(zeros) > 1000 and np.array_equal(compiled, reference)
 
@@ -131,15 +136,16 @@ def test_exact_orient3d_kernel_matches_fractions():
         points += [(a, b, c, d), (a, b, c, np.nextafter(d, d + 1))]
         scale = 2.0 ** rng.integers(-20, 20)
         points.append((a * scale, b, c / scale, d))
-        points.append((a * 1e-40, b, c, d))  # out of the kernel's range
+        points.append((a * 1e-40, b * 1e-40, c * 1e-40, d * 1e-40))  # out of the kernel's range
     X = np.array([p for row in points for p in row])
-    signs = []
+    signs, unsure = [], 0
     for r in range(len(points)):
         sign = dual_kernels._orient_sign(X, 4 * r, 4 * r + 1, 4 * r + 2, 4 * r + 3)
-        signs.append(crossing.orient3d(*(X[4 * r + i][None] for i in range(4)))[0] if sign == dual_kernels.UNSURE
-                     else sign)
+        if sign == dual_kernels.UNSURE:  # out of the kernel's range: the numpy path's exact sign
+            sign, unsure = crossing.orient3d(*(X[4 * r + i][None] for i in range(4)))[0], unsure + 1
+        signs.append(sign)
     exact = np.array([_orient3d_by_fractions(*p) for p in points])
-    assert np.array_equal(signs, exact)
+    assert np.array_equal(signs, exact) and unsure > 0
     assert (exact == 0).sum() > 200 and (exact != 0).sum() > 200
 
 

@@ -41,7 +41,7 @@ def _sign(values: np.ndarray) -> np.ndarray:
 
 def _on_axis_plane(first: np.ndarray, *others: np.ndarray) -> np.ndarray:
     """Rows whose points all share one coordinate exactly: their orientation is exactly 0 (a
-    column of zero differences), with no exact arithmetic (the caps' faces on a bounds plane)."""
+    column of zero differences), with no exact arithmetic (a box's faces on a grid plane)."""
     same = np.ones(first.shape, dtype=bool)
     for other in others:
         same &= other == first
@@ -179,7 +179,8 @@ def _meet(X: np.ndarray, faces: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     bounding boxes are apart do not meet: that settles degenerate ones too (a triangle whose
     corners lie on a line has no plane to project along)."""
     corners1, corners2 = X[faces[pairs[:, 0]]], X[faces[pairs[:, 1]]]
-    apart = ((corners1.max(axis=1) < corners2.min(axis=1)) | (corners2.max(axis=1) < corners1.min(axis=1))).any(axis=1)
+    apart = ((corners1.max(axis=1) < corners2.min(axis=1))
+             | (corners2.max(axis=1) < corners1.min(axis=1))).any(axis=1)
     out = np.zeros(len(pairs), dtype=bool)
     near = np.flatnonzero(~apart)
     out[near] = _meet_near(X, faces, pairs[near])

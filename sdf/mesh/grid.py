@@ -16,7 +16,9 @@ from sdf import nodes as n
 from sdf.errors import SceneError
 from sdf.eval.bounds import bounds as node_bounds
 
-MARGIN_CELLS = 3.5  # default bounds: the scene's own bounds plus this many cells on each side
+# default bounds: the scene's own bounds plus this many cells on each side; the half cell keeps a
+# box's faces on its own bounds between grid planes (on one, every sample there is exactly 0)
+MARGIN_CELLS = 3.5
 UNBOUNDED = ("the scene is unbounded (a plane, lattice, complement or infinite repeat that no bounded "
              'intersection limits): give explicit bounds {"min": [x, y, z], "max": [x, y, z]}')
 NORMAL_STEP_CELLS = 0.5  # central-difference step of vertex normals, in cells
