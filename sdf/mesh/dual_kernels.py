@@ -3,8 +3,10 @@
 
 Each kernel repeats its reference's arithmetic in its order, so the meshes agree to the last bit
 (tests/test_dual_kernels.py). The crossing checks' filters (star proofs, plane sides, orientation
-signs) are sound proofs in floating point with the references' margins: where one cannot decide,
-the pair goes on to the exact test, so a rounding difference could never change a result.
+signs) are sound proofs in floating point with the references' margins; where an orientation's
+filter cannot decide, exact floating-point expansions do (``_orient3_exact``, ``_orient2_exact``),
+and only coordinates out of their range go on to the numpy path's exact integers, so a rounding
+difference could never change a result.
 ``*_in_range`` kernels write only their own rows and run in chunks on threads (``in_parallel``)."""
 
 from __future__ import annotations
@@ -532,8 +534,8 @@ def _segments_meet2(X, p, q, a, b, u, v):
 
 @kernel
 def _segment_meets(X, p, q, a, b, c):
-    """``crossing.segment_meets_triangle`` where no sign needs exact arithmetic: 1 or 0; −1
-    where one does (the exact path decides). Coplanar pairs (caps on a bounds plane) are
+    """``crossing.segment_meets_triangle``, exactly: 1 or 0; −1 where an orient3d sign is
+    ``UNSURE`` (the exact numpy path decides). Coplanar pairs (a box's faces on a grid plane) are
     decided in the triangle's projection."""
     sp, sq = _orient_sign(X, a, b, c, p), _orient_sign(X, a, b, c, q)
     if sp == UNSURE or sq == UNSURE:
@@ -567,8 +569,8 @@ def _boxes_apart(X, f1, f2):
 
 @kernel
 def meet_in_range(X, faces, pairs, out, first, last):
-    """``crossing._meet`` for the pairs first … last − 1 where the floating-point filter decides
-    it, into ``out``: 1 (they meet beyond what they share), 0, or −1 (left to the exact path)."""
+    """``crossing._meet`` for the pairs first … last − 1, into ``out``: 1 (they meet beyond what
+    they share), 0, or −1 (a sign out of the exact expansions' range: left to the exact path)."""
     in1 = np.zeros(3, np.bool_)
     in2 = np.zeros(3, np.bool_)
     for r in range(first, last):

@@ -15,17 +15,24 @@ from sdf.jit import kernel
 
 
 @kernel
+def _lonely_count(lo, hi, near, upper, far_start):
+    """How many far samples of leaves lo … hi − 1 no neighbour leaf owns (a group evaluates them)."""
+    lonely = 0
+    for leaf in range(lo, hi):
+        for u in range(len(upper)):
+            if near[leaf, upper[u]] < 0:
+                lonely += far_start[u + 1] - far_start[u]
+    return lonely
+
+
+@kernel
 def group_points(starts, lo, hi, near, upper, far, far_start, ax0, ax1, ax2, b):
     """The points one group evaluates: its leaves' (rows lo … hi − 1 of ``starts``) own b³
     samples in C order of (leaf, i, j, k), then the far samples that no neighbour leaf owns, by
     leaf, then neighbour, then sample (``sample_leaves``' order). Also those far samples' flat
     indices in the values of all leaves."""
     m = b + 1
-    lonely = 0
-    for leaf in range(lo, hi):
-        for u in range(len(upper)):
-            if near[leaf, upper[u]] < 0:
-                lonely += far_start[u + 1] - far_start[u]
+    lonely = _lonely_count(lo, hi, near, upper, far_start)
     own = (hi - lo) * b * b * b
     points = np.empty((own + lonely, 3), dtype=np.float64)
     target = np.empty(lonely, dtype=np.int64)
@@ -61,11 +68,7 @@ def lattice_group(kind, starts, lo, hi, near, upper, far, far_start, sx, cx, sy,
     cosines of the extended axes' values (tables indexed like them), so no point array is made
     and no coordinate looked up. Also the lonely far samples' flat indices (``target``)."""
     m = b + 1
-    lonely = 0
-    for leaf in range(lo, hi):
-        for u in range(len(upper)):
-            if near[leaf, upper[u]] < 0:
-                lonely += far_start[u + 1] - far_start[u]
+    lonely = _lonely_count(lo, hi, near, upper, far_start)
     own = (hi - lo) * b * b * b
     values = np.empty(own + lonely, dtype=np.float64)
     target = np.empty(lonely, dtype=np.int64)
