@@ -4,6 +4,8 @@ both dtypes."""
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 from jitkit import both_paths
@@ -60,3 +62,19 @@ def test_fused_blend_bounds_equal_the_numpy_assess(kernels, monkeypatch):
     for got, want in zip(*results):
         np.testing.assert_array_equal(got, want)
     assert 0 < results[0][2].mean() < 1  # some children pruned, some kept
+
+
+@pytest.mark.parametrize("kernels", [("wyvill",), ("soft_object",), ("metaball",),
+                                     ("wyvill", "metaball", "soft_object")])
+def test_fused_blend_gradient_equals_the_numpy_rule(kernels, monkeypatch):
+    """The one-pass value and gradient: the value bit for bit the field's, the gradient the numpy
+    rule's (sdf.eval.gradient, child after child) to rounding."""
+    rng = np.random.default_rng(len(kernels) + 40)
+    node = sdf.load(_blend(rng, 40, kernels))
+    p = rng.uniform(-1.2, 1.2, (30000, 3))
+    module = importlib.import_module("sdf.eval.gradient")
+    (f_fast, g_fast), (f_ref, g_ref) = both_paths(monkeypatch, module, lambda: module.value_gradient(node, p))
+    np.testing.assert_array_equal(f_fast, f_ref)
+    np.testing.assert_array_equal(f_fast, sdf.evaluate(node, p))
+    np.testing.assert_allclose(g_fast, g_ref, rtol=1e-12, atol=1e-12)
+    assert (np.abs(g_ref).sum(axis=1) > 0).mean() > 0.2  # many points inside some support

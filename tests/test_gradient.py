@@ -93,3 +93,39 @@ def test_gradient_of_a_union_of_many_capsules_is_the_nearest_capsules():
     smooth = np.linalg.norm(fine - central_difference(node, p, 5e-8), axis=1) < 1e-4
     np.testing.assert_allclose(grads[smooth], fine[smooth], atol=1e-5)
     np.testing.assert_allclose(np.linalg.norm(grads, axis=1), 1.0, atol=1e-9)
+
+
+def _mixed_blend(rng) -> dict:
+    """A blend of skeletons of every kernel, constant and varying radii, one carving, and two
+    primitives that enter through the blend's own kernel."""
+    children = []
+    for i, kernel in enumerate(("wyvill", "soft_object", "metaball", "blinn") * 3):
+        size = (1, 2, 4)[i % 3]
+        radius = 0.15 if i % 2 else rng.uniform(0.05, 0.2, size).round(3).tolist()
+        children.append({"type": "skeleton", "shape": ("point", "segment", "polyline")[i % 3],
+                         "points": rng.uniform(-0.8, 0.8, (size, 3)).round(3).tolist(), "radius": radius,
+                         "kernel": kernel, "falloff": 2.0 + 0.1 * i, "weight": -0.3 if i == 5 else 1.0})
+    children += [{"type": "sphere", "radius": 0.3, "center": [0.2, -0.1, 0.0]},
+                 {"type": "box", "size": [0.5, 0.3, 0.4], "center": [-0.3, 0.2, 0.1]}]
+    return {"type": "blend", "kernel": "soft_object", "children": children}
+
+
+@pytest.mark.parametrize("fused", [True, False], ids=["skeletons only", "with primitives"])
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "numpy"])
+def test_blend_gradient_is_analytic(fused, compiled, monkeypatch):
+    """A blend's gradient (Σ level·w·k'(u)·∇u) matches fine central differences where the field
+    is smooth; its value is the field's own, bit for bit."""
+    monkeypatch.setattr(importlib.import_module("sdf.eval.gradient"), "JIT", compiled)
+    rng = np.random.default_rng(8)
+    scene = _mixed_blend(rng)
+    if fused:
+        scene["children"] = [c for c in scene["children"] if c.get("kernel") not in ("blinn", None)]
+    node = sdf.load(scene)
+    p = rng.uniform(-1.0, 1.0, (4000, 3))
+    values, grads = value_gradient(node, p)
+    np.testing.assert_array_equal(values, sdf.evaluate(node, p))
+    fine, finer = central_difference(node, p, 1e-6), central_difference(node, p, 5e-7)
+    smooth = np.linalg.norm(fine - finer, axis=1) < 1e-6  # off the skeletons' switches of segment
+    assert smooth.mean() > 0.95
+    np.testing.assert_allclose(grads[smooth], fine[smooth], atol=1e-6)
+    assert np.abs(grads).max() > 0.5  # the test points reach the blend's surface

@@ -73,7 +73,10 @@ def test_sparse_equals_dense_on_random_trees(scene, resolution):
 
 
 def _boxes(rng: np.random.Generator, node: sdf.Node, count: int):
-    lo, hi = sdf.bounds(node)
+    """Random boxes around the scene's bounds (or around the origin, where an offset grew a
+    blend's surface to everywhere and the scene has none)."""
+    found = sdf.bounds(node)
+    lo, hi = found if found is not None else (np.full(3, -1.5), np.full(3, 1.5))
     span = hi - lo
     center = rng.uniform(lo - 0.2 * span, hi + 0.2 * span, (count, 3))
     half = rng.uniform(0, 0.25, (count, 1)) * span * rng.uniform(0.2, 1.0, (count, 3))

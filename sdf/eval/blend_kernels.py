@@ -81,6 +81,17 @@ def potentials(node: n.Blend, p: np.ndarray) -> np.ndarray:
     return total
 
 
+def potentials_gradient(node: n.Blend, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The blend's field at float64 points p (N, 3), bit for bit ``sdf.evaluate``'s, and its
+    analytic gradient (sdf.eval.gradient's rule for blends, in one pass)."""
+    b = packed(node, np.float64)
+    p = np.ascontiguousarray(p, dtype=np.float64)
+    total, grad = np.zeros(len(p)), np.zeros((len(p), 3))
+    summed_gradient(b.rows, b.start, b.count, b.constant, b.radius, b.falloff, b.code, b.weight, b.constants,
+                    p, total, grad)
+    return (node.iso - total) * node.scale, grad * -node.scale
+
+
 def assess(node: n.Blend, center: np.ndarray, half: np.ndarray):
     """``sdf.eval.prune.assess`` of a fusible blend over boxes, compiled: the field's bounds and
     the (children, boxes) mask of children whose potential may be nonzero there — the numpy
@@ -131,6 +142,64 @@ def summed(rows, start, count, constant, radius, falloff, code, weight, k, p, to
             ratio = math.sqrt(best) / radius[c] if constant[c] else best
             acc += weight[c] * _profile(code[c], ratio / falloff[c], k)
         total[i] = acc
+
+
+@kernel
+def _slope(code, u, k):
+    """kernel_slope(name, u) for u ≥ 0: k'(u), 0 from u = 1 on."""
+    if u >= k[1] or u <= k[0]:
+        return 0.0
+    if code == 0:  # wyvill: −6u(1 − u²)²
+        s = 1.0 - u * u
+        return -6.0 * u * (s * s)
+    if code == 1:  # soft_object
+        u2 = u * u
+        return u * (-44.0 / 9.0 + u2 * (68.0 / 9.0 - u2 * 24.0 / 9.0))
+    if u < k[2]:  # metaball
+        return -6.0 * u
+    return -3.0 * (1.0 - u)
+
+
+@kernel
+def summed_gradient(rows, start, count, constant, radius, falloff, code, weight, k, p, total, grad):
+    """``summed`` (the same operations for total) and Σ of the potentials' gradients into grad:
+    weight·k'(u)/falloff·∇ratio, ∇ratio from the segment attaining the minimum — (p − c)/|p − c|
+    over the radius, less ratio·∇r/r where the radius varies along the segment."""
+    zero, one = k[0], k[1]
+    for i in range(p.shape[0]):
+        x, y, z = p[i, 0], p[i, 1], p[i, 2]
+        acc, gx, gy, gz = total[i], grad[i, 0], grad[i, 1], grad[i, 2]
+        for c in range(start.shape[0]):
+            first = start[c]
+            best = k[9]
+            seg = first
+            measure = 0 if constant[c] else 2
+            for s in range(first, first + count[c]):
+                v = segment_value(rows, s, x, y, z, measure, zero, one)
+                if v < best:
+                    best, seg = v, s
+            ratio = math.sqrt(best) / radius[c] if constant[c] else best
+            u = ratio / falloff[c]
+            acc += weight[c] * _profile(code[c], u, k)
+            slope = weight[c] * _slope(code[c], u, k) / falloff[c]
+            if slope == 0.0:
+                continue
+            pax, pay, paz = x - rows[seg, 0], y - rows[seg, 1], z - rows[seg, 2]
+            bax, bay, baz, length2 = rows[seg, 3], rows[seg, 4], rows[seg, 5], rows[seg, 6]
+            h = min(max((pax * bax + pay * bay + paz * baz) / length2, 0.0), 1.0)
+            dx, dy, dz = pax - h * bax, pay - h * bay, paz - h * baz
+            length = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if length > 0:
+                dx, dy, dz = dx / length, dy / length, dz / length
+            r = rows[seg, 7] + rows[seg, 8] * h
+            if 0.0 < h < 1.0:
+                change = ratio * rows[seg, 8] / length2
+                dx, dy, dz = dx - change * bax, dy - change * bay, dz - change * baz
+            scale = slope / r
+            gx += scale * dx
+            gy += scale * dy
+            gz += scale * dz
+        total[i], grad[i, 0], grad[i, 1], grad[i, 2] = acc, gx, gy, gz
 
 
 @kernel

@@ -4,9 +4,10 @@ of the subtree otherwise.
 ``value_gradient(node, p, eps)`` returns the field and its gradient in one pass. Booleans pass
 the gradient of the child that wins at each point (for a smooth one, the blend of the two
 smallest), so a union of 200 capsules costs about one capsule's gradient per point instead of
-six evaluations of the whole union; a skeleton takes the gradient of its closest segment.
-Subtrees without an analytic rule (warps that bend space, blends, …) fall back to central
-differences with step ``eps``.
+six evaluations of the whole union; a skeleton takes the gradient of its closest segment, and a
+blend sums its children's potential gradients (the kernels' derivatives times the children's
+own gradients). Subtrees without an analytic rule (warps that bend space, …) fall back to
+central differences with step ``eps``.
 
 Every rule is elementwise in the winning child, so a pruned tree (sdf.prune) gives the same
 gradient, bit for bit, as the whole tree: sparse normals equal dense normals.
@@ -19,8 +20,9 @@ from functools import singledispatch
 import numpy as np
 
 from sdf import nodes as n
-from sdf.eval import batch_kernels, lattice_kernels
+from sdf.eval import batch_kernels, blend_kernels, lattice_kernels
 from sdf.eval.batch import BATCH_EVALUATORS, _parameters, smallest_two_indexed, union_gradient
+from sdf.eval.kernels import kernel_slope, kernel_value
 from sdf.eval.point import (
     IDENTITY,
     LATTICE_AXES_MIN_POINTS,
@@ -38,7 +40,7 @@ from sdf.eval.point import (
     smooth_min,
 )
 from sdf.eval.sampling import grid_axes
-from sdf.eval.segments import skeleton_gradient
+from sdf.eval.segments import skeleton_gradient, skeleton_ratio_gradient
 from sdf.eval.tape import tape_for
 from sdf.jit import ENABLED as JIT
 from sdf.nodes.graded import is_graded
@@ -441,6 +443,35 @@ def _shell(node: n.Shell, p, eps):
         thickness, d_thickness = _parameter_vg(node.thickness, p, eps)
         return np.abs(f) - thickness * 0.5, g * np.where(f < 0, -1.0, 1.0)[:, None] - 0.5 * d_thickness
     return np.abs(f) - node.thickness * 0.5, g * np.where(f < 0, -1.0, 1.0)[:, None]
+
+
+@_vg.register
+def _blend(node: n.Blend, p, eps):
+    if JIT and blend_kernels.fusible(node):  # short skeletons only: value and gradient in one pass
+        return blend_kernels.potentials_gradient(node, p)
+    total, grad = np.zeros(len(p)), np.zeros_like(p)
+    for child in node.children:  # as sdf.evaluate's _blend, child after child
+        value, d_value = _potential_gradient(child, p, node, eps)
+        total += value
+        grad += d_value
+    return (node.iso - total) * node.scale, grad * -node.scale
+
+
+def _potential_gradient(child: n.Node, p: np.ndarray, blend: n.Blend, eps: float):
+    """sdf.eval.point.potential of ``child`` (the same operations) and its gradient:
+    level·w·k'(u)·∇u, with u the skeleton's ratio over its falloff, or the child's own field
+    mapped onto the blend's reach."""
+    if isinstance(child, n.Skeleton):
+        ratio, d_ratio = skeleton_ratio_gradient(child, p)
+        u = ratio / child.falloff
+        level = child.weight * (blend.iso / float(kernel_value(child.kernel, np.float64(1.0 / child.falloff))))
+        slope = level * kernel_slope(child.kernel, u) / child.falloff
+        return level * kernel_value(child.kernel, u), slope[:, None] * d_ratio
+    f, g = _vg(child, p, eps)
+    u = (f + blend.reach) / (2.0 * blend.reach)
+    level = blend.iso / float(kernel_value(blend.kernel, np.float64(0.5)))
+    slope = level * kernel_slope(blend.kernel, u) / (2.0 * blend.reach)
+    return level * kernel_value(blend.kernel, u), slope[:, None] * g
 
 
 @_vg.register

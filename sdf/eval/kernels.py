@@ -31,6 +31,28 @@ def _blinn(u):
 KERNELS = {"wyvill": _wyvill, "blinn": _blinn, "metaball": _metaball, "soft_object": _soft_object}
 
 
+def _wyvill_slope(u):
+    s = 1.0 - u * u
+    return -6.0 * u * (s * s)
+
+
+def _soft_object_slope(u):
+    u2 = u * u
+    return u * (-44.0 / 9.0 + u2 * (68.0 / 9.0 - u2 * 24.0 / 9.0))
+
+
+def _metaball_slope(u):
+    return np.where(u < 1.0 / 3.0, -6.0 * u, -3.0 * (1.0 - u))
+
+
+def _blinn_slope(u):
+    return (-2.0 * _BLINN_B) * u * np.exp(-_BLINN_B * u * u) / (1.0 - _BLINN_FLOOR)
+
+
+SLOPES = {"wyvill": _wyvill_slope, "blinn": _blinn_slope, "metaball": _metaball_slope,
+          "soft_object": _soft_object_slope}
+
+
 def kernel_value(name: str, u: np.ndarray) -> np.ndarray:
     """k(u) with u clipped to [0, 1]; exactly zero from u = 1 on (pruning relies on it).
 
@@ -40,6 +62,15 @@ def kernel_value(name: str, u: np.ndarray) -> np.ndarray:
     [0.0, 0.0, 0.0, 0.0]
     """
     return np.where(u >= 1.0, 0.0, KERNELS[name](np.clip(u, 0.0, 1.0)))
+
+
+def kernel_slope(name: str, u: np.ndarray) -> np.ndarray:
+    """k'(u), the derivative of :func:`kernel_value`: 0 outside (0, 1), where k is constant.
+
+    >>> kernel_slope("wyvill", np.array([-0.5, 0.0, 0.5, 1.0, 2.0]))
+    array([ 0.    ,  0.    , -1.6875,  0.    ,  0.    ])
+    """
+    return np.where((u >= 1.0) | (u <= 0.0), 0.0, SLOPES[name](np.clip(u, 0.0, 1.0)))
 
 
 def _max_slope(name: str) -> float:

@@ -310,12 +310,28 @@ def skeleton_gradient(node, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     attains the minimum: (p − c)/|p − c| with c its closest point, less the radius's change
     dr·(b − a)/|b − a|² where c lies inside the segment. Points on the skeleton get 0."""
     value, seg = skeleton_minimum(node, p, "field", which=True)
+    unit, radius, d_radius = _segment_terms(node, p, seg)
+    return value, unit - d_radius
+
+
+def skeleton_ratio_gradient(node, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The skeleton's ratio (distance over radius, a blend child's measure) at points p (N, 3)
+    and its gradient: ∇(d/r) = ∇d/r − d·∇r/r², from the segment that attains the minimum."""
+    ratio, seg = skeleton_minimum(node, p, "ratio", which=True)
+    unit, radius, d_radius = _segment_terms(node, p, seg)
+    return ratio, (unit - ratio[:, None] * d_radius) / radius[:, None]
+
+
+def _segment_terms(node, p: np.ndarray, seg: np.ndarray):
+    """At each point, for its segment ``seg``: the unit direction from the closest point
+    (0 on the skeleton), the radius there and the radius's gradient dr·(b − a)/|b − a|² (0 where
+    the closest point is an end, whose radius does not move with p)."""
     table = SegmentTable.of(node.polyline, node.radii)
     pa, ba = p - table.a[seg], table.ba[seg]
     h = np.clip(np.sum(pa * ba, axis=1) / table.length2[seg], 0.0, 1.0)
     d = pa - h[:, None] * ba
     length = np.sqrt(np.sum(d * d, axis=1))
-    grad = d / np.where(length > 0, length, 1.0)[:, None]
+    unit = d / np.where(length > 0, length, 1.0)[:, None]
     inside = (h > 0) & (h < 1)
-    grad -= np.where(inside, table.dr[seg] / table.length2[seg], 0.0)[:, None] * ba
-    return value, grad
+    d_radius = np.where(inside, table.dr[seg] / table.length2[seg], 0.0)[:, None] * ba
+    return unit, table.ra[seg] + table.dr[seg] * h, d_radius
