@@ -14,6 +14,7 @@ from scipy.special import comb
 
 import sdf
 from sdf import nodes as n
+from sdf.eval.curves import CURVE_TOLERANCE
 from sdf.eval.point import LATTICE_G_ERROR, lattice_error
 from sdf.eval.slope import lipschitz
 
@@ -124,7 +125,7 @@ def test_bezier_surface_lies_at_radius_from_the_analytic_curve():
     h = 1e-6
     tangent = _bezier(control, t + h) - _bezier(control, t - h)
     surface = _bezier(control, t) + r * _normals(tangent)
-    np.testing.assert_allclose(node(surface), 0, atol=1e-3 * r)  # the sampled curve's chord error
+    np.testing.assert_allclose(node(surface), 0, atol=CURVE_TOLERANCE * r)  # the sampled curve's chord error
     # the ends are the first and last control points, capped by spheres
     end = _unit(control[0] - control[1])
     assert node([control[0] + r * end])[0] == pytest.approx(0, abs=1e-9)
@@ -148,7 +149,7 @@ def test_catmull_rom_passes_through_its_points_at_radius():
                           + (3 * p1 - p0 - 3 * p2 + p3) * t**3)
 
         tangent = span(t + 1e-6) - span(t - 1e-6)
-        np.testing.assert_allclose(node(span(t) + r * _normals(tangent, i)), 0, atol=2e-3 * r)
+        np.testing.assert_allclose(node(span(t) + r * _normals(tangent, i)), 0, atol=CURVE_TOLERANCE * r)
 
 
 def test_per_point_radii_interpolate_along_the_skeleton():

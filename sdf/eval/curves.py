@@ -13,7 +13,11 @@ of its n − 1 parameter pieces in the hull of those points subdivided to the pi
 Catmull-Rom span's is linear in t, so largest at an end). The same bound on the radius's second
 derivative is added, so the sampled polyline lies within that tolerance of the curve (Hausdorff)
 and its field within it of the exact curve's (plus the radius slope times it): an error of
-0.08 % of the local thickness. The count is capped at ``SAMPLES_PER_SPAN`` per span (what every
+0.32 % of the local thickness — at the service's largest default resolution (256 cells over a
+scene 2 wide), about 1 % of a cell for a radius of 0.025, below marching cubes' own error on a
+tube that thin (about h²/8r: 4 % of a cell). It was 0.08 % until this release, for twice the
+segments: every point's closest-segment search costs in proportion (a Catmull-Rom walk of 120
+points, 3,413 → 1,736 segments, 256³ 0.91 → 0.58 s). The count is capped at ``SAMPLES_PER_SPAN`` per span (what every
 curve used before); only then may the error exceed the tolerance.
 """
 
@@ -22,7 +26,7 @@ import math
 import numpy as np
 
 SAMPLES_PER_SPAN = 48  # the most samples per control span
-CURVE_TOLERANCE = 8e-4  # chord error allowed, as a fraction of the local (thinnest) radius
+CURVE_TOLERANCE = 3.2e-3  # chord error allowed, as a fraction of the local (thinnest) radius
 
 
 def _steps(second_derivative: float, tolerance: float, cap: int) -> int:
