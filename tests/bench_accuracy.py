@@ -6,7 +6,7 @@ Run from the repository root: ``python tests/bench_accuracy.py [--resolution 128
 libfive build; without it the libfive row is left out). libfive is no dependency of ours; it
 builds from its repository with Debian's cmake, libeigen3-dev, libboost-dev and libpng-dev:
 ``cmake .. -DBUILD_STUDIO_APP=OFF -DBUILD_GUILE_BINDINGS=OFF -DCMAKE_BUILD_TYPE=Release && make
-libfive libfive-stdlib libfive-python`` (about 25 minutes on 2 cores), and its bindings find
+libfive libfive-stdlib libfive-python`` (about 10 minutes on 2 cores), and its bindings find
 ``libfive.so`` and ``libfive-stdlib.so`` through ``LD_LIBRARY_PATH``
 (``build/libfive/src:build/libfive/stdlib``). Per mesher: its
 triangles, the median of ``--repeat`` wall-clock runs, the volume against the exact CSG's
