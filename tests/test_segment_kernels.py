@@ -46,3 +46,26 @@ def test_full_minimum_equals_the_numpy_loop(dtype, measure, monkeypatch):
                            "ENABLED")
     for a, b in zip(got, want):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("measure", ["distance", "field", "ratio"])
+def test_compiled_index_lists_the_numpy_candidates(measure, monkeypatch):
+    """The index built by the compiled refinement (segment_kernels.refine_level, children) has
+    the numpy build's grid, candidate count per finest cell, and in the cells of 20,000 random
+    points the same candidates in the same order."""
+    rng = np.random.default_rng(13)
+    points, radii = _polyline(rng, 400)
+    probes = rng.uniform(points.min(0) - 0.3, points.max(0) + 0.3, (20000, 3))
+
+    def lists():
+        index = segments.SegmentIndex(points, radii, measure, 2.5)
+        ids = index.lists_of(probes)
+        return (index.grid.shape, index.list_length[index.grid],
+                [tuple(index.candidates[index.list_start[i] : index.list_start[i] + index.list_length[i]])
+                 for i in ids[ids >= 0]])
+
+    (shape, counts, got), (want_shape, want_counts, want) = both_paths(monkeypatch, segments, lists, "ENABLED")
+    assert shape == want_shape and shape[0] > 4  # refined past the root cells
+    np.testing.assert_array_equal(counts, want_counts)
+    assert got == want and len(got) > 10000
+    assert np.percentile(counts, 10) < 20  # the lists near the polyline are pruned

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from sdf.jit import kernel
 
 MEASURES = {"squared": 0, "field": 1, "ratio": 2}
@@ -68,3 +70,88 @@ def full_minimum(q, p, measure, unit, best, argmin):
             if v < acc:
                 acc, got = v, s
         best[i], argmin[i] = acc, got
+
+
+# --- building the index (sdf.eval.segments.SegmentIndex._refine) ---------------------------------
+
+
+@kernel
+def refine_level(cells, seg, length, origin, side, big_r, a, ba, length2, r_min, r_max, reach, measure,
+                 target, min_cell, last_level):
+    """One level of ``SegmentIndex._refine`` for cells (M, 3) holding ``length`` candidates each
+    (``seg``, cell after cell): the candidates each keeps (its distance bound not above the
+    cell's smallest upper bound), their counts, and whether each cell splits — the numpy
+    reference's float64 operations in its order, so the same candidates."""
+    kept = np.empty(len(seg), dtype=seg.dtype)
+    kept_length = np.empty(len(cells), dtype=np.int64)
+    split = np.zeros(len(cells), dtype=np.bool_)
+    d = np.empty(len(seg))
+    hi = np.empty(len(seg))
+    lo = np.empty(len(seg))
+    first, out = 0, 0
+    for c in range(len(cells)):
+        cx = origin[0] + (cells[c, 0] + 0.5) * side
+        cy = origin[1] + (cells[c, 1] + 0.5) * side
+        cz = origin[2] + (cells[c, 2] + 0.5) * side
+        min_hi = math.inf
+        for k in range(first, first + length[c]):
+            s = seg[k]
+            pax, pay, paz = cx - a[s, 0], cy - a[s, 1], cz - a[s, 2]
+            h = (pax * ba[s, 0] + pay * ba[s, 1] + paz * ba[s, 2]) / length2[s]
+            h = min(max(h, 0.0), 1.0)
+            dx, dy, dz = pax - h * ba[s, 0], pay - h * ba[s, 1], paz - h * ba[s, 2]
+            dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+            lo_d, hi_d = max(dist - big_r, 0.0), dist + big_r
+            if measure == 0:  # distance
+                lo[k], hi[k] = lo_d, hi_d
+            elif measure == 1:  # field
+                lo[k], hi[k] = lo_d - r_max[s], hi_d - r_min[s]
+            else:  # ratio
+                lo[k], hi[k] = lo_d / r_max[s], hi_d / r_min[s]
+            d[k] = dist
+            if hi[k] < min_hi:
+                min_hi = hi[k]
+        bound = min_hi + 1e-6 + 1e-5 * abs(min_hi)
+        count, nearest, thin = 0, math.inf, math.inf
+        for k in range(first, first + length[c]):
+            if lo[k] <= bound:
+                s = seg[k]
+                kept[out + count] = s
+                count += 1
+                nearest = min(nearest, max(d[k] - big_r, 0.0) - reach[s])
+                thin = min(thin, r_min[s])
+        kept_length[c] = count
+        split[c] = count > target and nearest <= 0 and side / 2 >= min_cell * thin and not last_level
+        first += length[c]
+        out += count
+    return kept[:out], kept_length, split
+
+
+@kernel
+def children(cells, seg, length, parents):
+    """The eight children of each cell in ``parents`` (ascending), each with its parent's
+    candidates: their cells, candidates and counts, child after child."""
+    first = np.empty(len(cells) + 1, dtype=np.int64)
+    first[0] = 0
+    for c in range(len(cells)):
+        first[c + 1] = first[c] + length[c]
+    total = 0
+    for p in parents:
+        total += 8 * length[p]
+    kid_cells = np.empty((8 * len(parents), 3), dtype=cells.dtype)
+    kid_seg = np.empty(total, dtype=seg.dtype)
+    kid_length = np.empty(8 * len(parents), dtype=np.int64)
+    n, out = 0, 0
+    for p in parents:
+        for i in range(2):
+            for j in range(2):
+                for k in range(2):
+                    kid_cells[n, 0] = cells[p, 0] * 2 + i
+                    kid_cells[n, 1] = cells[p, 1] * 2 + j
+                    kid_cells[n, 2] = cells[p, 2] * 2 + k
+                    kid_length[n] = length[p]
+                    for q in range(first[p], first[p + 1]):
+                        kid_seg[out] = seg[q]
+                        out += 1
+                    n += 1
+    return kid_cells, kid_seg, kid_length

@@ -40,6 +40,7 @@ TARGET = 8              # a cell with more candidates than this is split ...
 MIN_CELL = 0.25         # ... while its side is above MIN_CELL × the thinnest radius ...
 REACH = 1.25            # ... and within REACH × the support (radius × falloff) of a candidate
 MAX_PAIRS = 4_000_000   # (cell, candidate) pairs one level may hold: deeper levels stop there
+MEASURE_CODES = {"distance": 0, "field": 1, "ratio": 2}  # segment_kernels.refine_level's
 
 
 @dataclass(frozen=True)
@@ -146,6 +147,37 @@ class SegmentIndex:
         in chunks of at most MAX_PAIRS pairs (depth first, so memory stays bounded)."""
         side = 2 * self.half / (ROOT_CELLS << level)
         big_r = side * np.sqrt(3) / 2 * (1 + 1e-9) + 1e-12
+        if ENABLED:  # one compiled pass: the same candidates (segment_kernels.refine_level)
+            t = self.table
+            seg, length, split = segment_kernels.refine_level(
+                cells, seg, length, self.origin, side, big_r, t.a, t.ba, t.length2, self.r_min, self.r_max,
+                self.reach, MEASURE_CODES[self.measure], TARGET, MIN_CELL, level >= MAX_LEVELS)
+            owner = np.repeat(np.arange(len(cells)), length)
+        else:
+            seg, length, split, owner = self._refine_numpy(level, cells, seg, length, side, big_r)
+        stay = ~split
+        self._final.setdefault(level, []).append((cells[stay], length[stay], seg[stay[owner]]))
+        parents = np.flatnonzero(split)
+        if not len(parents):
+            return
+        # each of a split cell's eight children starts from the parent's candidates
+        first = np.cumsum(length) - length
+        offsets = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+        kid_pairs = 8 * np.cumsum(length[parents])
+        for chunk in np.array_split(parents, max(1, int(np.ceil(kid_pairs[-1] / MAX_PAIRS)))):
+            if ENABLED:
+                self._refine(level + 1, *segment_kernels.children(cells, seg, length, chunk))
+                continue
+            kid_cells = (cells[chunk][:, None, :] * 2 + offsets[None]).reshape(-1, 3)
+            kid_length = np.repeat(length[chunk], 8)
+            kid_first = np.repeat(first[chunk], 8)
+            run = np.arange(int(kid_length.sum())) - np.repeat(np.cumsum(kid_length) - kid_length,
+                                                               kid_length)
+            self._refine(level + 1, kid_cells, seg[np.repeat(kid_first, kid_length) + run], kid_length)
+
+    def _refine_numpy(self, level: int, cells, seg, length, side: float, big_r: float):
+        """``_refine``'s level on numpy: the kept candidates, their counts per cell, which cells
+        split, and each kept candidate's cell."""
         first = np.cumsum(length) - length
         owner = np.repeat(np.arange(len(cells)), length)
         d = _distances(self.origin + (cells[owner] + 0.5) * side, seg, self.table)
@@ -158,21 +190,7 @@ class SegmentIndex:
         near = np.minimum.reduceat(np.maximum(d - big_r, 0.0) - self.reach[seg], first) <= 0
         thin = np.minimum.reduceat(self.r_min[seg], first)
         split = (length > TARGET) & near & (side / 2 >= MIN_CELL * thin) & (level < MAX_LEVELS)
-        stay = ~split
-        self._final.setdefault(level, []).append((cells[stay], length[stay], seg[stay[owner]]))
-        parents = np.flatnonzero(split)
-        if not len(parents):
-            return
-        # each of a split cell's eight children starts from the parent's candidates
-        offsets = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-        kid_pairs = 8 * np.cumsum(length[parents])
-        for chunk in np.array_split(parents, max(1, int(np.ceil(kid_pairs[-1] / MAX_PAIRS)))):
-            kid_cells = (cells[chunk][:, None, :] * 2 + offsets[None]).reshape(-1, 3)
-            kid_length = np.repeat(length[chunk], 8)
-            kid_first = np.repeat(first[chunk], 8)
-            run = np.arange(int(kid_length.sum())) - np.repeat(np.cumsum(kid_length) - kid_length,
-                                                               kid_length)
-            self._refine(level + 1, kid_cells, seg[np.repeat(kid_first, kid_length) + run], kid_length)
+        return seg, length, split, owner
 
     def lists_of(self, p: np.ndarray) -> np.ndarray:
         """Each point's list (−1 outside the cube)."""
