@@ -42,8 +42,10 @@ class PackedBlend:
     support: np.ndarray  # (C, 2) falloff × the largest and the smallest radius (float64)
 
 
+@lru_cache(maxsize=4096)
 def fusible(node: n.Blend) -> bool:
-    """Whether every child is a short skeleton with a kernel this module computes exactly."""
+    """Whether every child is a short skeleton with a kernel this module computes exactly
+    (cached by node: every block's pruned blend asks for its values and its normals)."""
     return len(node.children) > 1 and all(
         isinstance(c, n.Skeleton) and c.kernel in KERNEL_CODES and len(c.polyline) - 1 < INDEX_MIN_SEGMENTS
         for c in node.children)
