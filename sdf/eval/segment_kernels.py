@@ -85,9 +85,7 @@ def refine_level(cells, seg, length, origin, side, big_r, a, ba, length2, r_min,
     kept = np.empty(len(seg), dtype=seg.dtype)
     kept_length = np.empty(len(cells), dtype=np.int64)
     split = np.zeros(len(cells), dtype=np.bool_)
-    d = np.empty(len(seg))
-    hi = np.empty(len(seg))
-    lo = np.empty(len(seg))
+    low = np.empty(len(seg))  # max(d − R, 0) per pair: the keep test and the reach test both start from it
     first, out = 0, 0
     for c in range(len(cells)):
         cx = origin[0] + (cells[c, 0] + 0.5) * side
@@ -101,24 +99,29 @@ def refine_level(cells, seg, length, origin, side, big_r, a, ba, length2, r_min,
             h = min(max(h, 0.0), 1.0)
             dx, dy, dz = pax - h * ba[s, 0], pay - h * ba[s, 1], paz - h * ba[s, 2]
             dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-            lo_d, hi_d = max(dist - big_r, 0.0), dist + big_r
+            low[k], hi_d = max(dist - big_r, 0.0), dist + big_r
             if measure == 0:  # distance
-                lo[k], hi[k] = lo_d, hi_d
+                hi = hi_d
             elif measure == 1:  # field
-                lo[k], hi[k] = lo_d - r_max[s], hi_d - r_min[s]
+                hi = hi_d - r_min[s]
             else:  # ratio
-                lo[k], hi[k] = lo_d / r_max[s], hi_d / r_min[s]
-            d[k] = dist
-            if hi[k] < min_hi:
-                min_hi = hi[k]
+                hi = hi_d / r_min[s]
+            if hi < min_hi:
+                min_hi = hi
         bound = min_hi + 1e-6 + 1e-5 * abs(min_hi)
         count, nearest, thin = 0, math.inf, math.inf
         for k in range(first, first + length[c]):
-            if lo[k] <= bound:
-                s = seg[k]
+            s = seg[k]
+            if measure == 0:
+                lo = low[k]
+            elif measure == 1:
+                lo = low[k] - r_max[s]
+            else:
+                lo = low[k] / r_max[s]
+            if lo <= bound:
                 kept[out + count] = s
                 count += 1
-                nearest = min(nearest, max(d[k] - big_r, 0.0) - reach[s])
+                nearest = min(nearest, low[k] - reach[s])
                 thin = min(thin, r_min[s])
         kept_length[c] = count
         split[c] = count > target and nearest <= 0 and side / 2 >= min_cell * thin and not last_level
