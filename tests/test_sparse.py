@@ -195,3 +195,31 @@ def test_a_daemon_meshes_small_grids_in_its_own_thread(monkeypatch):
     failing = InlineExecutor().submit(lambda: 1 / 0)
     with pytest.raises(ZeroDivisionError):
         failing.result()
+
+
+def test_a_fused_blend_meshes_on_threads(monkeypatch):
+    """A big grid of a blend of many short skeletons runs its blocks on threads (one compiled
+    pass a block, GIL released), where other big trees may fork."""
+    import threading
+    from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+
+    from sdf.mesh import sparse
+    from sdf.mesh.grid import Grid
+
+    monkeypatch.setattr(sparse, "worker_count", lambda: 2)
+    grid = Grid(origin=(-1.0,) * 3, step=2.0 / 256, samples=(257,) * 3)
+    children = [{"type": "skeleton", "shape": "segment", "points": [[0.1 * i, 0, 0], [0.1 * i, 0.3, 0]],
+                 "radius": 0.05, "kernel": "wyvill"} for i in range(8)]
+    fused = sparse.flatten(sdf.load({"type": "blend", "children": children}))
+    assert sparse.fused_blend(fused)
+    pool = sparse.default_executor(grid, fused)
+    assert isinstance(pool, ThreadPoolExecutor)
+    pool.shutdown()
+    for child in children:
+        child["kernel"] = "blinn"  # left to numpy: many small calls that hold the GIL
+    other = sparse.flatten(sdf.load({"type": "blend", "children": children}))
+    assert not sparse.fused_blend(other)
+    pool = sparse.default_executor(grid, other)
+    forks = "fork" in sparse.multiprocessing.get_all_start_methods() and threading.active_count() == 1
+    assert isinstance(pool, ProcessPoolExecutor if forks else ThreadPoolExecutor)
+    pool.shutdown()

@@ -29,6 +29,7 @@ from itertools import zip_longest
 import numpy as np
 
 from sdf import nodes as n
+from sdf.eval import blend_kernels
 from sdf.eval.batch import homogeneous, masked_union_gradient, union_assess
 from sdf.eval.gradient import normals as field_normals
 from sdf.eval.gradient import unit_normals
@@ -353,6 +354,14 @@ def fused_union(node: n.Node) -> bool:
     return type(node) is n.Union and homogeneous(node.children) is not None  # a subclass: its own field
 
 
+def fused_blend(node: n.Node) -> bool:
+    """A blend of short skeletons that sdf.eval.blend_kernels sums in one compiled pass (values,
+    bounds and gradient alike): threads run its blocks side by side (256³, 2 cores, medians of
+    5, threads against processes: segment_blend_60 0.154/0.201 s, blobby_figure 0.075/0.110,
+    metaball_cluster 0.051/0.088; inline 0.223, 0.093, 0.077)."""
+    return ENABLED and type(node) is n.Blend and blend_kernels.fusible(node)
+
+
 def taped(node: n.Node) -> bool:
     """A tree that runs on a tape (sdf.eval.tape): its sampling and normals are compiled passes
     that release the GIL, so threads run its blocks side by side (256³ S2, 2 cores: 0.139 s on
@@ -385,7 +394,7 @@ def default_executor(grid: Grid, node: n.Node | None = None) -> Executor:
         return InlineExecutor()
     big = math.prod(grid.padded_shape) >= PROCESS_MIN_SAMPLES
     small_tree = node is not None and (primitive_count(node) <= THREAD_MAX_PRIMITIVES or fused_union(node)
-                                       or taped(node))
+                                       or fused_blend(node) or taped(node))
     if (big and not small_tree and workers > 1 and "fork" in multiprocessing.get_all_start_methods()
             and threading.active_count() == 1 and not multiprocessing.current_process().daemon):
         return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"))
