@@ -85,6 +85,18 @@ def segment_values(q: np.ndarray, px, py, pz, measure: str):
     return np.sqrt(squared) - radius if measure == "field" else np.sqrt(squared) / radius
 
 
+def _children_numpy(cells: np.ndarray, seg: np.ndarray, length: np.ndarray, parents: np.ndarray):
+    """segment_kernels.children on numpy: the eight children of each parent cell, each with the
+    parent's candidates (cells, candidates, counts)."""
+    first = np.cumsum(length) - length
+    offsets = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    kid_cells = (cells[parents][:, None, :] * 2 + offsets[None]).reshape(-1, 3)
+    kid_length = np.repeat(length[parents], 8)
+    kid_first = np.repeat(first[parents], 8)
+    run = np.arange(int(kid_length.sum())) - np.repeat(np.cumsum(kid_length) - kid_length, kid_length)
+    return kid_cells, seg[np.repeat(kid_first, kid_length) + run], kid_length
+
+
 def _distances(c: np.ndarray, seg: np.ndarray, table: SegmentTable) -> np.ndarray:
     """Exact distances (float64) from points c (M, 3) to segments seg (M,), pairwise."""
     pa = c - table.a[seg]
@@ -161,19 +173,12 @@ class SegmentIndex:
         if not len(parents):
             return
         # each of a split cell's eight children starts from the parent's candidates
-        first = np.cumsum(length) - length
-        offsets = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
         kid_pairs = 8 * np.cumsum(length[parents])
         for chunk in np.array_split(parents, max(1, int(np.ceil(kid_pairs[-1] / MAX_PAIRS)))):
             if ENABLED:
                 self._refine(level + 1, *segment_kernels.children(cells, seg, length, chunk))
-                continue
-            kid_cells = (cells[chunk][:, None, :] * 2 + offsets[None]).reshape(-1, 3)
-            kid_length = np.repeat(length[chunk], 8)
-            kid_first = np.repeat(first[chunk], 8)
-            run = np.arange(int(kid_length.sum())) - np.repeat(np.cumsum(kid_length) - kid_length,
-                                                               kid_length)
-            self._refine(level + 1, kid_cells, seg[np.repeat(kid_first, kid_length) + run], kid_length)
+            else:
+                self._refine(level + 1, *_children_numpy(cells, seg, length, chunk))
 
     def _refine_numpy(self, level: int, cells, seg, length, side: float, big_r: float):
         """``_refine``'s level on numpy: the kept candidates, their counts per cell, which cells
@@ -328,7 +333,7 @@ def skeleton_gradient(node, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     attains the minimum: (p − c)/|p − c| with c its closest point, less the radius's change
     dr·(b − a)/|b − a|² where c lies inside the segment. Points on the skeleton get 0."""
     value, seg = skeleton_minimum(node, p, "field", which=True)
-    unit, radius, d_radius = _segment_terms(node, p, seg)
+    unit, _, d_radius = _segment_terms(node, p, seg)
     return value, unit - d_radius
 
 
