@@ -67,8 +67,8 @@ REGISTRIES: dict[str, Registry] = {
     "slope": Registry(lipschitz),
     "gradient": Registry(
         _vg, fallback="central differences of the node's field (gradient.central_difference)",
-        leaves=(n.Cone, n.Ellipsoid, n.Superellipsoid, n.Blend, n.Twist, n.Bend, n.Taper, n.Repeat),
-        reason="no analytic rule written: cone, ellipsoids and blends are differenced "
+        leaves=(n.Cone, n.Ellipsoid, n.Superellipsoid, n.Twist, n.Bend, n.Taper, n.Repeat),
+        reason="no analytic rule written: cone and ellipsoids are differenced "
                "(six field evaluations a point); twist, bend, taper and repeat would need the chain "
                "rule through the warp"),
     "batch": Registry(
