@@ -84,7 +84,7 @@ def test_box_corners_and_edges_are_sharp(resolution):
 
 def test_rotated_box_corners_are_sharp():
     """Rotated, its corners still get vertices within 0.05 cells (its edges, where they pass
-    through cells with no crossing, may stay up to 0.3 cells off: see the README)."""
+    through cells with no crossing, may stay up to about half a cell off: see the README)."""
     rotate = {"axis": [1, 2, 3], "angle": 30}
     node = sdf.load({"type": "transform", "rotate": rotate, "child": {"type": "box", "size": [1, 0.8, 0.6]}})
     mesh = sdf.mesh(node, 32, extractor="dual")
