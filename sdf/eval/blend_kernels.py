@@ -18,7 +18,7 @@ from functools import lru_cache
 import numpy as np
 
 from sdf import nodes as n
-from sdf.eval.kernels import kernel_value
+from sdf.eval.kernels import surface_level
 from sdf.eval.segment_kernels import segment_value
 from sdf.eval.segments import INDEX_MIN_SEGMENTS, _rows
 from sdf.jit import kernel
@@ -54,7 +54,7 @@ def fusible(node: n.Blend) -> bool:
 @lru_cache(maxsize=65536)
 def _child(child: n.Skeleton, iso: float, dtype) -> tuple:
     """One child's rows and constants (cached: a pruned blend shares its children's)."""
-    level = iso / float(kernel_value(child.kernel, np.float64(1.0 / child.falloff)))
+    level = surface_level(child.kernel, 1.0 / child.falloff, iso)
     return (_rows(child, dtype), float(child.radii.min()) == float(child.radii.max()), child.radii[0],
             child.falloff, KERNEL_CODES[child.kernel], child.weight * level,
             (child.falloff * float(child.radii.max()), child.falloff * float(child.radii.min())))

@@ -17,8 +17,9 @@ and its field within it of the exact curve's (plus the radius slope times it): a
 scene 2 wide), about 1 % of a cell for a radius of 0.025, below marching cubes' own error on a
 tube that thin (about h²/8r: 4 % of a cell). It was 0.08 % until this release, for twice the
 segments: every point's closest-segment search costs in proportion (a Catmull-Rom walk of 120
-points, 3,413 → 1,736 segments, 256³ 0.91 → 0.58 s). The count is capped at ``SAMPLES_PER_SPAN`` per span (what every
-curve used before); only then may the error exceed the tolerance.
+points, 3,413 → 1,736 segments, 256³ 0.91 → 0.58 s). The count is capped at
+``SAMPLES_PER_SPAN`` per span (what every curve used before); only then may the error exceed
+the tolerance.
 """
 
 import math

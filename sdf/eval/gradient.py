@@ -22,7 +22,7 @@ import numpy as np
 from sdf import nodes as n
 from sdf.eval import batch_kernels, blend_kernels, lattice_kernels
 from sdf.eval.batch import BATCH_EVALUATORS, _parameters, smallest_two_indexed, union_gradient
-from sdf.eval.kernels import kernel_slope, kernel_value
+from sdf.eval.kernels import kernel_slope, kernel_value, surface_level
 from sdf.eval.point import (
     IDENTITY,
     LATTICE_AXES_MIN_POINTS,
@@ -464,12 +464,12 @@ def _potential_gradient(child: n.Node, p: np.ndarray, blend: n.Blend, eps: float
     if isinstance(child, n.Skeleton):
         ratio, d_ratio = skeleton_ratio_gradient(child, p)
         u = ratio / child.falloff
-        level = child.weight * (blend.iso / float(kernel_value(child.kernel, np.float64(1.0 / child.falloff))))
+        level = child.weight * surface_level(child.kernel, 1.0 / child.falloff, blend.iso)
         slope = level * kernel_slope(child.kernel, u) / child.falloff
         return level * kernel_value(child.kernel, u), slope[:, None] * d_ratio
     f, g = _vg(child, p, eps)
     u = (f + blend.reach) / (2.0 * blend.reach)
-    level = blend.iso / float(kernel_value(blend.kernel, np.float64(0.5)))
+    level = surface_level(blend.kernel, 0.5, blend.iso)
     slope = level * kernel_slope(blend.kernel, u) / (2.0 * blend.reach)
     return level * kernel_value(blend.kernel, u), slope[:, None] * g
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from sdf import nodes as n
 from sdf.eval.batch import BATCH_EVALUATORS, batched_values
-from sdf.eval.kernels import kernel_value
+from sdf.eval.kernels import kernel_value, surface_level
 from sdf.eval.point import (
     LATTICE_G_ERROR,
     TAU,
@@ -166,12 +166,12 @@ def potential_interval(child: n.Node, center, half, blend: n.Blend) -> Interval:
         (d_lo, d_hi), _ = _skeleton_distance(child, center, half)
         u_lo = d_lo / (child.falloff * float(child.radii.max()))
         u_hi = d_hi / (child.falloff * float(child.radii.min()))
-        level = blend.iso / float(kernel_value(child.kernel, np.float64(1.0 / child.falloff)))
+        level = surface_level(child.kernel, 1.0 / child.falloff, blend.iso)
         k_lo, k_hi = kernel_value(child.kernel, u_hi), kernel_value(child.kernel, u_lo)
         a, b = child.weight * level * k_lo, child.weight * level * k_hi
         return np.minimum(a, b), np.maximum(a, b)
     f_lo, f_hi = _interval(child, center, half)
-    level = blend.iso / float(kernel_value(blend.kernel, np.float64(0.5)))
+    level = surface_level(blend.kernel, 0.5, blend.iso)
     u_lo, u_hi = (f_lo + blend.reach) / (2 * blend.reach), (f_hi + blend.reach) / (2 * blend.reach)
     return level * kernel_value(blend.kernel, u_hi), level * kernel_value(blend.kernel, u_lo)
 

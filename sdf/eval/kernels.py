@@ -64,6 +64,13 @@ def kernel_value(name: str, u: np.ndarray) -> np.ndarray:
     return np.where(u >= 1.0, 0.0, KERNELS[name](np.clip(u, 0.0, 1.0)))
 
 
+def surface_level(name: str, u: float, iso: float) -> float:
+    """iso / k(u): the factor that makes a lone child's potential equal the blend's ``iso`` where
+    its kernel's argument is ``u`` — its own surface (u = 1/falloff for a skeleton, 0.5 for a
+    primitive mapped onto the blend's reach)."""
+    return iso / float(kernel_value(name, np.float64(u)))
+
+
 def kernel_slope(name: str, u: np.ndarray) -> np.ndarray:
     """k'(u), the derivative of :func:`kernel_value`: 0 outside (0, 1), where k is constant.
 

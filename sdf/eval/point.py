@@ -17,7 +17,7 @@ import numpy as np
 from sdf import nodes as n
 from sdf.eval import blend_kernels, lattice_kernels, primitive_kernels
 from sdf.eval.batch import batched_values, capsules, spheres, union_values
-from sdf.eval.kernels import kernel_value
+from sdf.eval.kernels import kernel_value, surface_level
 from sdf.eval.sampling import grid_axes
 from sdf.eval.segments import skeleton_minimum
 from sdf.eval.tape import tape_for
@@ -356,10 +356,10 @@ def potential(child: n.Node, p: np.ndarray, blend: n.Blend) -> np.ndarray:
     """The child's potential in ``blend``: its kernel, scaled so that it alone keeps its surface."""
     if isinstance(child, n.Skeleton):
         u = skeleton_minimum(child, p, "ratio") / child.falloff
-        level = blend.iso / float(kernel_value(child.kernel, np.float64(1.0 / child.falloff)))
+        level = surface_level(child.kernel, 1.0 / child.falloff, blend.iso)
         return (child.weight * level) * kernel_value(child.kernel, u)
     u = (field(child, p) + blend.reach) / (2.0 * blend.reach)
-    level = blend.iso / float(kernel_value(blend.kernel, np.float64(0.5)))
+    level = surface_level(blend.kernel, 0.5, blend.iso)
     return level * kernel_value(blend.kernel, u)
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from sdf import nodes as n
 from sdf.eval.bounds import bounds, radial_extent
 from sdf.eval.interval import LATTICE_G_BOUND
-from sdf.eval.kernels import MAX_SLOPE, kernel_value
+from sdf.eval.kernels import MAX_SLOPE, surface_level
 from sdf.eval.point import TAU
 from sdf.nodes.graded import is_graded
 from sdf.nodes.lattices import LATTICE_GRADIENT
@@ -99,11 +99,11 @@ def _skeleton(node: n.Skeleton):
 def potential_slope(child: n.Node, blend: n.Blend) -> float:
     """Bound of |∇(potential)| of one blend child, before the blend's scale."""
     if isinstance(child, n.Skeleton):
-        level = blend.iso / float(kernel_value(child.kernel, np.float64(1.0 / child.falloff)))
+        level = surface_level(child.kernel, 1.0 / child.falloff, blend.iso)
         r_min = float(child.radii.min())
         grad_u = (1.0 + child.falloff * child.radius_slope) / (child.falloff * r_min)
         return abs(child.weight) * level * MAX_SLOPE[child.kernel] * grad_u
-    level = blend.iso / float(kernel_value(blend.kernel, np.float64(0.5)))
+    level = surface_level(blend.kernel, 0.5, blend.iso)
     return level * MAX_SLOPE[blend.kernel] * lipschitz(child) / (2.0 * blend.reach)
 
 
