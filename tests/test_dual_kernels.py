@@ -218,3 +218,34 @@ def test_qef_solve_compiled_equals_numpy(monkeypatch):
         assert np.array_equal(compiled[1], reference[1]) and 50 < reference[1].sum() < 390
     w, v = dual.eigen_sym3(np.einsum("gki,gkj->gij", n, n))
     assert np.allclose(np.einsum("gij,gj,gkj->gik", v, w, v), np.einsum("gki,gkj->gij", n, n), atol=1e-12)
+
+
+def test_qef_kernels_on_threads_equal_one_thread(monkeypatch):
+    """The QEF's sums and solve split over threads (chunks of groups, and of the rows sorted by
+    group) give the one-thread answer bit for bit; rows out of group order are refused."""
+    rng = np.random.default_rng(5)
+    groups = 120_000  # past in_parallel's smallest chunk, twice
+    group = np.sort(rng.integers(0, groups, 4 * groups))
+    edges = rng.integers(0, 300_000, len(group))
+    edge_pos, edge_normals = rng.normal(size=(300_000, 3)), rng.normal(size=(300_000, 3))
+    edge_normals /= np.linalg.norm(edge_normals, axis=1, keepdims=True)
+    origin = rng.normal(size=(groups, 3))
+    own = rng.uniform(size=len(group)) < 0.8
+    low, high = np.full((groups, 3), 1e-3), np.full((groups, 3), 1 - 1e-3)
+
+    def solve():
+        sums = dual_kernels.qef_sums_at(edge_pos, edge_normals, edges, np.arange(len(group)), group, origin, 0.01,
+                                        groups, own)
+        return sums, dual_kernels.qef_solve(*sums, low, high, dual.SINGULAR_CUTOFF ** 2, dual.REGULARISE,
+                                            dual.JACOBI_SWEEPS, dual.DESCENT_SWEEPS)
+
+    monkeypatch.setattr(dual_kernels, "THREADS", 2)
+    threaded = solve()
+    monkeypatch.setattr(dual_kernels, "THREADS", 1)
+    single = solve()
+    for a, b in zip((*threaded[0], *threaded[1]), (*single[0], *single[1])):
+        assert np.array_equal(a.view(np.uint8), b.view(np.uint8))  # NaNs of empty groups included
+    assert 1_000 < single[1][1].sum() < groups
+    with pytest.raises(ValueError, match="sorted by group"):
+        dual_kernels.qef_sums_at(edge_pos, edge_normals, edges, np.arange(len(group)), group[::-1].copy(), origin,
+                                 0.01, groups, own)

@@ -343,7 +343,7 @@ def mesh_dual(node: n.Node, grid: Grid, cells: np.ndarray, corners: np.ndarray, 
     # across its sides), so a corner near a cell face is seen from the cell that holds it.
     p_rows, e_cols = np.nonzero(members)  # sorted by patch
     crossing_edge = cell_edge[patch_cell[p_rows], e_cols]
-    _, edge_normals = value_gradient(node, edge_pos, grid.normal_eps)  # once per grid edge
+    _, edge_normals = _threaded(lambda q: value_gradient(node, q, grid.normal_eps), edge_pos)  # once per grid edge
     length = np.linalg.norm(edge_normals, axis=1, keepdims=True)
     edge_normals = np.where(length > 0, edge_normals / np.where(length > 0, length, 1.0), 0.0)
     normals = edge_normals[crossing_edge]
@@ -493,7 +493,7 @@ def _folded(node, vertices, faces, mine, eps) -> np.ndarray:
     f = faces[np.flatnonzero(mine[faces].any(axis=1))]
     v0, v1, v2 = vertices[f[:, 0]], vertices[f[:, 1]], vertices[f[:, 2]]
     normal = np.cross(v1 - v0, v2 - v0)
-    toward = gradient(node, (v0 + v1 + v2) / 3, eps)
+    toward = _threaded(lambda q: gradient(node, q, eps), (v0 + v1 + v2) / 3)
     back = normal[:, 0] * toward[:, 0] + normal[:, 1] * toward[:, 1] + normal[:, 2] * toward[:, 2] < 0
     out = np.zeros(len(vertices), dtype=bool)
     out[f[back].ravel()] = True
@@ -612,14 +612,15 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
     holds that patch's vertex: so faces are tested pair by pair, exactly, only in cells with several
     patches or with marching cubes' own triangles (``unproven``, per crossing cell) and in every
     cell that a face with a vertex moved out of its cell (``moved_vertex``) may reach (its box)."""
-    touched = np.zeros(len(vertices), dtype=bool)
-    touched[faces[changed]] = True
     stars = np.ones(len(vertices), dtype=bool)  # only the stars of touched vertices matter
     if ENABLED:  # on threads: each chunk of vertices writes its own flags
+        touched = dual_kernels.vertices_of(faces, changed, len(vertices))
         start, face, corner = dual_kernels._corners_of(faces, touched, len(vertices))
         dual_kernels.in_parallel(dual_kernels.stars_in_range, len(vertices), vertices, faces, touched, start, face,
                                  corner, stars)
     else:
+        touched = np.zeros(len(vertices), dtype=bool)
+        touched[faces[changed]] = True
         stars[touched] = embedded_stars(vertices, faces[touched[faces].any(axis=1)])[touched]
     corner_face = np.flatnonzero((~stars)[faces.ravel()])  # corners at unproven vertices
     corner_vertex = faces.ravel()[corner_face]
@@ -627,8 +628,8 @@ def _crossings(vertices, faces, face_cells, linear, unproven, moved_vertex, grid
     corner_face, corner_vertex = corner_face[order] // 3, corner_vertex[order]
     bounds = np.flatnonzero(np.r_[True, corner_vertex[1:] != corner_vertex[:-1], True])
     pairs = [_group_pairs(corner_face, bounds[:-1], bounds[1:], changed, changed, np.zeros(len(bounds) - 1, bool))]
-    reaching = np.zeros(len(faces), dtype=bool)  # faces with a vertex moved out of its cell
-    reaching[moved_vertex[faces].any(axis=1)] = True
+    # faces with a vertex moved out of its cell
+    reaching = dual_kernels.faces_at(faces, moved_vertex) if ENABLED else moved_vertex[faces].any(axis=1)
     # in a cell with one fanned patch all its own faces hold the patch's vertex (settled by its
     # star): there only pairs with a face that reached in from a moved vertex are new
     if ENABLED:
@@ -789,6 +790,24 @@ def sparse_cells(node: n.Node, grid: Grid, dtype=np.float64, progress=None, exec
             pool.shutdown(wait=True, cancel_futures=True)
 
 
+def _threaded(fn, points: np.ndarray):
+    """``fn(points)`` (an array, or a tuple of arrays, per point) in chunks on threads
+    (``dual_kernels.in_parallel``): a point's field and gradient depend on that point alone (as
+    the sparse mesher relies on), so the chunks' answers are the whole call's, bit for bit."""
+    parts: dict = {}
+
+    def run(first, last):
+        parts[first] = fn(points[first:last])
+
+    dual_kernels.in_parallel(run, len(points))
+    if len(parts) == 1:
+        return parts[0]
+    ordered = [parts[k] for k in sorted(parts)]
+    if isinstance(ordered[0], tuple):
+        return tuple(np.concatenate(column) for column in zip(*ordered))
+    return np.concatenate(ordered)
+
+
 def _zeros_on_edges(node, cell_index, edge, corners, start, step, iterations: int = ZERO_STEPS):
     """t in (0, 1) of the field's zero on each crossing edge: Illinois' regula falsi from the
     linear guess, from the edge's lower sample ``start`` (N, 3)."""
@@ -800,7 +819,7 @@ def _zeros_on_edges(node, cell_index, edge, corners, start, step, iterations: in
     last = np.zeros(len(edge), dtype=np.int8)
     t = v0 / (v0 - v1)
     for _ in range(iterations):
-        f = evaluate(node, start + t[:, None] * direction)
+        f = _threaded(lambda q: evaluate(node, q), start + t[:, None] * direction)
         keep_b = np.sign(f) == np.sign(fa)  # the zero lies in (t, b): t replaces a
         a, fa = np.where(keep_b, t, a), np.where(keep_b, f, fa)
         b, fb = np.where(keep_b, b, t), np.where(keep_b, fb, f)

@@ -55,6 +55,25 @@ def in_parallel(fn, n: int, *args, least: int = 50_000) -> None:
 
 
 @kernel
+def vertices_of(faces, chosen, nv):
+    """Per vertex, whether it is a corner of a ``chosen`` face (``dual``'s touched)."""
+    out = np.zeros(nv, np.bool_)
+    for f in range(faces.shape[0]):
+        if chosen[f]:
+            out[faces[f, 0]] = out[faces[f, 1]] = out[faces[f, 2]] = True
+    return out
+
+
+@kernel
+def faces_at(faces, marked):
+    """Per face, whether one of its corners is ``marked`` (``dual``'s reaching)."""
+    out = np.empty(faces.shape[0], np.bool_)
+    for f in range(faces.shape[0]):
+        out[f] = marked[faces[f, 0]] or marked[faces[f, 1]] or marked[faces[f, 2]]
+    return out
+
+
+@kernel
 def _corners_of(faces, wanted, nv):
     """CSR of the corners (face, k) at each wanted vertex, in numpy's order (k, then face)."""
     start = np.zeros(nv + 1, np.int64)
@@ -241,25 +260,43 @@ def qef_sums(points, normals, group, groups, own):
     return mass, ata, atb
 
 
-@kernel(error_model="numpy")  # a zero divisor gives inf/nan, as in numpy
 def qef_sums_at(edge_pos, edge_normals, edge_of, rows, group, origin, step, groups, own):
     """``qef_sums`` of the points (edge_pos[e] − origin[group]) / step and normals edge_normals[e],
-    e = edge_of[rows], row by row in the same order, without gathering them first."""
-    count = np.zeros(groups)
-    mass = np.zeros((groups, 3))
-    for i in range(len(rows)):
+    e = edge_of[rows], row by row in the same order, without gathering them first; ``group``
+    ascending (each chunk of groups on its thread takes its own run of rows)."""
+    mass = np.empty((groups, 3))
+    ata = np.empty((groups, 3, 3))
+    atb = np.empty((groups, 3))
+    in_parallel(qef_sums_in_range, groups, edge_pos, edge_normals, edge_of, rows, group, origin, step, own, mass,
+                ata, atb)
+    return mass, ata, atb
+
+
+@kernel(error_model="numpy")  # a zero divisor gives inf/nan, as in numpy
+def qef_sums_in_range(edge_pos, edge_normals, edge_of, rows, group, origin, step, own, mass, ata, atb, first, last):
+    """``qef_sums_at`` for groups first … last − 1 (their rows: a run of the ascending ``group``)."""
+    lo, hi = np.searchsorted(group, first), np.searchsorted(group, last)
+    for i in range(lo + 1, hi):
+        if group[i] < group[i - 1]:
+            raise ValueError("qef_sums_at needs its rows sorted by group")
+    count = np.zeros(last - first)
+    for g in range(first, last):
+        for a in range(3):
+            mass[g, a] = 0.0
+            atb[g, a] = 0.0
+            for b in range(3):
+                ata[g, a, b] = 0.0
+    for i in range(lo, hi):
         e, g = edge_of[rows[i]], group[i]
         if not own[i]:
             continue
-        count[g] += 1.0
+        count[g - first] += 1.0
         for a in range(3):
             mass[g, a] += (edge_pos[e, a] - origin[g, a]) / step
-    for g in range(groups):
+    for g in range(first, last):
         for a in range(3):
-            mass[g, a] = mass[g, a] / count[g]
-    ata = np.zeros((groups, 3, 3))
-    atb = np.zeros((groups, 3))
-    for i in range(len(rows)):
+            mass[g, a] = mass[g, a] / count[g - first]
+    for i in range(lo, hi):
         e, g = edge_of[rows[i]], group[i]
         n0, n1, n2 = edge_normals[e, 0], edge_normals[e, 1], edge_normals[e, 2]
         offset = (n0 * ((edge_pos[e, 0] - origin[g, 0]) / step - mass[g, 0])
@@ -269,7 +306,6 @@ def qef_sums_at(edge_pos, edge_normals, edge_of, rows, group, origin, step, grou
             for b in range(3):
                 ata[g, a, b] += edge_normals[e, a] * edge_normals[e, b]
             atb[g, a] += edge_normals[e, a] * offset
-    return mass, ata, atb
 
 
 @kernel
@@ -837,13 +873,23 @@ def hot_registry(faces, face_cells, linear, unproven, reaching, X, origin, step,
     return hot, count[:-1], count[1:], member, proven
 
 
-@kernel(error_model="numpy")  # a zero divisor gives inf/nan, as in numpy
 def qef_solve(mass, ata, atb, low, high, cutoff2, regularise, jacobi_sweeps, descent_sweeps):
-    """``dual.qef_solve`` per group, its numpy reference's arithmetic in its order: the Jacobi
-    eigenproblem (``dual.eigen_sym3``), the truncated solve from the mass point, the clip and,
-    where it clipped, the box-constrained descent. Returns the points and where it clipped."""
+    """``dual.qef_solve`` per group, on threads (``qef_solve_in_range``): the points and where
+    it clipped."""
     out = np.empty_like(mass)
     clamped = np.zeros(len(mass), np.bool_)
+    in_parallel(qef_solve_in_range, len(mass), mass, ata, atb, low, high, cutoff2, regularise, jacobi_sweeps,
+                descent_sweeps, out, clamped)
+    return out, clamped
+
+
+@kernel(error_model="numpy")  # a zero divisor gives inf/nan, as in numpy
+def qef_solve_in_range(mass, ata, atb, low, high, cutoff2, regularise, jacobi_sweeps, descent_sweeps, out, clamped,
+                       first, last):
+    """``dual.qef_solve`` for groups first … last − 1, its numpy reference's arithmetic in its
+    order: the Jacobi eigenproblem (``dual.eigen_sym3``), the truncated solve from the mass
+    point, the clip and, where it clipped, the box-constrained descent; into ``out`` and
+    ``clamped`` (False where it did not clip)."""
     a = np.empty((3, 3))
     v = np.empty((3, 3))
     w = np.empty(3)
@@ -852,7 +898,7 @@ def qef_solve(mass, ata, atb, low, high, cutoff2, regularise, jacobi_sweeps, des
     free = np.empty(3)
     y = np.empty(3)
     h = np.empty((3, 3))
-    for g in range(len(mass)):
+    for g in range(first, last):
         for i in range(3):
             for j in range(3):
                 a[i, j] = ata[g, i, j]
@@ -913,7 +959,6 @@ def qef_solve(mass, ata, atb, low, high, cutoff2, regularise, jacobi_sweeps, des
                 y[i] = x
         for i in range(3):
             out[g, i] = mass[g, i] + y[i]
-    return out, clamped
 
 
 @kernel
