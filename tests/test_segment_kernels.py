@@ -69,3 +69,25 @@ def test_compiled_index_lists_the_numpy_candidates(measure, monkeypatch):
     np.testing.assert_array_equal(counts, want_counts)
     assert got == want and len(got) > 10000
     assert np.percentile(counts, 10) < 20  # the lists near the polyline are pruned
+
+
+@pytest.mark.parametrize("measure", ["distance", "field", "ratio"])
+def test_lists_run_nearest_first_and_stopping_early_loses_nothing(measure):
+    """Each cell's candidates run in ascending lower bound, and a point that stops at the first
+    bound above its minimum gets what every segment gives: the value and the lowest segment
+    attaining it — also at vertices, where a segment, the zero-length one after it and the
+    next tie exactly."""
+    rng = np.random.default_rng(14)
+    points, radii = _polyline(rng, 120)
+    index = segments.SegmentIndex(points, radii, measure, 2.0)
+    for first, length in zip(index.list_start, index.list_length):
+        assert np.all(np.diff(index.lower[first : first + length]) >= 0)
+    inner = "squared" if measure == "distance" else measure
+    p = np.concatenate([rng.uniform(points.min(0) - 0.2, points.max(0) + 0.2, (40000, 3)),
+                        points[1:6] + rng.normal(0, 1e-3, (5, 3)), points[2:3]])
+    got = index.minimum(p, inner, which=True)
+    want = segments.minimum_over_all(segments.SegmentTable.of(points, radii).rows(np.float64), p, inner, True)
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
+    if measure == "distance":  # the exact vertex: segments 1, 2 (zero length) and 3 tie, 1 wins
+        assert want[1][-1] == 1

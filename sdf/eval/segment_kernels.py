@@ -39,9 +39,16 @@ def segment_value(q, s, x, y, z, measure, zero, one):
 
 
 @kernel
-def listed_minimum(q, p, lists, list_start, list_length, candidates, measure, unit, best, argmin):
+def listed_minimum(q, p, lists, list_start, list_length, candidates, lower, slack, early, measure, unit, best,
+                   argmin):
     """For each point i with a list (lists[i] ≥ 0): the minimum over its candidate segments into
-    best[i] (which holds +inf) and the first segment attaining it into argmin[i]."""
+    best[i] (which holds +inf) and the lowest segment attaining it into argmin[i].
+
+    Each list runs in ascending ``lower`` (a float64 bound, over the list's cell, of the
+    distance, the field or the ratio; squared here for the squared measure). With ``early``, a
+    point stops at the first candidate whose bound exceeds its minimum so far by more than
+    ``1e-9 · (|minimum| + slack)`` — far above the rounding of both, so every candidate left
+    out computes above the minimum: the same value and segment as the whole list."""
     zero, one = unit[0], unit[1]
     for i in range(p.shape[0]):
         cell = lists[i]
@@ -49,12 +56,18 @@ def listed_minimum(q, p, lists, list_start, list_length, candidates, measure, un
             continue
         x, y, z = p[i, 0], p[i, 1], p[i, 2]
         acc, got = best[i], argmin[i]
+        limit = math.inf
         start = list_start[cell]
         for k in range(list_length[cell]):
+            if early:
+                bound = lower[start + k] * lower[start + k] if measure == 0 else lower[start + k]
+                if bound > limit:
+                    break
             s = candidates[start + k]
             v = segment_value(q, s, x, y, z, measure, zero, one)
-            if v < acc:
+            if v < acc or (v == acc and s < got):
                 acc, got = v, s
+                limit = float(acc) + 1e-9 * (abs(float(acc)) + slack)
         best[i], argmin[i] = acc, got
 
 
@@ -80,9 +93,11 @@ def refine_level(cells, seg, length, origin, side, big_r, a, ba, length2, r_min,
                  target, min_cell, last_level):
     """One level of ``SegmentIndex._refine`` for cells (M, 3) holding ``length`` candidates each
     (``seg``, cell after cell): the candidates each keeps (its distance bound not above the
-    cell's smallest upper bound), their counts, and whether each cell splits — the numpy
-    reference's float64 operations in its order, so the same candidates."""
+    cell's smallest upper bound), their counts, whether each cell splits and the kept
+    candidates' lower bounds of the measure over the cell — the numpy reference's float64
+    operations in its order, so the same candidates and bounds."""
     kept = np.empty(len(seg), dtype=seg.dtype)
+    kept_low = np.empty(len(seg))
     kept_length = np.empty(len(cells), dtype=np.int64)
     split = np.zeros(len(cells), dtype=np.bool_)
     low = np.empty(len(seg))  # max(d − R, 0) per pair: the keep test and the reach test both start from it
@@ -120,6 +135,7 @@ def refine_level(cells, seg, length, origin, side, big_r, a, ba, length2, r_min,
                 lo = low[k] / r_max[s]
             if lo <= bound:
                 kept[out + count] = s
+                kept_low[out + count] = lo
                 count += 1
                 nearest = min(nearest, low[k] - reach[s])
                 thin = min(thin, r_min[s])
@@ -127,7 +143,22 @@ def refine_level(cells, seg, length, origin, side, big_r, a, ba, length2, r_min,
         split[c] = count > target and nearest <= 0 and side / 2 >= min_cell * thin and not last_level
         first += length[c]
         out += count
-    return kept[:out], kept_length, split
+    return kept[:out], kept_length, split, kept_low[:out]
+
+
+@kernel
+def sort_lists(candidates, lower, list_start, list_length):
+    """Each list's candidates in ascending ``lower``, ties in their order (a stable insertion
+    sort: lists are short), both arrays in place."""
+    for c in range(len(list_start)):
+        first = list_start[c]
+        for j in range(first + 1, first + list_length[c]):
+            s, b = candidates[j], lower[j]
+            k = j
+            while k > first and lower[k - 1] > b:
+                candidates[k], lower[k] = candidates[k - 1], lower[k - 1]
+                k -= 1
+            candidates[k], lower[k] = s, b
 
 
 @kernel

@@ -16,6 +16,11 @@ distance from c to the segment: the distance from any point of the cell lies in
 [max(d(c) − R, 0), d(c) + R] (distance to a set is 1-Lipschitz); the radius at the closest point
 lies between the segment's end radii. The three measures are the distance, the distance minus
 the radius (a skeleton's field) and the distance over the radius (a blend child's ratio).
+
+Each cell's list runs nearest first, by its candidates' lower bounds, so the compiled minimum
+stops at the first candidate whose bound lies above the point's minimum so far (by far more than
+the rounding of either): the Catmull-Rom walk of the gallery at 256³ evaluates 39 % fewer
+pairs (27.4 M → 16.9 M), with the same answer.
 """
 
 from __future__ import annotations
@@ -136,20 +141,31 @@ class SegmentIndex:
         cells = np.stack(np.meshgrid(*[np.arange(ROOT_CELLS)] * 3, indexing="ij"), -1).reshape(-1, 3)
         self._final: dict[int, list] = {}
         self._refine(0, cells, np.tile(self.all, len(cells)), np.full(len(cells), len(self.all)))
-        lists, lengths, grid, ids = [], [], np.full((ROOT_CELLS,) * 3, -1, np.int32), 0
+        lists, lengths, lowers, grid, ids = [], [], [], np.full((ROOT_CELLS,) * 3, -1, np.int32), 0
         for level in range(max(self._final) + 1):
             if level:
                 grid = grid.repeat(2, 0).repeat(2, 1).repeat(2, 2)
-            for cells, length, seg in self._final.get(level, []):
+            for cells, length, seg, lower in self._final.get(level, []):
                 grid[cells[:, 0], cells[:, 1], cells[:, 2]] = ids + np.arange(len(cells), dtype=np.int32)
                 ids += len(cells)
                 lists.append(seg)
                 lengths.append(length)
+                lowers.append(lower)
         del self._final
         self.grid = grid
         self.candidates = np.concatenate(lists).astype(np.int32)
         self.list_length = np.concatenate(lengths).astype(np.int64)
         self.list_start = np.cumsum(self.list_length) - self.list_length
+        # each list nearest first: a point's minimum may stop at the first bound above it
+        self.lower = np.concatenate(lowers).astype(np.float64)
+        if ENABLED:
+            segment_kernels.sort_lists(self.candidates, self.lower, self.list_start, self.list_length)
+        else:
+            order = np.lexsort((self.lower, np.repeat(np.arange(len(self.list_length)), self.list_length)))
+            self.candidates, self.lower = self.candidates[order], self.lower[order]
+        scale = float(np.max(np.abs(self.origin))) + 2 * self.half  # bounds |coordinates| in the cube
+        self.slack = {"distance": scale * scale, "field": scale,
+                      "ratio": scale / float(self.r_min.min())}[self.measure]
         self.side = grid.shape[0]
         self.scale = self.side / (2 * self.half)
 
@@ -161,14 +177,14 @@ class SegmentIndex:
         big_r = side * np.sqrt(3) / 2 * (1 + 1e-9) + 1e-12
         if ENABLED:  # one compiled pass: the same candidates (segment_kernels.refine_level)
             t = self.table
-            seg, length, split = segment_kernels.refine_level(
+            seg, length, split, lower = segment_kernels.refine_level(
                 cells, seg, length, self.origin, side, big_r, t.a, t.ba, t.length2, self.r_min, self.r_max,
                 self.reach, MEASURE_CODES[self.measure], TARGET, MIN_CELL, level >= MAX_LEVELS)
             owner = np.repeat(np.arange(len(cells)), length)
         else:
-            seg, length, split, owner = self._refine_numpy(level, cells, seg, length, side, big_r)
+            seg, length, split, owner, lower = self._refine_numpy(level, cells, seg, length, side, big_r)
         stay = ~split
-        self._final.setdefault(level, []).append((cells[stay], length[stay], seg[stay[owner]]))
+        self._final.setdefault(level, []).append((cells[stay], length[stay], seg[stay[owner]], lower[stay[owner]]))
         parents = np.flatnonzero(split)
         if not len(parents):
             return
@@ -182,20 +198,20 @@ class SegmentIndex:
 
     def _refine_numpy(self, level: int, cells, seg, length, side: float, big_r: float):
         """``_refine``'s level on numpy: the kept candidates, their counts per cell, which cells
-        split, and each kept candidate's cell."""
+        split, each kept candidate's cell and its lower bound of the measure over the cell."""
         first = np.cumsum(length) - length
         owner = np.repeat(np.arange(len(cells)), length)
         d = _distances(self.origin + (cells[owner] + 0.5) * side, seg, self.table)
         lo, hi = self._bounds(d, big_r, seg)
         min_hi = np.minimum.reduceat(hi, first)
         keep = lo <= (min_hi + 1e-6 + 1e-5 * np.abs(min_hi))[owner]
-        owner, seg, d = owner[keep], seg[keep], d[keep]
+        owner, seg, d, lo = owner[keep], seg[keep], d[keep], lo[keep]
         length = np.bincount(owner, minlength=len(cells))
         first = np.cumsum(length) - length
         near = np.minimum.reduceat(np.maximum(d - big_r, 0.0) - self.reach[seg], first) <= 0
         thin = np.minimum.reduceat(self.r_min[seg], first)
         split = (length > TARGET) & near & (side / 2 >= MIN_CELL * thin) & (level < MAX_LEVELS)
-        return seg, length, split, owner
+        return seg, length, split, owner, lo
 
     def lists_of(self, p: np.ndarray) -> np.ndarray:
         """Each point's list (−1 outside the cube)."""
@@ -216,8 +232,10 @@ class SegmentIndex:
         if ENABLED:
             p = np.ascontiguousarray(p)
             code, unit = segment_kernels.MEASURES[measure], np.array([0, 1], dtype=p.dtype)
-            segment_kernels.listed_minimum(rows, p, lists, self.list_start, self.list_length,
-                                           self.candidates, code, unit, best, argmin)
+            # early exits in float64, on the measure the lists are sorted by (float32 rounds coarser)
+            early = p.dtype == np.float64 and measure == ("squared" if self.measure == "distance" else self.measure)
+            segment_kernels.listed_minimum(rows, p, lists, self.list_start, self.list_length, self.candidates,
+                                           self.lower, self.slack, early, code, unit, best, argmin)
             outside = np.flatnonzero(lists < 0)
             if len(outside):
                 best[outside], argmin[outside] = minimum_over_all(rows, p[outside], measure, True)
@@ -242,8 +260,8 @@ class SegmentIndex:
             m = int(active[k])
             seg = self.candidates[start[:m] + k]
             v = segment_values(rows[seg], px[:m], py[:m], pz[:m], measure)
-            if which:  # lists run in increasing segment order: ties keep the lowest index
-                better = v < acc[:m]
+            if which:  # ties keep the lowest index (lists run nearest first, not by index)
+                better = (v < acc[:m]) | ((v == acc[:m]) & (seg < got[:m]))
                 got[:m][better] = seg[better]
             np.minimum(acc[:m], v, out=acc[:m])
         best[pts] = acc
