@@ -24,7 +24,7 @@ LEAF = 4  # triangles per leaf of the tree
 SLACK = 1e-10  # a box is skipped only this much (a fraction of the mesh's diagonal) past the best
 CHUNK = 1 << 14  # points per step of the numpy reference
 GROUP = 64  # points per run of the compiled query (the sparse mesher's leaves: 4³ neighbours)
-MOST = 256  # a run with more faces than this to look at walks the tree per point
+MOST = 1024  # a run with more faces than this to look at walks the tree per point
 SPREAD = 4.0  # so does a run wider (half-diagonal) than this many times its first point's distance
 
 
@@ -335,27 +335,28 @@ def run_box(p, first, end, blo, bhi):
 
 
 @kernel
-def listed_nearest(px, py, pz, face, corners, degenerate, tri_lo, tri_hi, listed, near, count, off, slack):
+def listed_nearest(px, py, pz, face, corners, degenerate, listed, lower, rows, count, slack):
     """The nearest of the listed faces to p, from ``face``: squared distance, face, closest point.
-    ``near``: each listed face's box distance from the run's centre, ascending; ``off``: p's
-    distance from that centre. A face's box is at least near − off from p, so once that exceeds
-    the best distance (+ slack) no later face can be nearer."""
+    ``lower``: each listed face's box's squared distance from the run's box (which holds p),
+    ascending; ``rows``: each one's box and plane (``nearest_first``). Once that bound exceeds the
+    best distance (+ slack) no later face can be nearer."""
     first = face
     bx, by, bz = closest_on_triangle(px, py, pz, corners[face], degenerate[face])
     best = squared(px, py, pz, bx, by, bz)
     radius = math.sqrt(best) + slack
     reach = radius * radius
     for j in range(count):
-        if near[j] - off > radius:
+        if lower[j] > reach:
             break
+        b = rows[j]
+        gx, gy, gz = _gap(px, b[0], b[3]), _gap(py, b[1], b[4]), _gap(pz, b[2], b[5])
+        if gx * gx + gy * gy + gz * gz > reach:  # the face's own box is farther
+            continue
+        h = (px - b[6]) * b[9] + (py - b[7]) * b[10] + (pz - b[8]) * b[11]
+        if h * h > reach:  # the face's plane is farther (a unit normal: exact to rounding)
+            continue
         f = listed[j]
         if f == first:  # measured already
-            continue
-        if box_squared(px, py, pz, tri_lo, tri_hi, f) > reach:
-            continue
-        t = corners[f]
-        h = (px - t[0]) * t[21] + (py - t[1]) * t[22] + (pz - t[2]) * t[23]
-        if h * h > reach:  # the face's plane is farther (a unit normal: exact to rounding)
             continue
         qx, qy, qz = closest_on_triangle(px, py, pz, corners[f], degenerate[f])
         s = squared(px, py, pz, qx, qy, qz)
@@ -368,19 +369,21 @@ def listed_nearest(px, py, pz, face, corners, degenerate, tri_lo, tri_hi, listed
 
 
 @kernel
-def by_distance(cx, cy, cz, tri_lo, tri_hi, listed, count, near):
-    """The listed faces sorted (insertion, stable: the lists are short) by their boxes'
-    distance from (cx, cy, cz), those distances into ``near``."""
+def nearest_first(blo, bhi, corners, tri_lo, tri_hi, listed, count, lower, rows):
+    """The listed faces sorted (stably) by their boxes' squared distance from the run's box
+    (blo, bhi), those into ``lower``, and into ``rows`` each one's box and plane (a corner and the
+    unit normal), side by side for the points' scans."""
     for j in range(count):
-        f = listed[j]
-        d = math.sqrt(box_squared(cx, cy, cz, tri_lo, tri_hi, f))
-        k = j
-        while k > 0 and near[k - 1] > d:
-            near[k] = near[k - 1]
-            listed[k] = listed[k - 1]
-            k -= 1
-        near[k] = d
-        listed[k] = f
+        lower[j] = box_box_squared(blo, bhi, tri_lo, tri_hi, listed[j])
+    order = np.argsort(lower[:count], kind="mergesort")
+    faces = listed[:count].copy()
+    bounds = lower[:count].copy()
+    for j in range(count):
+        f = faces[order[j]]
+        listed[j], lower[j] = f, bounds[order[j]]
+        for k in range(3):
+            rows[j, k], rows[j, 3 + k] = tri_lo[f, k], tri_hi[f, k]
+            rows[j, 6 + k], rows[j, 9 + k] = corners[f, k], corners[f, 21 + k]
 
 
 @kernel
@@ -390,12 +393,14 @@ def closest_points(p, corners, degenerate, lo, hi, start, size, left, right, ord
     distance and closest point. Points go in runs of ``group``: a run's box, with its centre's
     distance d and half-diagonal r, can only have nearest faces among those whose boxes lie
     within d + r (+ slack) of it; each point of the run takes the nearest of that list (sorted
-    by distance from the centre), from the previous point's face. A run with more than ``most``
-    such faces (far from the triangles), or wider than ``SPREAD`` times its first point's distance
-    (scattered points: its centre could be far from everything), walks the tree per point."""
+    by distance from the run's box), from the previous point's face. A run with more than
+    ``most`` such faces (far from the triangles), or wider than ``SPREAD`` times its first
+    point's distance (scattered points: its centre could be far from everything), walks the
+    tree per point."""
     stack = np.empty(256, dtype=np.int64)
     listed = np.empty(len(order), dtype=np.int64)
-    near = np.empty(len(order))
+    lower = np.empty(most + 1)
+    rows = np.empty((most + 1, 12))
     blo, bhi = np.empty(3), np.empty(3)
     face = -1
     n = p.shape[0]
@@ -414,7 +419,7 @@ def closest_points(p, corners, degenerate, lo, hi, start, size, left, right, ord
             count = gather(blo, bhi, bound * bound, lo, hi, start, size, left, right, order, tri_lo, tri_hi,
                            stack, listed, most)
             if count <= most:
-                by_distance(cx, cy, cz, tri_lo, tri_hi, listed, count, near)
+                nearest_first(blo, bhi, corners, tri_lo, tri_hi, listed, count, lower, rows)
         face = out_face[first]
         for i in range(first + 1, end):
             px, py, pz = p[i, 0], p[i, 1], p[i, 2]
@@ -422,9 +427,8 @@ def closest_points(p, corners, degenerate, lo, hi, start, size, left, right, ord
                 best, face, bx, by, bz = nearest(px, py, pz, face, corners, degenerate, lo, hi, start, size,
                                                  left, right, order, slack, stack)
             else:
-                off = math.sqrt(squared(px, py, pz, cx, cy, cz))
-                best, face, bx, by, bz = listed_nearest(px, py, pz, face, corners, degenerate, tri_lo, tri_hi,
-                                                        listed, near, count, off, slack)
+                best, face, bx, by, bz = listed_nearest(px, py, pz, face, corners, degenerate, listed, lower, rows,
+                                                        count, slack)
             out_sq[i] = best
             out_face[i] = face
             out_closest[i, 0], out_closest[i, 1], out_closest[i, 2] = bx, by, bz
