@@ -56,6 +56,22 @@ def test_compiled_meshes_equal_the_numpy_ones_bit_for_bit(case, monkeypatch):
         assert np.array_equal(getattr(compiled, name), getattr(reference, name)), name
 
 
+@pytest.mark.parametrize("case", list(_cases())[:3], ids=lambda c: c[0])
+def test_meshes_on_many_threads_equal_one_thread(case, monkeypatch):
+    """Every pass dual runs in chunks on threads (the QEF, each patch's neighbour rows, the
+    edges' zeros and gradients, the star proofs, the crossing tests), cut into chunks of 64
+    items on three threads, gives the one-thread mesh bit for bit."""
+    _, node, resolution, bounds = case
+    run = dual_kernels.in_parallel
+    monkeypatch.setattr(dual_kernels, "THREADS", 1)
+    single = sdf.mesh(node, resolution, bounds, extractor="dual")
+    monkeypatch.setattr(dual_kernels, "THREADS", 3)
+    monkeypatch.setattr(dual_kernels, "in_parallel", lambda fn, n, *args, least=64: run(fn, n, *args, least=least))
+    threaded = sdf.mesh(node, resolution, bounds, extractor="dual")
+    for name in ("vertices", "faces", "normals"):
+        assert np.array_equal(getattr(threaded, name), getattr(single, name)), name
+
+
 def _mesh():
     request = json.loads(S2.read_text())
     mesh = sdf.mesh(sdf.load(request["scene"]), 24, request["bounds"], extractor="dual")
