@@ -58,9 +58,9 @@ def test_compiled_meshes_equal_the_numpy_ones_bit_for_bit(case, monkeypatch):
 
 @pytest.mark.parametrize("case", list(_cases())[:3], ids=lambda c: c[0])
 def test_meshes_on_many_threads_equal_one_thread(case, monkeypatch):
-    """Every pass dual runs in chunks on threads (the QEF, each patch's neighbour rows, the
-    edges' zeros and gradients, the star proofs, the crossing tests), cut into chunks of 64
-    items on three threads, gives the one-thread mesh bit for bit."""
+    """Every pass dual runs in chunks on threads (the QEF, the edges' zeros and gradients, the
+    star proofs, the crossing tests), cut into chunks of 64 items on three threads, gives the
+    one-thread mesh bit for bit."""
     _, node, resolution, bounds = case
     run = dual_kernels.in_parallel
     monkeypatch.setattr(dual_kernels, "THREADS", 1)

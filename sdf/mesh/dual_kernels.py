@@ -308,28 +308,13 @@ def qef_sums_in_range(edge_pos, edge_normals, edge_of, rows, group, origin, step
             atb[g, a] += edge_normals[e, a] * offset
 
 
+@kernel
 def neighbour_rows(patches, q1, q2, row_start, edge, normals, mean, patch_of_row, opposed):
     """The crossings each patch's QEF sees: for every patch (ascending) the rows of its own and
     its neighbours' crossings (``q1[i]`` – ``q2[i]``), one per grid edge (ascending), the first in
     the order (pairs as q1 → q2, pairs as q2 → q1, itself): ``dual``'s np.unique, row for row;
     then, as there, a neighbour's row only where its normal · the patch's ``mean`` ≥ ``opposed``;
-    and whether each row's grid edge is one of the patch's own (``dual``'s ``own``). Chunks of
-    patches run on threads (``neighbour_rows_in_range``), each patch writing within its own
-    room (its sources' rows), then the rooms are closed up in patch order."""
-    start, source, room = _neighbour_sources(patches, q1, q2, row_start)
-    to = np.empty(room[-1], np.int64)
-    rows = np.empty(room[-1], np.int64)
-    is_own = np.empty(room[-1], np.bool_)
-    used = np.empty(patches, np.int64)
-    in_parallel(neighbour_rows_in_range, patches, start, source, room, row_start, edge, normals, mean,
-                patch_of_row, opposed, to, rows, is_own, used)
-    return _closed_up(room, used, to, rows, is_own)
-
-
-@kernel
-def _neighbour_sources(patches, q1, q2, row_start):
-    """Per patch (CSR ``start``) the patches whose crossings it sees, in ``neighbour_rows``'
-    order, and each patch's room: the prefix sums of those patches' row counts."""
+    and whether each row's grid edge is one of the patch's own (``dual``'s ``own``)."""
     n = len(q1)
     start = np.zeros(patches + 1, np.int64)
     for i in range(n):
@@ -347,26 +332,22 @@ def _neighbour_sources(patches, q1, q2, row_start):
         fill[q2[i]] += 1
     for p in range(patches):
         source[fill[p]] = p
-    room = np.zeros(patches + 1, np.int64)
+    total = 0
+    for p in range(patches):
+        for s in range(start[p], start[p + 1]):
+            total += row_start[source[s] + 1] - row_start[source[s]]
+    to = np.empty(total, np.int64)
+    rows = np.empty(total, np.int64)
+    is_own = np.zeros(total, np.bool_)
+    most = 0
     for p in range(patches):
         size = 0
         for s in range(start[p], start[p + 1]):
             size += row_start[source[s] + 1] - row_start[source[s]]
-        room[p + 1] = room[p] + size
-    return start, source, room
-
-
-@kernel
-def neighbour_rows_in_range(start, source, room, row_start, edge, normals, mean, patch_of_row, opposed, to, rows,
-                            is_own, used, first, last):
-    """``neighbour_rows`` for patches first … last − 1, each into its room (from ``room[p]``),
-    with how many rows it kept in ``used[p]``."""
-    most = 0
-    for p in range(first, last):
-        most = max(most, room[p + 1] - room[p])
+        most = max(most, size)
     own = np.empty(most, np.int64)
-    for p in range(first, last):
-        at = room[p]
+    at = 0
+    for p in range(patches):
         n_own = 0
         for s in range(start[p], start[p + 1]):
             for r in range(row_start[source[s]], row_start[source[s] + 1]):
@@ -383,28 +364,10 @@ def neighbour_rows_in_range(start, source, room, row_start, edge, normals, mean,
                 if dot >= opposed or patch_of_row[r] == p:
                     to[at] = p
                     rows[at] = r
-                    is_own[at] = False
                     for mine in range(row_start[p], row_start[p + 1]):
                         is_own[at] |= edge[mine] == edge[r]
                     at += 1
-        used[p] = at - room[p]
-
-
-@kernel
-def _closed_up(room, used, to, rows, is_own):
-    """The rows each patch kept (``used[p]`` from ``room[p]``), one after the other."""
-    total = 0
-    for p in range(len(used)):
-        total += used[p]
-    out_to = np.empty(total, np.int64)
-    out_rows = np.empty(total, np.int64)
-    out_own = np.empty(total, np.bool_)
-    at = 0
-    for p in range(len(used)):
-        for k in range(room[p], room[p] + used[p]):
-            out_to[at], out_rows[at], out_own[at] = to[k], rows[k], is_own[k]
-            at += 1
-    return out_to, out_rows, out_own
+    return to[:at], rows[:at], is_own[:at]
 
 
 @kernel
