@@ -18,6 +18,8 @@ from trees import EXACT, plane, property_settings, rotation, size, sizes, vec
 
 import sdf
 from sdf.bench import DEFAULT_SCENES
+from sdf.bench.gallery import EXAMPLES
+from sdf.eval import tape_kernels as tk
 from sdf.eval.prune import assess, flatten, restrict
 from sdf.eval.tape import EXTERNAL, supported, tape_for
 from sdf.jit import ENABLED
@@ -134,12 +136,33 @@ def test_trees_with_other_nodes_keep_the_node_evaluators(scene):
     assert tape_for(sdf.load(scene), np.dtype(np.float64)) is None
 
 
-@pytest.mark.parametrize("name", ["S2_csg", "S4_gyroid"])
+def test_a_thickness_graded_lattice_runs_on_the_tape_where_its_map_does():
+    """Its sheet is a GRADED_SHEET over the uniform network (an input) and the map's own
+    instructions, in float64 tapes; float32 tapes, a graded period and a map with no
+    instructions (a blend) keep the lattice an input, on its own evaluators."""
+    def gyroid(**keys):
+        return {"type": "intersection", "children": [{"type": "gyroid", "period": 0.8, **keys},
+                                                     {"type": "sphere", "radius": 0.9}]}
+
+    graded = sdf.load(gyroid(thickness=GRADED_THICKNESS))
+    tape = tape_for(graded, np.dtype(np.float64))
+    assert tk.GRADED_SHEET in tape.ops[:, 0] and tape.externals[0].thickness == 0.0
+    assert tk.GRADED_SHEET not in tape_for(graded, np.dtype(np.float32)).ops[:, 0]
+    blend_map = {"field": {"type": "blend", "children": [{"type": "skeleton", "shape": "point", "points": [[0, 0, 0]],
+                                                          "radius": 0.5}]}, "from": [0, -1], "to": [0.05, 0.2]}
+    for keys in ({"thickness": 0.1, "period": GRADED_THICKNESS | {"to": [0.5, 1.0]}}, {"thickness": blend_map}):
+        tape = tape_for(sdf.load(gyroid(**keys)), np.dtype(np.float64))
+        assert tk.GRADED_SHEET not in tape.ops[:, 0] and tape.externals[0].graded
+
+
+@pytest.mark.parametrize("name", ["S2_csg", "S4_gyroid", "graded_gyroid_ball"])
 def test_the_benchmark_scenes_mesh_the_same_on_tapes(monkeypatch, name):
-    """S2's tree runs on a tape, and S4's with its gyroid as an input; their meshes (sparse and
-    dense: pruned trees, the leaves' samples on the grid's axes, the normals) are the
-    node-by-node ones to the last bit."""
-    request = json.loads((DEFAULT_SCENES / f"{name}.json").read_text())
+    """S2's tree runs on a tape, S4's with its gyroid as an input, the graded gyroid ball's
+    with its sheet as GRADED_SHEET; their meshes (sparse and dense: pruned trees, the leaves'
+    samples on the grid's axes, the normals) are the node-by-node ones to the last bit."""
+    folder = EXAMPLES if name == "graded_gyroid_ball" else DEFAULT_SCENES
+    request = json.loads((folder / f"{name}.json").read_text())
+    request.setdefault("bounds", {"min": [-1.0] * 3, "max": [1.0] * 3})
     node = sdf.load(request["scene"])
     assert tape_for(node, np.dtype(np.float64)) is not None
 

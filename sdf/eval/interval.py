@@ -69,11 +69,20 @@ def _exact(node: n.Sphere | n.Box | n.Cylinder | n.Cone | n.Capsule | n.Torus | 
 
 @_interval.register
 def _lattice(node: n.Lattice, center, half):
+    if node.thickness_graded:
+        return sheet_range(*_interval(node.network, center, half),
+                           *parameter_range(node.thickness, center, half))
     if node.graded:
         return graded_lattice_interval(node, center, half)
     lo, hi = _lipschitz_interval(node, center, half, math.sqrt(3.0) / LATTICE_GRADIENT[type(node)])
     slack = 2.0 * lattice_error(node)  # the centre's and any point's rounding (float32 trig)
-    return lo - slack, hi + slack
+    # and within the range of the network f = (g − offset)/(LG·w) for |g| ≤ its bound
+    scale = node.period / (TAU * LATTICE_GRADIENT[type(node)])
+    bound = LATTICE_G_BOUND[type(node)] + LATTICE_G_ERROR[type(node)]
+    f_lo, f_hi = (-bound - node.offset) * scale, (bound - node.offset) * scale
+    if node.thickness > 0:  # the sheet |f| − T/2
+        f_lo, f_hi = -node.thickness * 0.5, max(-f_lo, f_hi) - node.thickness * 0.5
+    return np.maximum(lo, f_lo) - slack, np.minimum(hi, f_hi) + slack
 
 
 def parameter_range(value, center, half):
@@ -124,6 +133,21 @@ def graded_lattice_interval(node: n.Lattice, center, half) -> Interval:
     network = np.asarray(t_lo) <= 0  # T can be 0 here: the network f as well
     return (np.where(network, np.minimum(sheet_lo, f_lo), sheet_lo),
             np.where(network, np.maximum(sheet_hi, f_hi), sheet_hi))
+
+
+def sheet_range(f_lo, f_hi, t_lo, t_hi) -> Interval:
+    """Range of a thickness-graded lattice's value — |f| − T/2 where T > 0, else f — for its
+    network f in [f_lo, f_hi] and its thickness T in [t_lo, t_hi], box by box (the tape's
+    GRADED_SHEET bounds repeat these operations)."""
+    pad = 1e-12 * (np.abs(f_lo) + np.abs(f_hi))  # the rounding of the point's own arithmetic
+    f_lo, f_hi = f_lo - pad, f_hi + pad
+    a_lo, a_hi = _abs_range(f_lo, f_hi)
+    sheet_lo, sheet_hi = a_lo - t_hi * 0.5, a_hi - t_lo * 0.5
+    network = t_lo <= 0  # T can be 0 here: the network f as well
+    lo = np.where(network, np.minimum(sheet_lo, f_lo), sheet_lo)
+    hi = np.where(network, np.maximum(sheet_hi, f_hi), sheet_hi)
+    never = t_hi <= 0  # T is never above 0: the network alone
+    return np.where(never, f_lo, lo), np.where(never, f_hi, hi)
 
 
 def _abs_range(lo, hi) -> Interval:

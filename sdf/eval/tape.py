@@ -11,9 +11,12 @@ still equals dense.
 Lattices (``EXTERNAL``) that sit in the tree's own frame (under no transform or mirror) are the
 tape's inputs: their own evaluators (the grid's axis tables, numpy's trigonometry) compute their
 values, gradients or box bounds for a chunk of points first, and the tape does the rest of the
-tree around them (S4's gyroid cut by a sphere). Trees with any other node outside ``SUPPORTED``
-(blends, skeletons, warps that bend space, graded parameters, meshes) keep the numpy evaluators:
-``tape_for`` returns None.
+tree around them (S4's gyroid cut by a sphere). A lattice whose thickness alone follows a map
+the tape has instructions for (a sphere, a CSG tree) is, in float64 tapes, the instruction
+GRADED_SHEET over two slots: its uniform network (an input) and the map (instructions), its
+float64 ``Graded.at`` arithmetic and the graded rules' sheet, gradient and bounds. Trees with
+any other node outside ``SUPPORTED`` (blends, skeletons, warps that bend space, other graded
+parameters, meshes) keep the numpy evaluators: ``tape_for`` returns None.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import numpy as np
 from sdf import nodes as n
 from sdf.eval import tape_kernels as tk
 from sdf.eval.batch import _row, homogeneous
-from sdf.nodes.graded import is_graded
+from sdf.nodes.graded import OVER_SLACK, is_graded
 from sdf.nodes.warps import AXIS_INDEX
 
 IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
@@ -152,12 +155,21 @@ def supported(node: n.Node, moved: bool = False) -> bool:
     return all(supported(c, inner) for c in node.children_nodes())
 
 
+def graded_sheet(node: n.Node, dtype) -> bool:
+    """Whether the tape in ``dtype`` runs this lattice as GRADED_SHEET: float64 (its map's
+    arithmetic is float64, as ``Graded.at``'s), the thickness alone graded, and a map the tape
+    has instructions for at the lattice's frame (a mesh or a blend map keeps the lattice an
+    input, its own evaluators)."""
+    return (type(node) in EXTERNAL and np.dtype(dtype) == np.float64 and node.thickness_graded
+            and supported(node.thickness.field))
+
+
 @_memo_by_node
 def tape_for(node: n.Node, dtype) -> Tape | None:
     """The tree's tape in ``dtype`` (float32 or float64), or None where a node has no
     instruction, where the root is an input itself or where the root is a union that
     ``sdf.eval.batch`` fuses already."""
-    if type(node) in EXTERNAL or not supported(node):
+    if (type(node) in EXTERNAL and not graded_sheet(node, dtype)) or not supported(node):
         return None
     if isinstance(node, n.Union) and len(node.children) >= FUSED_UNION_MIN and homogeneous(node.children):
         return None
@@ -231,6 +243,13 @@ class _Builder:
         kind = type(node)
         if kind in PRIMITIVES:
             return self._primitive(node, frame)
+        if kind in EXTERNAL and graded_sheet(node, self.dtype):  # the sheet of an input network
+            m = node.thickness
+            network = self.emit(node.network, frame)
+            level = self.emit(m.field, frame)
+            o = self._constants(m.a, m.b - m.a, m.u, m.v - m.u, m.v, (m.v - m.u) / (m.b - m.a),
+                                OVER_SLACK * max(abs(m.u), abs(m.v)))
+            return self._op(tk.GRADED_SHEET, network, level, 0, o)
         if kind in EXTERNAL:  # frame 0 (supported): its values are the points' own
             self.externals.append(node)
             return self._op(tk.EXTERNAL, len(self.externals) - 1, 0, 0, 0)

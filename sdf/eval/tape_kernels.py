@@ -33,6 +33,7 @@ SPHERE, CAPSULE, BOX, CYLINDER, TORUS, PLANE = 0, 1, 2, 3, 4, 5  # (slot, frame,
 ENTER_TRANSFORM, LEAVE_TRANSFORM, ENTER_MIRROR, LEAVE_MIRROR = 6, 7, 8, 9
 BOOLEAN, COMPLEMENT, OFFSET, SHELL, MORPH = 10, 11, 12, 13, 14
 EXTERNAL = 15  # (slot, input row): a leaf evaluated outside the tape (a lattice), its values passed in
+GRADED_SHEET = 16  # (slot, network, map, -, constants a, b − a, u, v − u, v, (v − u)/(b − a), slack): float64
 UNION, INTERSECTION, DIFFERENCE = 0, 1, 2  # a BOOLEAN's kind (column c)
 ROTATED, SCALED = 1, 2  # a transform's flags (column c)
 
@@ -133,6 +134,14 @@ def _enter_mirror(F, d, a, axes, n):
 
 
 @kernel(inline="always")
+def _graded(params, o, m):
+    """``Graded.at`` of map value m (constants from ``params[o]``), in its float64 operations."""
+    t = (m - params[o]) / params[o + 1]
+    t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)  # np.clip (a NaN stays NaN)
+    return params[o + 4] if t >= 1.0 else params[o + 2] + params[o + 3] * t
+
+
+@kernel(inline="always")
 def _step_values(ops, t, kids, params, rows, V, F, n, X, start):
     """Runs instruction t over the block's first n points (values only); the block starts at
     point ``start`` of the external inputs X."""
@@ -162,6 +171,10 @@ def _step_values(ops, t, kids, params, rows, V, F, n, X, start):
     elif op == EXTERNAL:
         for j in range(n):
             V[d, j] = X[a, start + j]
+    elif op == GRADED_SHEET:  # |f| − T/2 where T > 0, else the network f (point.py's graded lattice)
+        for j in range(n):
+            thickness = _graded(params, o, V[b, j])
+            V[d, j] = abs(V[a, j]) - thickness * 0.5 if thickness > 0 else V[a, j]
     else:  # MORPH: (1 − t)·a + t·b
         wa, wb = params[o], params[o + 1]
         for j in range(n):
@@ -368,6 +381,18 @@ def _step_gradients(ops, t, kids, params, rows, V, G, F, n, S, L, X, XG, start):
         for i in range(3):
             for j in range(n):
                 G[d, i, j] = XG[a, start + j, i]
+    elif op == GRADED_SHEET:  # ±∇f − ∇T/2 where T > 0 (gradient.py's graded lattice rule)
+        for j in range(n):
+            m = V[b, j]
+            if not _graded(params, o, m) > 0:
+                for i in range(3):
+                    G[d, i, j] = G[a, i, j]
+                continue
+            r = (m - params[o]) / params[o + 1]
+            slope = params[o + 5] if r > 0.0 and r < 1.0 else 0.0
+            sign = -1.0 if V[a, j] < 0 else 1.0
+            for i in range(3):
+                G[d, i, j] = G[a, i, j] * sign - 0.5 * (slope * G[b, i, j])
 
 
 @kernel(error_model="numpy")
@@ -484,6 +509,20 @@ def _step_ranges(ops, t, kids, params, rows, LO, HI, F, n, XLO, XHI, start):
     elif op == EXTERNAL:
         for j in range(n):
             LO[d, j], HI[d, j] = XLO[a, start + j], XHI[a, start + j]
+    elif op == GRADED_SHEET:  # interval.sheet_range of the network's and the thickness's ranges
+        for j in range(n):
+            x, y = _graded(params, o, LO[b, j]), _graded(params, o, HI[b, j])  # Graded.over
+            t_lo, t_hi = min(x, y) - params[o + 6], max(x, y) + params[o + 6]
+            pad = 1e-12 * (abs(LO[a, j]) + abs(HI[a, j]))
+            f_lo, f_hi = LO[a, j] - pad, HI[a, j] + pad
+            if t_hi <= 0:
+                LO[d, j], HI[d, j] = f_lo, f_hi
+                continue
+            a_lo, a_hi = _abs_range(f_lo, f_hi)
+            lo, hi = a_lo - t_hi * 0.5, a_hi - t_lo * 0.5
+            if t_lo <= 0:
+                lo, hi = min(lo, f_lo), max(hi, f_hi)
+            LO[d, j], HI[d, j] = lo, hi
     else:  # MORPH
         for j in range(n):
             LO[d, j] = params[o] * LO[a, j] + params[o + 1] * LO[b, j]

@@ -16,7 +16,7 @@ import numpy as np
 if TYPE_CHECKING:
     from sdf.nodes.base import Node
 
-_ROUNDING = 4.0 * float(np.finfo(np.float64).eps)  # relative slack of ``over`` (see there)
+OVER_SLACK = 4.0 * float(np.finfo(np.float64).eps)  # relative slack of ``over`` (see there)
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,7 +62,7 @@ class Graded:
         """Range (low, high) of ``at(f)`` for f in [lo, hi] elementwise. ``at`` is monotone in f
         up to the last rounding step (u + (v − u)·t against v), which the slack covers."""
         x, y = self.at(lo), self.at(hi)
-        slack = _ROUNDING * max(abs(self.u), abs(self.v))
+        slack = OVER_SLACK * max(abs(self.u), abs(self.v))
         return np.minimum(x, y) - slack, np.maximum(x, y) + slack
 
     def derivative(self, f) -> np.ndarray:

@@ -1,6 +1,7 @@
 """Triply periodic minimal-surface lattices (unbounded)."""
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from functools import cached_property
 
 from sdf.nodes.base import Node
 from sdf.nodes.graded import Graded
@@ -20,6 +21,17 @@ class Lattice(Node):
     def graded(self) -> bool:
         """Whether any key is a map (else the uniform lattice's own, faster path)."""
         return type(self.period) is Graded or type(self.thickness) is Graded or type(self.offset) is Graded
+
+    @property
+    def thickness_graded(self) -> bool:
+        """Whether the thickness alone is a map: the sheet of a uniform network (see ``network``)."""
+        return type(self.thickness) is Graded and type(self.period) is not Graded and type(self.offset) is not Graded
+
+    @cached_property
+    def network(self) -> "Lattice":
+        """The same lattice with thickness 0: f before a sheet's |·| (a thickness-graded
+        lattice's value is |f| − thickness/2 of it where the thickness is above 0, else f)."""
+        return replace(self, thickness=0.0)
 
 
 @dataclass(frozen=True, eq=False)
