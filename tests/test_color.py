@@ -183,6 +183,14 @@ def test_pruned_tiles_give_the_whole_trees_colours(monkeypatch):
     np.testing.assert_array_equal(mesh.colors, colors(node, mesh.vertices))
 
 
+def test_colours_on_threads_are_those_of_one_thread():
+    """Pieces of every pruned tree's points coloured side by side (small pieces, three threads)
+    give each vertex the colour the one-thread pass gives it, bit for bit."""
+    node = sdf.load(coloured_blobs())
+    vertices = sdf.mesh(node, 48).vertices
+    np.testing.assert_array_equal(colors(node, vertices, chunk=997, threads=3), colors(node, vertices))
+
+
 def test_a_pruned_node_keeps_its_colour():
     node = sdf.load({"type": "union", "color": GREEN, "children": [sphere(1, (-3, 0, 0), RED),
                                                                    sphere(1, (3, 0, 0), BLUE)]})
@@ -361,7 +369,7 @@ def test_the_command_line_writes_3mf_from_the_output_name(tmp_path):
 def test_redistance_meshes_its_child_without_colours(monkeypatch):
     meshing = importlib.import_module("sdf.mesh")  # the package (sdf.mesh is also the function)
     seen = []
-    record = lambda node, points: seen.append(node) or colors(node, points)  # noqa: E731
+    record = lambda node, points, **keys: seen.append(node) or colors(node, points, **keys)  # noqa: E731
     monkeypatch.setattr(meshing, "field_colors", record)
     node = sdf.load({"type": "redistance", "resolution": 26, "child": sphere(1.1, color=RED)})
     mesh = sdf.mesh(node, 16)

@@ -15,6 +15,7 @@ blend is exactly 0, so pruning does not change a colour.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache, singledispatch
 
 import numpy as np
@@ -75,9 +76,10 @@ def has_color(node: n.Node) -> bool:
     return node.color is not None or any(has_color(c) for c in shape_children(node))
 
 
-def colors(node: n.Node, points, chunk: int = CHUNK) -> np.ndarray | None:
+def colors(node: n.Node, points, chunk: int = CHUNK, threads: int = 1) -> np.ndarray | None:
     """The sRGB colour (N, 3) in 0..1 of the surface of ``node`` at ``points`` (N, 3), or None
-    when no node of the tree has a colour.
+    when no node of the tree has a colour. With ``threads`` > 1 the pieces of points (at most
+    ``chunk`` each) are coloured side by side: a point's colour depends on that point alone.
 
     >>> from sdf.nodes import Box, Sphere
     >>> red = Sphere(radius=1.0, color=(1.0, 0.0, 0.0))
@@ -95,10 +97,21 @@ def colors(node: n.Node, points, chunk: int = CHUNK) -> np.ndarray | None:
     if node.color is not None:  # the root's colour is every point's: one conversion, not N
         return np.repeat(linear_to_srgb(_linear_color(tuple(node.color))[None, :]), len(pts), axis=0)
     out = np.empty((len(pts), 3))
+    pieces = []
     for tree, index in _pruned(node, pts):
-        for start in range(0, len(index), chunk):
-            part = index[start : start + chunk]
-            out[part] = linear(tree, pts[part])
+        step = min(chunk, max(TILE_MIN_POINTS, -(-len(index) // threads)))  # every thread a share
+        pieces += [(tree, index[start : start + step]) for start in range(0, len(index), step)]
+
+    def paint(piece):
+        tree, part = piece
+        out[part] = linear(tree, pts[part])
+
+    if threads > 1 and len(pieces) > 1:
+        with ThreadPoolExecutor(threads) as pool:
+            list(pool.map(paint, pieces))
+    else:
+        for piece in pieces:
+            paint(piece)
     return linear_to_srgb(out)
 
 

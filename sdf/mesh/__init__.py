@@ -28,7 +28,7 @@ from sdf.mesh.grid import Grid, make_grid, mesh_bounds
 from sdf.mesh.indexed import Mesh
 from sdf.mesh.settings import BOOLEANS, METHODS, MeshSettings
 from sdf.mesh.simplify import simplified
-from sdf.mesh.sparse import SparseStats, mesh_sparse
+from sdf.mesh.sparse import SparseStats, mesh_sparse, parallel_threads
 
 __all__ = ["BOOLEANS", "METHODS", "Mesh", "MeshSettings", "grid_for", "mesh", "mesh_with"]
 
@@ -138,13 +138,13 @@ def mesh_with(node: n.Node, settings: MeshSettings, *, progress=None, executor: 
         # An exact-boolean mesh is not the field's zero set at its crisp edges: normals from the mesh.
         field = None if settings.booleans == "exact" else surface
         out = postprocess(out, settings.decimate, settings.smooth, node=field, eps=grid.normal_eps)
-    return with_colors(out, node) if colors else out
+    return with_colors(out, node, parallel_threads(grid)) if colors else out
 
 
-def with_colors(mesh: Mesh, node: n.Node) -> Mesh:
+def with_colors(mesh: Mesh, node: n.Node, threads: int = 1) -> Mesh:
     """``mesh`` with the colours of ``node`` at its final vertices (SPEC §6.3), when the scene has
-    any: after exact booleans, decimation and smoothing, so each keeps them."""
-    colors = field_colors(node, mesh.vertices) if len(mesh.faces) else None
+    any: after exact booleans, decimation and smoothing, so each keeps them (on ``threads``)."""
+    colors = field_colors(node, mesh.vertices, threads=threads) if len(mesh.faces) else None
     return mesh if colors is None else dataclasses.replace(mesh, colors=colors)
 
 

@@ -377,6 +377,14 @@ def worker_count() -> int:
         return max(1, min(16, os.cpu_count() or 1))
 
 
+def parallel_threads(grid: Grid) -> int:
+    """Threads a pass over the mesh of ``grid`` may use: ``worker_count``, or 1 on one CPU and
+    for a small grid in a daemon (see ``default_executor``)."""
+    workers = worker_count()
+    small = math.prod(grid.padded_shape) < INLINE_MAX_SAMPLES
+    return 1 if workers == 1 or (multiprocessing.current_process().daemon and small) else workers
+
+
 def default_executor(grid: Grid, node: n.Node | None = None) -> Executor:
     """Worker processes for big grids of big trees, threads otherwise, and the calling thread
     alone on one CPU or for a small grid in a daemon (the service's workers: their parallelism
@@ -388,9 +396,8 @@ def default_executor(grid: Grid, node: n.Node | None = None) -> Executor:
     parallel, inherit every import and need no start-up. Fork is used only where it is safe: a
     platform that has it, a process with one thread, and not a daemon (a daemon — the
     service's own workers — may not have children; its parallelism is across requests)."""
-    workers = worker_count()
-    daemon = multiprocessing.current_process().daemon
-    if workers == 1 or (daemon and math.prod(grid.padded_shape) < INLINE_MAX_SAMPLES):
+    workers = parallel_threads(grid)
+    if workers == 1:
         return InlineExecutor()
     big = math.prod(grid.padded_shape) >= PROCESS_MIN_SAMPLES
     small_tree = node is not None and (primitive_count(node) <= THREAD_MAX_PRIMITIVES or fused_union(node)
