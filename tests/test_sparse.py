@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 import subprocess
 import sys
@@ -16,6 +17,7 @@ import sdf
 from sdf.bench import DEFAULT_SCENES
 from sdf.eval.interval import interval
 from sdf.eval.prune import assess, prune
+from sdf.mesh.grid import make_grid
 from sdf.mesh.sparse import SparseStats
 
 BENCH = DEFAULT_SCENES
@@ -223,3 +225,23 @@ def test_a_fused_blend_meshes_on_threads(monkeypatch):
     forks = "fork" in sparse.multiprocessing.get_all_start_methods() and threading.active_count() == 1
     assert isinstance(pool, ProcessPoolExecutor if forks else ThreadPoolExecutor)
     pool.shutdown()
+
+
+@pytest.mark.parametrize("color", [None, "#ef476f"])
+def test_a_collapsed_root_is_pruned_again_inside_its_child(color):
+    """Leaves where a union collapses to its intersection child prune that child in turn — also
+    under a coloured root, whose child comes back in the root's colour (a new node, not the
+    child itself): deep inside the sphere the gyroid alone is left, in the root's colour, and
+    the mesh is the dense one."""
+    sparse = importlib.import_module("sdf.mesh.sparse")
+    scene = {"type": "union", "children": [
+        {"type": "intersection", "children": [{"type": "gyroid", "period": 0.8, "thickness": 0.08},
+                                              {"type": "sphere", "radius": 0.95}]},
+        {"type": "shell", "thickness": 0.06, "child": {"type": "sphere", "radius": 0.97}}],
+        **({"color": color} if color else {})}
+    node = sdf.load(scene)
+    grid = make_grid(-1.05 * np.ones(3), 1.05 * np.ones(3), 48)
+    groups = sparse.find_leaves(node, grid, SparseStats())
+    alone = [tree for tree, _ in groups if isinstance(tree, sdf.nodes.Gyroid)]
+    assert alone and all(tree.color == node.color for tree in alone)
+    assert_same_mesh(sdf.mesh(node, 48, method="dense"), sdf.mesh(node, 48))

@@ -161,7 +161,8 @@ def _prune_leaves(tree: n.Node, starts: np.ndarray, mask: np.ndarray, grid: Grid
     groups = []
     for keep, idx in prune_masks(tree, mask):
         variant, boxes = restrict(tree, keep), starts[idx]
-        if isinstance(variant, NARY) and any(variant is child for child in tree.children):  # collapsed
+        # collapsed to one child (a coloured tree's child comes back in its colour: not the same object)
+        if isinstance(variant, NARY) and keep.sum() == 1 and not isinstance(tree, n.Blend):
             center, half, _ = _box_of(boxes, LEAF_CELLS, grid)
             stats.interval_boxes += len(boxes)
             _, _, inner = assess(variant, center, half)
