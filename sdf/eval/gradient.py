@@ -316,7 +316,7 @@ def _parameter_vg(value, p, eps):
 def _graded_lattice(node: n.Lattice, p, eps):
     """f = P·(g(θ) − O)/(2π·LG) with θ = 2πp/P and ∇g taken in the angles:
     ∇f = ∇g/LG + ∇P·((g − O) − θ·∇g)/(2π·LG) − ∇O·P/(2π·LG); a sheet: ±∇f − ∇T/2."""
-    if (JIT and not is_graded(node.period) and not is_graded(node.offset) and len(p) >= LATTICE_AXES_MIN_POINTS
+    if (JIT and node.thickness_graded and len(p) >= LATTICE_AXES_MIN_POINTS
             and p.dtype == np.float64 and grid_axes() is not None):
         return _graded_thickness_on_axes(node, p, eps)
     (period, d_period), (thickness, d_thickness), (offset, d_offset) = (

@@ -254,7 +254,7 @@ def lattice_function(node: n.Lattice, x, y, z):
 def _lattice(node: n.Lattice, p):
     axes = grid_axes() if JIT and len(p) >= LATTICE_AXES_MIN_POINTS else None
     if node.graded:
-        if axes is not None and not is_graded(node.period) and not is_graded(node.offset):
+        if axes is not None and node.thickness_graded:
             # only the thickness varies: the network f on the axes, then graded_lattice's sheet
             f = _lattice_on_axes(node, p, TAU / node.period, axes, sheet=False)
             thickness = parameter(node.thickness, p)
